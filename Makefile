@@ -1,0 +1,55 @@
+# prs3: the two commands of the README are `make run` and `make test`.
+# Both create the virtual environment first (idempotent: re-runs only when
+# pyproject.toml or constraints.txt changed).
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# Debian packages the tests need: Mesa's EGL/GL for headless rendering.
+APT_PACKAGES := libegl1 libgl1 libgl1-mesa-dri
+export MUJOCO_GL ?= egl
+
+.PHONY: venv system-packages run test test-fast lint bench robot clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	@$(MAKE) --no-print-directory system-packages
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev]"
+	@touch $(STAMP)
+
+# Installs the Mesa libraries with apt-get only when one is missing.
+system-packages:
+	@missing=""; for p in $(APT_PACKAGES); do \
+	  dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  SUDO=""; [ "$$(id -u)" -ne 0 ] && SUDO=sudo; \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing; \
+	fi
+
+# The main job. Until the controller comparison lands, a short simulation of
+# the robot that prints what it did.
+run: venv
+	$(BIN)/prs3 simulate
+
+test: venv
+	$(BIN)/python -m pytest -q
+
+test-fast: venv
+	$(BIN)/python -m pytest -q -m "not slow"
+
+lint: venv
+	$(BIN)/ruff check .
+
+bench: venv
+	$(BIN)/prs3 bench
+
+robot: venv
+	$(BIN)/prs3 robot
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

@@ -1,0 +1,269 @@
+"""The simulated robot: MuJoCo closed-chain plant driven by amplifier voltages.
+
+:class:`Plant` owns a ``mujoco.MjModel`` / ``MjData`` pair built from a
+:class:`~prs3_env.params.RobotParams`. Its input is the three amplifier command voltages [V],
+held for a whole control period (zero-order hold) over ``n_substeps`` physics steps. The plant
+models what lies after the DAC: amplifier (current mode, saturating at the peak current), motor,
+ball screw, mechanism and friction. DAC saturation and quantisation belong to the electronics and
+live in :mod:`prs3_env.sensors`, applied by whoever stands for the PC (environment or bridge).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from prs3_env import kinematics
+from prs3_env.model_builder import (
+    PLATFORM_BODY,
+    PLATFORM_JOINT,
+    SimOptions,
+    actuator_name,
+    build_model,
+    hinge_name,
+    rod_end_site,
+    slide_name,
+    sphere_site,
+)
+from prs3_env.params import RobotParams
+
+
+def stribeck_level(params: RobotParams, qd: ArrayLike) -> NDArray[np.float64]:
+    """Dry-friction level of the sliders [N] at slider velocities qd [m/s] (Stribeck curve).
+
+    ``F_c + (F_s - F_c) exp(-(v / v_s)^2)``: the breakaway level F_s at rest, falling to the
+    Coulomb level F_c well above the Stribeck velocity v_s. The plant applies it as MuJoCo
+    ``frictionloss`` (a constraint: exact stiction below the level, opposing motion above it);
+    viscous friction ``b v`` comes on top as joint damping.
+    """
+    v = np.asarray(qd, dtype=float)
+    return params.coulomb_friction + (params.static_friction - params.coulomb_friction) * np.exp(
+        -((v / params.stribeck_velocity) ** 2))
+
+
+class PlantError(RuntimeError):
+    """The simulation diverged or was given an invalid input or state."""
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """A snapshot of the true simulated state (base frame, SI units).
+
+    time [s]; q, qd: slider positions [m] and velocities [m/s]; rod_elevation [rad];
+    pose: true task pose (z [m], roll [rad], pitch [rad]) of the platform body; position [m],
+    rotation and yaw [rad] of the platform; current: amplifier currents [A]; force: slider
+    forces from the motors [N].
+    """
+
+    time: float
+    q: NDArray
+    qd: NDArray
+    rod_elevation: NDArray
+    pose: NDArray
+    position: NDArray
+    rotation: NDArray
+    yaw: float
+    current: NDArray
+    force: NDArray
+
+
+class Plant:
+    """MuJoCo closed-chain model of the 3-PRS with voltage inputs.
+
+    Args:
+        params: the robot (default: the bundled robot file).
+        options: numerical settings (:class:`~prs3_env.model_builder.SimOptions`).
+
+    ``model`` and ``data`` are the MuJoCo objects; ``n_substeps`` physics steps of
+    ``options.timestep`` make one control period ``params.control_period``.
+    """
+
+    def __init__(self, params: RobotParams | None = None,
+                 options: SimOptions | None = None) -> None:
+        self.params = params or RobotParams.default()
+        self.options = options or SimOptions()
+        self.n_substeps = self.options.substeps(self.params.control_period)
+        self.model = build_model(self.params, self.options)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._slide_qpos = np.array([m.joint(slide_name(i)).qposadr[0] for i in range(3)])
+        self._slide_dof = np.array([m.joint(slide_name(i)).dofadr[0] for i in range(3)])
+        self._hinge_qpos = np.array([m.joint(hinge_name(i)).qposadr[0] for i in range(3)])
+        self._hinge_dof = np.array([m.joint(hinge_name(i)).dofadr[0] for i in range(3)])
+        free = m.joint(PLATFORM_JOINT)
+        self._free_qpos = int(free.qposadr[0])
+        self._free_dof = int(free.dofadr[0])
+        self._platform_body = m.body(PLATFORM_BODY).id
+        self._actuators = np.array([m.actuator(actuator_name(i)).id for i in range(3)])
+        site_a = [m.site(rod_end_site(i)).id for i in range(3)]
+        site_b = [m.site(sphere_site(i)).id for i in range(3)]
+        # views into data.site_xpos (fixed buffers) for a cheap per-substep violation check
+        self._site_a, self._site_b = np.array(site_a), np.array(site_b)
+        self._ends = self.data.site_xpos[site_a[0]:site_a[0] + 3]
+        self._spheres = self.data.site_xpos[site_b[0]:site_b[0] + 3]
+        if list(np.diff(site_a)) != [1, 1] or list(np.diff(site_b)) != [1, 1]:
+            raise PlantError("model sites are not laid out as expected (rod ends, spheres)")
+        self._gap = np.empty((3, 3))
+        self._stribeck = self.options.friction == "stribeck"
+        self.reset()
+
+    # --- state ------------------------------------------------------------------------------
+    def reset(self, pose: ArrayLike | None = None, pose_d: ArrayLike | None = None) -> None:
+        """Put the robot at a task pose (default: home), assembled exactly, at rest or moving.
+
+        pose: (z [m], roll [rad], pitch [rad]); pose_d: its rate (default zero). Raises
+        :class:`~prs3_env.kinematics.KinematicsError` when the pose is outside the stroke.
+        """
+        x = np.array(self.params.home_pose if pose is None else pose, dtype=float)
+        xd = np.zeros(3) if pose_d is None else np.asarray(pose_d, dtype=float)
+        kinematics.inverse(self.params, x)  # raises with a clear message when out of stroke
+        mujoco.mj_resetData(self.model, self.data)
+        mot = kinematics.platform_motion(self.params, x, xd)
+        psi = kinematics.rod_elevations(self.params, x)
+        u, _ = kinematics.leg_frames(self.params)
+        sph_d = mot.velocity[0][None] + np.cross(mot.angular_velocity[0][None],
+                                                 kinematics.sphere_centres(self.params, x)
+                                                 - mot.position[0][None])
+        psi_d = np.einsum("ij,ij->i", sph_d, u) / (self.params.rod_length * np.sin(psi))
+        qpos, qvel = self.data.qpos, self.data.qvel
+        qpos[self._slide_qpos] = mot.q[0]
+        qpos[self._hinge_qpos] = psi
+        qpos[self._free_qpos:self._free_qpos + 3] = mot.position[0]
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, mot.rotation[0].ravel())
+        qpos[self._free_qpos + 3:self._free_qpos + 7] = quat
+        qvel[self._slide_dof] = mot.qd[0]
+        qvel[self._hinge_dof] = psi_d
+        qvel[self._free_dof:self._free_dof + 3] = mot.velocity[0]
+        # free-joint angular velocity is expressed in the body frame
+        qvel[self._free_dof + 3:self._free_dof + 6] = mot.rotation[0].T @ mot.angular_velocity[0]
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return float(self.data.time)
+
+    @property
+    def q(self) -> NDArray:
+        """True slider positions [m] (a copy)."""
+        return self.data.qpos[self._slide_qpos].copy()
+
+    @property
+    def qd(self) -> NDArray:
+        """True slider velocities [m/s] (a copy)."""
+        return self.data.qvel[self._slide_dof].copy()
+
+    @property
+    def current(self) -> NDArray:
+        """Amplifier output currents [A] of the last step (saturated at the peak current)."""
+        return self.data.actuator_force[self._actuators].copy()
+
+    def pose(self) -> NDArray:
+        """True task pose (z [m], roll [rad], pitch [rad]) of the simulated platform."""
+        r = self.data.xmat[self._platform_body]
+        return np.array([self.data.xpos[self._platform_body, 2], math.atan2(r[7], r[8]),
+                         math.atan2(-r[6], math.hypot(r[7], r[8]))])
+
+    def state(self) -> PlantState:
+        """Snapshot of the true state (positions are those of the last kinematics pass)."""
+        r = self.data.xmat[self._platform_body].reshape(3, 3).copy()
+        return PlantState(
+            time=self.time, q=self.q, qd=self.qd,
+            rod_elevation=self.data.qpos[self._hinge_qpos].copy(), pose=self.pose(),
+            position=self.data.xpos[self._platform_body].copy(), rotation=r,
+            yaw=math.atan2(r[1, 0], r[0, 0]), current=self.current,
+            force=self.data.qfrc_actuator[self._slide_dof].copy())
+
+    def constraint_violation(self) -> float:
+        """Worst loop-closure distance now: rod end to its sphere centre [m]."""
+        return math.sqrt(self._squared_violation())
+
+    def _squared_violation(self) -> float:
+        gap = self._gap
+        np.subtract(self._ends, self._spheres, out=gap)
+        np.multiply(gap, gap, out=gap)
+        return float(gap.sum(axis=1).max())
+
+    # --- stepping ---------------------------------------------------------------------------
+    def step(self, voltage: ArrayLike, n_substeps: int | None = None) -> float:
+        """Hold amplifier voltages [V] for one control period (or ``n_substeps`` physics steps).
+
+        Returns the worst loop-closure violation over the steps [m]. The amplifiers saturate
+        at ``params.amplifier_peak_current`` (the hardware's own limit); a non-finite voltage
+        raises ``ValueError`` naming the channel; a diverged simulation raises
+        :class:`PlantError`.
+        """
+        v = np.asarray(voltage, dtype=float)
+        if v.shape != (3,):
+            raise ValueError(f"voltage must have shape (3,), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            i = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise ValueError(f"voltage[{i}] is {v[i]}: amplifier inputs must be finite volts")
+        self.data.ctrl[self._actuators] = v
+        worst = 0.0
+        model, data = self.model, self.data
+        for _ in range(self.n_substeps if n_substeps is None else n_substeps):
+            if self._stribeck:
+                model.dof_frictionloss[self._slide_dof] = stribeck_level(
+                    self.params, data.qvel[self._slide_dof])
+            mujoco.mj_step(model, data)
+            mujoco.mj_kinematics(model, data)
+            worst = max(worst, self._squared_violation())
+        problem = self.divergence()
+        if problem:
+            raise PlantError(f"simulation diverged at t={self.time:.4f} s: {problem}")
+        return math.sqrt(worst)
+
+    def divergence(self) -> str | None:
+        """Why the simulation can no longer be trusted (NaN state, MuJoCo warnings), or None."""
+        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
+            return "non-finite state"
+        for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                  mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL):
+            if self.data.warning[w].number > 0:
+                return f"MuJoCo warning {w.name}"
+        return None
+
+    # --- statics ----------------------------------------------------------------------------
+    def gravity_voltage(self, pose: ArrayLike | None = None) -> NDArray:
+        """Amplifier voltages [V] whose slider forces statically balance gravity at a pose.
+
+        From the force balance (virtual work): ``F = dU/dq`` with U the potential energy of
+        carriages, rods and platform, differentiated through the exact kinematics
+        (:func:`gravity_forces`), divided by ``force_per_volt``.
+        """
+        x = self.params.home_pose if pose is None else pose
+        return gravity_forces(self.params, x) / self.params.force_per_volt
+
+
+def potential_energy(params: RobotParams, pose: ArrayLike) -> float:
+    """Gravitational potential energy of the moving bodies at a task pose [J] (base plane = 0)."""
+    x = np.asarray(pose, dtype=float)
+    q = kinematics.inverse(params, x, check_stroke=False)
+    psi = kinematics.rod_elevations(params, x)
+    fp = kinematics.full_pose(params, x)
+    com_platform = fp.position[2] + fp.rotation[2] @ np.asarray(params.platform_com)
+    com_rods = q + params.rod_com_distance * np.sin(psi)
+    return params.gravity * (params.carriage_mass * q.sum() + params.rod_mass * com_rods.sum()
+                             + params.platform_mass * com_platform)
+
+
+def gravity_forces(params: RobotParams, pose: ArrayLike, step: float = 1e-6) -> NDArray:
+    """Slider forces [N] that hold the robot still against gravity at a task pose.
+
+    Virtual work in task coordinates: ``J^T F = dU/dx``, so ``F = J^-T dU/dx``, with the
+    gradient by central differences of :func:`potential_energy` (error ~ step^2).
+    """
+    x = np.asarray(pose, dtype=float)
+    grad = np.empty(3)
+    for k in range(3):
+        dx = np.zeros(3)
+        dx[k] = step
+        grad[k] = (potential_energy(params, x + dx) - potential_energy(params, x - dx)) / (2 * step)
+    jac = kinematics.jacobian(params, x)
+    return np.linalg.solve(jac.T, grad)

@@ -1,0 +1,64 @@
+"""The ``prs3`` command as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import pytest
+
+from prs3_env.cli import main
+from prs3_env.simulate import run_demo
+
+
+def test_robot_prints_parameters_home_and_workspace(capsys, robot):
+    assert main(["robot"]) == 0
+    out = capsys.readouterr().out
+    assert "motor_continuous_torque" in out and "2.86" in out and "paper" in out
+    assert f"heave {robot.home_pose[0] * 1e3:.2f} mm" in out
+    assert "workspace" in out and "roll" in out and "pitch" in out
+    # the workspace heave range spans the stroke
+    line = next(x for x in out.splitlines() if x.strip().startswith("heave ["))
+    lo, hi = (float(v) for v in line.split("[")[1].split("]")[0].split(","))
+    assert hi - lo == pytest.approx(robot.stroke * 1e3, abs=0.01)
+
+
+def test_robot_rejects_a_bad_robot_file_naming_the_field(tmp_path, capsys, robot):
+    text = robot.to_toml_string().replace(
+        "rod_mass = { value = 0.45", "rod_mass = { value = -0.45")
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main(["robot", "--robot", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "rod_mass" in err and "positive" in err
+
+
+def test_robot_writes_a_loadable_mjcf(tmp_path):
+    path = tmp_path / "prs3.xml"
+    assert main(["robot", "--mjcf", str(path)]) == 0
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert (model.nq, model.nv, model.neq, model.nu) == (13, 12, 3, 3)
+
+
+def test_simulate_reaches_its_target(capsys):
+    result = run_demo(seconds=2.0, verbose=False)
+    # PD+G leaves at most F_c / Kp of static error per slider (Coulomb friction)
+    assert max(abs(result.final_error)) < 0.5e-3
+    assert result.settling_time < 1.0
+    assert result.max_constraint_violation < 10e-6
+    assert 0.0 < result.max_voltage < 10.0
+    assert main(["simulate", "--seconds", "1.0"]) == 0
+    out = capsys.readouterr().out
+    assert "settled within 1 mm" in out and "real time" in out
+
+
+def test_bench_prints_and_saves_figures(tmp_path, capsys):
+    out_file = tmp_path / "bench.json"
+    assert main(["bench", "--poses", "50", "--repeats", "1", "--out", str(out_file)]) == 0
+    report = json.loads(out_file.read_text())
+    kin = report["kinematics"]
+    assert kin["forward_inverse_roundtrip_max_error"] < 1e-9
+    assert all(math.isfinite(v) and v > 0 for k, v in kin.items() if k.endswith("_us"))
+    assert report["plant"]["rk4_2ms"]["physics_steps_per_control_step"] == 5
+    assert "inverse" in capsys.readouterr().out
