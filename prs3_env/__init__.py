@@ -22,6 +22,21 @@ from prs3_env.model_builder import SimOptions, build_mjcf, build_model  # noqa: 
 from prs3_env.params import RobotParams, RobotParamsError  # noqa: E402
 from prs3_env.plant import Plant, PlantError  # noqa: E402
 
+EPISODE_STEPS = 1000  # 10 s at the 10 ms control period
+
+
+def _register() -> None:
+    import gymnasium as gym
+
+    for env_id, entry in (("PRS3-Track-v0", "prs3_env.envs.track_v0:PRS3TrackEnv"),
+                          ("PRS3-PointToPoint-v0",
+                           "prs3_env.envs.point_to_point_v0:PRS3PointToPointEnv")):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, max_episode_steps=EPISODE_STEPS)
+
+
+_register()
+
 __all__ = [
     "KinematicsError",
     "Plant",

@@ -50,7 +50,7 @@ def random_workspace_poses(params: RobotParams, n: int, seed: int = 0) -> np.nda
 
 
 def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: int = 5,
-                   plant_steps: int = 2000) -> dict:
+                   plant_steps: int = 2000, env_steps: int = 5000) -> dict:
     """Time the kinematics and the plant; returns a JSON-ready dictionary (times in us)."""
     params = params or RobotParams.default()
     poses = random_workspace_poses(params, n)
@@ -75,18 +75,26 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
     res["forward_inverse_roundtrip_max_error"] = worst
 
     plant_figures = {}
-    for label, options in (("rk4_2ms", SimOptions()),
-                           ("implicitfast_2ms", SimOptions(integrator="implicitfast"))):
-        plant = Plant(params, options)
-        volts = plant.gravity_voltage() + np.random.default_rng(1).uniform(
-            -0.05, 0.05, size=(plant_steps, 3))
-        start = time.perf_counter()
-        for v in volts:
-            plant.step(v)
-        elapsed = time.perf_counter() - start
+    configurations = (("default_rk4_5ms", SimOptions()),
+                      ("rk4_2ms", SimOptions(timestep=0.002, solref=(0.004, 1.0))),
+                      ("implicitfast_2ms", SimOptions(timestep=0.002, solref=(0.004, 1.0),
+                                                      integrator="implicitfast")))
+    plants = {label: Plant(params, options) for label, options in configurations}
+    rates: dict[str, list[float]] = {label: [] for label in plants}
+    for _ in range(repeats):  # interleaved, so that every configuration sees the same load
+        for label, plant in plants.items():
+            plant.reset()
+            volts = plant.gravity_voltage() + np.random.default_rng(1).uniform(
+                -0.05, 0.05, size=(plant_steps // repeats, 3))
+            start = time.perf_counter()
+            for v in volts:
+                plant.step(v)
+            rates[label].append(len(volts) / (time.perf_counter() - start))
+    for label, plant in plants.items():
+        rate = statistics.median(rates[label])
         plant_figures[label] = {
-            "control_steps_per_s": plant_steps / elapsed,
-            "real_time_factor": plant_steps * params.control_period / elapsed,
+            "control_steps_per_s": rate,
+            "real_time_factor": rate * params.control_period,
             "physics_steps_per_control_step": plant.n_substeps,
         }
     return {
@@ -96,6 +104,68 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         "kinematics": res,
         "targets_us": TARGETS_US,
         "plant": plant_figures,
+        "env": [run_env_benchmark(env_id, steps=env_steps)
+                for env_id in ("PRS3-Track-v0", "PRS3-PointToPoint-v0")] if env_steps else [],
+    }
+
+
+def run_env_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 5000, rounds: int = 5,
+                      seed: int = 0) -> dict:
+    """Environment steps per second on one core against the raw physics of the same model.
+
+    Actions are drawn in advance (the gravity-balancing voltages plus +-0.1 V of noise, so that
+    episodes last); resets are excluded from the step timing and reported apart. The raw rate
+    is ``mj_step`` with ``nstep = frame_skip`` on the environment's own model and data. The
+    ``steps`` are split into ``rounds``, each timing the environment and then the raw physics,
+    so both see the same machine load; the figures are the medians over rounds (the best round
+    is reported too: a shared machine's neighbours slow some rounds down).
+    """
+    import gymnasium as gym
+    import mujoco
+
+    env = gym.make(env_id)
+    u = env.unwrapped
+    env.reset(seed=seed)
+    hold = u.plant.gravity_voltage()
+    per_round = max(steps // rounds, 1)
+    actions = (hold + np.random.default_rng(seed).uniform(-0.1, 0.1, size=(per_round, 3))
+               ).astype(np.float32)
+    clock = time.perf_counter
+    env_rates, raw_rates, reset_times, worst_gap = [], [], [], 0.0
+    model, data = u.model, u.data
+    for _ in range(rounds):
+        env.reset()
+        step_time = 0.0
+        for a in actions:
+            t0 = clock()
+            _, _, terminated, truncated, info = env.step(a)
+            step_time += clock() - t0
+            worst_gap = max(worst_gap, info["constraint_violation"])
+            if terminated or truncated:
+                t0 = clock()
+                env.reset()
+                reset_times.append(clock() - t0)
+        env_rates.append(per_round / step_time)
+        u.plant.reset()
+        data.ctrl[:] = hold
+        t0 = clock()
+        for _ in range(per_round):
+            mujoco.mj_step(model, data, nstep=u.frame_skip)
+        raw_rates.append(per_round / (clock() - t0))
+    t0 = clock()
+    env.reset()
+    reset_times.append(clock() - t0)
+    env.close()
+    ratios = [r / e for r, e in zip(raw_rates, env_rates, strict=True)]
+    return {
+        "env_id": env_id, "steps": per_round * rounds, "rounds": rounds,
+        "env_steps_per_s": statistics.median(env_rates),
+        "env_steps_per_s_best": max(env_rates),
+        "raw_mj_step_control_periods_per_s": statistics.median(raw_rates),
+        "overhead_ratio": statistics.median(ratios),
+        "reset_ms": 1e3 * statistics.median(reset_times),
+        "worst_constraint_violation_m": worst_gap,
+        "physics_steps_per_env_step": u.frame_skip,
     }
 
 
@@ -118,6 +188,15 @@ def format_report(report: dict) -> str:
         lines.append(f"  {label:17s} {fig['control_steps_per_s']:8.0f} steps/s  "
                      f"({fig['real_time_factor']:.0f}x real time, "
                      f"{fig['physics_steps_per_control_step']} physics steps each)")
+    for env in report.get("env", []):
+        lines.append(
+            f"{env['env_id']} (one core, actions drawn in advance, {env['steps']} steps):")
+        lines.append(f"  {env['env_steps_per_s']:8.0f} env steps/s (best round "
+                     f"{env['env_steps_per_s_best']:.0f}); raw mj_step "
+                     f"{env['raw_mj_step_control_periods_per_s']:.0f} control periods/s; "
+                     f"overhead {env['overhead_ratio']:.2f}x")
+        lines.append(f"  reset {env['reset_ms']:.1f} ms; worst loop gap "
+                     f"{env['worst_constraint_violation_m'] * 1e6:.3f} um")
     return "\n".join(lines)
 
 

@@ -89,7 +89,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from prs3_env.bench import format_report, run_benchmarks, save_report
 
-    report = run_benchmarks(_load_robot(args.robot), n=args.poses, repeats=args.repeats)
+    report = run_benchmarks(_load_robot(args.robot), n=args.poses, repeats=args.repeats,
+                            env_steps=args.env_steps)
     print(format_report(report))
     print(f"saved to {save_report(report, args.out)}")
     return 0
@@ -112,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--robot", help="robot file (TOML)")
     bench.add_argument("--poses", type=int, default=2000)
     bench.add_argument("--repeats", type=int, default=5)
+    bench.add_argument("--env-steps", type=int, default=5000,
+                       help="environment steps per environment (0: skip the environments)")
     bench.add_argument("--out", default="results/bench.json", help="JSON output file")
     bench.set_defaults(func=cmd_bench)
     return parser

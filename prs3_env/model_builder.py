@@ -41,17 +41,19 @@ class SimOptions:
     timestep: physics step [s]; must divide the control period exactly.
     integrator: MuJoCo integrator name.
     solref / solimp: loop-closure and end-stop constraint softness (MuJoCo units: time constant
-        [s] and damping ratio; impedance). Defaults measured to keep the loop-closure violation
-        under 10 um at near-full stroke and 2 Hz (``tests/test_plant.py``).
+        [s] and damping ratio; impedance). Defaults measured (``docs/benchmarks.md``): RK4 at
+        5 ms (two steps per 10 ms control period) keeps the loop-closure gap at 0.35 um at
+        near-full stroke and 2 Hz, and follows a 0.5 ms RK4 reference as closely as RK4 at 1 or
+        2 ms does; the Euler-family integrators drift by millimetres there.
     friction: "coulomb" (constant Coulomb level) or "stribeck" (breakaway level at rest falling
         to the Coulomb level with speed). Both are MuJoCo ``frictionloss`` constraints, so
         stiction is exact; the Stribeck level is updated from the velocity at every physics step.
     visual: include visual-only geometry (base plate, guides, platform plate).
     """
 
-    timestep: float = 0.002
+    timestep: float = 0.005
     integrator: str = "RK4"
-    solref: tuple[float, float] = (0.004, 1.0)
+    solref: tuple[float, float] = (0.01, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
     friction: str = "coulomb"
     visual: bool = True
@@ -156,9 +158,8 @@ def build_mjcf(params: RobotParams, options: SimOptions | None = None) -> str:
                   directional="true", diffuse="0.7 0.7 0.7")
     ET.SubElement(world, "light", name="fill", pos=_fmt(-0.6, 0.4, 1.2), dir=_fmt(0.4, -0.3, -1),
                   directional="true", diffuse="0.3 0.3 0.3")
-    aim = ET.SubElement(world, "body", name="camera_target",
+    ET.SubElement(world, "body", name="camera_target",
                         pos=_fmt(0.0, 0.0, 0.55 * params.home_pose[0]))
-    ET.SubElement(aim, "inertial", pos="0 0 0", mass="1e-6", diaginertia="1e-9 1e-9 1e-9")
     ET.SubElement(world, "camera", name="front", mode="targetbody", target="camera_target",
                   pos=_fmt(1.0, -0.74, 0.68))
     if opt.visual:

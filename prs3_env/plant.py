@@ -45,6 +45,26 @@ def stribeck_level(params: RobotParams, qd: ArrayLike) -> NDArray[np.float64]:
         -((v / params.stribeck_velocity) ** 2))
 
 
+@dataclass(frozen=True)
+class PlantPerturbation:
+    """The simulated robot's deviation from its robot file (domain randomisation, robustness).
+
+    mass_scale: factor on the masses and inertias of carriages, rods and platform;
+    friction_scale: factor on viscous, Coulomb and breakaway friction;
+    gain_scale: factor on the amplifiers' transconductance (A/V). All 1.0: the nominal robot.
+    """
+
+    mass_scale: float = 1.0
+    friction_scale: float = 1.0
+    gain_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "friction_scale", "gain_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"PlantPerturbation.{name} must be positive, got {value}")
+
+
 class PlantError(RuntimeError):
     """The simulation diverged or was given an invalid input or state."""
 
@@ -107,9 +127,35 @@ class Plant:
         self._spheres = self.data.site_xpos[site_b[0]:site_b[0] + 3]
         if list(np.diff(site_a)) != [1, 1] or list(np.diff(site_b)) != [1, 1]:
             raise PlantError("model sites are not laid out as expected (rod ends, spheres)")
-        self._gap = np.empty((3, 3))
+        # Strided views of the joint coordinates (the builder lays out slide i, hinge i in turn).
+        if list(self._slide_qpos) != [0, 2, 4] or list(self._hinge_qpos) != [1, 3, 5] or \
+                list(self._slide_dof) != [0, 2, 4] or list(self._hinge_dof) != [1, 3, 5]:
+            raise PlantError("unexpected joint layout in the generated model")
+        self._q_view = self.data.qpos[0:6:2]
+        self._qd_view = self.data.qvel[0:6:2]
+        self._psi_view = self.data.qpos[1:6:2]
         self._stribeck = self.options.friction == "stribeck"
+        self._moving_bodies = np.array([m.body(f"carriage{i}").id for i in range(3)]
+                                       + [m.body(f"rod{i}").id for i in range(3)]
+                                       + [self._platform_body])
+        self._nominal = {
+            "body_mass": m.body_mass.copy(), "body_inertia": m.body_inertia.copy(),
+            "dof_damping": m.dof_damping.copy(), "dof_frictionloss": m.dof_frictionloss.copy(),
+            "actuator_gainprm": m.actuator_gainprm.copy()}
+        self.perturbation = PlantPerturbation()
         self.reset()
+
+    def perturb(self, perturbation: PlantPerturbation) -> None:
+        """Change masses, friction and amplifier gain from their robot-file values (in place)."""
+        m, nom = self.model, self._nominal
+        bodies, slides = self._moving_bodies, self._slide_dof
+        m.body_mass[bodies] = nom["body_mass"][bodies] * perturbation.mass_scale
+        m.body_inertia[bodies] = nom["body_inertia"][bodies] * perturbation.mass_scale
+        m.dof_damping[slides] = nom["dof_damping"][slides] * perturbation.friction_scale
+        m.dof_frictionloss[slides] = nom["dof_frictionloss"][slides] * perturbation.friction_scale
+        m.actuator_gainprm[self._actuators, 0] = (nom["actuator_gainprm"][self._actuators, 0]
+                                                  * perturbation.gain_scale)
+        self.perturbation = perturbation
 
     # --- state ------------------------------------------------------------------------------
     def reset(self, pose: ArrayLike | None = None, pose_d: ArrayLike | None = None) -> None:
@@ -151,12 +197,17 @@ class Plant:
     @property
     def q(self) -> NDArray:
         """True slider positions [m] (a copy)."""
-        return self.data.qpos[self._slide_qpos].copy()
+        return self._q_view.copy()
 
     @property
     def qd(self) -> NDArray:
         """True slider velocities [m/s] (a copy)."""
-        return self.data.qvel[self._slide_dof].copy()
+        return self._qd_view.copy()
+
+    @property
+    def rod_elevation(self) -> NDArray:
+        """True rod elevations [rad] (a copy)."""
+        return self._psi_view.copy()
 
     @property
     def current(self) -> NDArray:
@@ -174,7 +225,7 @@ class Plant:
         r = self.data.xmat[self._platform_body].reshape(3, 3).copy()
         return PlantState(
             time=self.time, q=self.q, qd=self.qd,
-            rod_elevation=self.data.qpos[self._hinge_qpos].copy(), pose=self.pose(),
+            rod_elevation=self.rod_elevation, pose=self.pose(),
             position=self.data.xpos[self._platform_body].copy(), rotation=r,
             yaw=math.atan2(r[1, 0], r[0, 0]), current=self.current,
             force=self.data.qfrc_actuator[self._slide_dof].copy())
@@ -184,10 +235,12 @@ class Plant:
         return math.sqrt(self._squared_violation())
 
     def _squared_violation(self) -> float:
-        gap = self._gap
-        np.subtract(self._ends, self._spheres, out=gap)
-        np.multiply(gap, gap, out=gap)
-        return float(gap.sum(axis=1).max())
+        """Largest squared rod-end-to-sphere distance [m^2] (plain floats: this runs every
+        physics step)."""
+        a = self._ends.tolist()
+        b = self._spheres.tolist()
+        return max((a[i][0] - b[i][0]) ** 2 + (a[i][1] - b[i][1]) ** 2 + (a[i][2] - b[i][2]) ** 2
+                   for i in range(3))
 
     # --- stepping ---------------------------------------------------------------------------
     def step(self, voltage: ArrayLike, n_substeps: int | None = None) -> float:
@@ -209,8 +262,8 @@ class Plant:
         model, data = self.model, self.data
         for _ in range(self.n_substeps if n_substeps is None else n_substeps):
             if self._stribeck:
-                model.dof_frictionloss[self._slide_dof] = stribeck_level(
-                    self.params, data.qvel[self._slide_dof])
+                model.dof_frictionloss[self._slide_dof] = self.perturbation.friction_scale * \
+                    stribeck_level(self.params, data.qvel[self._slide_dof])
             mujoco.mj_step(model, data)
             mujoco.mj_kinematics(model, data)
             worst = max(worst, self._squared_violation())
@@ -220,13 +273,16 @@ class Plant:
         return math.sqrt(worst)
 
     def divergence(self) -> str | None:
-        """Why the simulation can no longer be trusted (NaN state, MuJoCo warnings), or None."""
-        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
-            return "non-finite state"
-        for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-                  mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL):
-            if self.data.warning[w].number > 0:
-                return f"MuJoCo warning {w.name}"
+        """Why the simulation can no longer be trusted (MuJoCo warnings, NaN state), or None.
+
+        MuJoCo checks positions, velocities and accelerations at every step (NaN or huge values
+        give mjWARN_BADQPOS / BADQVEL / BADQACC, and it resets the state itself) and counts its
+        warnings in ``data.warning``; any count since the last reset means the run diverged.
+        """
+        counts = self.data.warning.number.tolist()
+        if any(counts):
+            names = [mujoco.mjtWarning(i).name for i, n in enumerate(counts) if n]
+            return f"MuJoCo warning(s) {', '.join(names)}"
         return None
 
     # --- statics ----------------------------------------------------------------------------

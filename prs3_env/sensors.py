@@ -27,6 +27,8 @@ the offending component.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -218,8 +220,22 @@ def encoder_reading(params: RobotParams, q: ArrayLike, q_offset: ArrayLike) -> N
     The whole chain ``q -> counts -> position``: :func:`position_to_counts` then
     :func:`counts_to_position`, shape (3,) or (N, 3) like ``q``. The wrap of the counter registers
     drops out (the bridge unwraps with :class:`CounterUnwrapper`), so only the quantisation
-    remains: the error lies in (-res/2, +res/2].
+    remains: the error lies in (-res/2, +res/2]. This runs every control period, so it takes a
+    fast path for finite input (same arithmetic, checks only when something is wrong).
     """
+    qa = np.asarray(q, dtype=np.float64)
+    off = np.asarray(q_offset, dtype=np.float64)
+    res = params.encoder_resolution
+    if qa.shape == (3,) and off.shape == (3,):  # one reading per control period: plain floats
+        x = [(a - b) / res for a, b in zip(qa.tolist(), off.tolist(), strict=True)]
+        if all(abs(v) < _MAX_COUNT for v in x):  # False for NaN and inf too
+            return np.array([b + (math.floor(v + _COUNT_GUARD) + 0.5) * res
+                             for v, b in zip(x, off.tolist(), strict=True)])
+    elif qa.shape[-1:] == (3,) and qa.ndim <= 2:
+        x = (qa - off) / res
+        # one comparison rejects NaN, inf and out-of-range counts alike (NaN < bound is False)
+        if np.abs(x).max() < _MAX_COUNT:
+            return off + (np.floor(x + _COUNT_GUARD) + 0.5) * res
     return counts_to_position(params, position_to_counts(params, q, q_offset), q_offset)
 
 
@@ -330,7 +346,9 @@ def volts_to_dac_code(params: RobotParams, volts: ArrayLike) -> NDArray[np.int64
 
     Raises ValueError naming the component and value for NaN or inf (e.g. "voltage[1] is nan").
     """
-    v = _finite_array("voltage", volts)
+    v = np.asarray(volts, dtype=np.float64)
+    if not np.isfinite(v).all():
+        v = _finite_array("voltage", volts)  # raises, naming the component
     top = (1 << params.dac_bits) - 1
     # Pre-clip (saturated either way) so that huge voltages cannot overflow the division.
     v = np.clip(v, -2.0 * params.dac_range, 2.0 * params.dac_range)
@@ -361,5 +379,24 @@ def dac_output(params: RobotParams, volts: ArrayLike) -> NDArray[np.float64]:
     Saturation and quantisation: ``dac_code_to_volts(volts_to_dac_code(volts))``. Inside
     ``[-dac_range - lsb/2, dac_range - lsb/2]`` the error is at most lsb/2; beyond, the output
     stays at the end codes. Raises ValueError for NaN or inf like :func:`volts_to_dac_code`.
+    Runs every control period: one command per channel (a 1-D array of up to 8 values) takes a
+    plain-float path, larger arrays a vectorised one; both round half to even like ``np.rint``.
     """
-    return dac_code_to_volts(params, volts_to_dac_code(params, volts))
+    v = np.asarray(volts, dtype=np.float64)
+    zero = dac_zero_code(params)
+    lsb = params.dac_lsb
+    if v.ndim == 1 and v.size <= 8:
+        out = []
+        for i, x in enumerate(v.tolist()):
+            if not math.isfinite(x):
+                raise ValueError(f"voltage[{i}] is {x}")
+            n = round(x / lsb)
+            out.append(lsb * (-zero if n < -zero else zero - 1 if n > zero - 1 else n))
+        return np.array(out)
+    if not np.isfinite(v).all():
+        _finite_array("voltage", volts)  # raises, naming the component
+    steps = np.empty_like(v)  # code - zero code; inf saturates like any large value
+    np.rint(v / lsb, out=steps)
+    np.maximum(steps, -zero, out=steps)
+    np.minimum(steps, zero - 1, out=steps)
+    return steps * lsb

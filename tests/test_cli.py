@@ -55,10 +55,15 @@ def test_simulate_reaches_its_target(capsys):
 
 def test_bench_prints_and_saves_figures(tmp_path, capsys):
     out_file = tmp_path / "bench.json"
-    assert main(["bench", "--poses", "50", "--repeats", "1", "--out", str(out_file)]) == 0
+    assert main(["bench", "--poses", "50", "--repeats", "1", "--env-steps", "200",
+                 "--out", str(out_file)]) == 0
     report = json.loads(out_file.read_text())
     kin = report["kinematics"]
     assert kin["forward_inverse_roundtrip_max_error"] < 1e-9
     assert all(math.isfinite(v) and v > 0 for k, v in kin.items() if k.endswith("_us"))
+    assert report["plant"]["default_rk4_5ms"]["physics_steps_per_control_step"] == 2
     assert report["plant"]["rk4_2ms"]["physics_steps_per_control_step"] == 5
+    env = report["env"][0]
+    assert env["env_id"] == "PRS3-Track-v0" and env["worst_constraint_violation_m"] < 10e-6
+    assert env["overhead_ratio"] > 1.0  # the wrapper cannot beat raw physics
     assert "inverse" in capsys.readouterr().out

@@ -229,3 +229,21 @@ def test_sixteen_bit_dac() -> None:
     assert float(dac_output(p16, 10.0)) == 10.0 - 20.0 / 65536
     assert float(dac_output(p16, 0.0)) == 0.0
     assert float(dac_output(p16, -10.0)) == -10.0
+
+
+def test_fast_paths_match_the_vectorised_paths() -> None:
+    """The per-period (3 values) paths give bit-identical results to the batched ones."""
+    rng = np.random.default_rng(11)
+    volts = rng.uniform(-12.0, 12.0, size=(500, 3))
+    volts[:5] = [[0.5 * P.dac_lsb, 1.5 * P.dac_lsb, -0.5 * P.dac_lsb]] * 5  # ties
+    batched = dac_output(P, volts)
+    single = np.array([dac_output(P, v) for v in volts])
+    assert np.array_equal(batched, single)
+    q = rng.uniform(0.05, 0.30, size=(500, 3))
+    off = np.array([0.175, 0.17, 0.18])
+    assert np.array_equal(encoder_reading(P, q, off),
+                          np.array([encoder_reading(P, x, off) for x in q]))
+    with pytest.raises(ValueError, match=r"voltage\[2\] is inf"):
+        dac_output(P, [0.0, 1.0, np.inf])
+    with pytest.raises(ValueError, match=r"q\[1\]"):
+        encoder_reading(P, [0.1, np.nan, 0.1], off)

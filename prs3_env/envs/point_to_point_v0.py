@@ -1,0 +1,46 @@
+"""PRS3-PointToPoint-v0: regulation to set points on the 3-PRS (the paper's Table 5 task)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prs3_env.envs.prs3_base import PRS3BaseEnv
+from prs3_env.params import RobotParams
+from prs3_env.references import PointToPoint, Reference
+
+SET_POINT_SPAN = (0.04, 0.12, 0.12)  # m, rad, rad about the home pose
+N_SET_POINTS = 4
+HOLD = 2.0                           # s per set point
+
+
+def random_set_points(params: RobotParams, rng: np.random.Generator) -> Reference:
+    """The default reference of PRS3-PointToPoint-v0: home for 2 s, then four random set points,
+    each commanded as a step and held 2 s (10 s in all)."""
+    home = np.array(params.home_pose)
+    points = [tuple(home)] + [tuple(home + rng.uniform(-1.0, 1.0, 3) * np.array(SET_POINT_SPAN))
+                              for _ in range(N_SET_POINTS)]
+    return PointToPoint(poses=points, hold=HOLD, transition=0.0)
+
+
+class PRS3PointToPointEnv(PRS3BaseEnv):
+    """Regulate the 3-PRS of Vallés et al. (2012) to a sequence of set points.
+
+    Everything (actions, observations, rewards, episode end, information, arguments) is as in
+    :class:`~prs3_env.envs.track_v0.PRS3TrackEnv`; only the task differs. The reference is a
+    sequence of set-point poses, each commanded as a step (the reference velocity and
+    acceleration are zero, as for the paper's point-to-point controllers PD+G, PD+G0, PID and
+    inverse dynamics with ``v = -Kd qd - Kp e``) and held for some seconds.
+
+    ## Default reference
+    The home pose for 2 s, then four set points drawn uniformly within +-40 mm of heave and
+    +-0.12 rad of roll and pitch about home, each commanded as a step and held 2 s: 10 s, 1000
+    steps. Pass
+    ``reference=PointToPoint(...)`` (or ``reset(options={"reference": ...})``) for your own
+    sequence; ``transition > 0`` gives quintic (minimum-jerk) moves instead of steps.
+
+    ## Version history
+    * v0: first release.
+    """
+
+    def default_reference(self, rng: np.random.Generator) -> Reference:
+        return random_set_points(self.params, rng)
