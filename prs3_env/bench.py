@@ -69,6 +69,17 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         lambda i: kinematics.forward(params, qs), 1, repeats) / n
     res["jacobian_us"] = 1e6 * _time_per_call(lambda i: kinematics.jacobian(params, poses[i]),
                                               n // 4, repeats)
+    from prs3_env.dynamics import DynamicModel
+
+    model = DynamicModel.from_params(params)
+    qd = np.random.default_rng(2).uniform(-0.2, 0.2, size=qs.shape)
+    m = min(n, 500)
+    res["dynamics_terms_us"] = 1e6 * _time_per_call(
+        lambda i: model.terms(qs[i], qd[i], poses[i]), m, repeats)
+    res["dynamics_terms_with_forward_us"] = 1e6 * _time_per_call(
+        lambda i: model.terms(qs[i], qd[i]), m, repeats)
+    res["inverse_dynamics_batch_us_per_state"] = 1e6 * _time_per_call(
+        lambda i: model.inverse_dynamics(qs[:m], qd[:m], qd[:m]), 1, repeats) / m
     iters = [kinematics.forward_solve(params, q).iterations for q in qs[:200]]
     res["forward_cold_iterations_mean"] = float(np.mean(iters))
     worst = float(np.max(np.abs(kinematics.forward(params, qs) - poses)))
@@ -182,6 +193,11 @@ def format_report(report: dict) -> str:
         f"  forward, batch        {k['forward_batch_us_per_pose']:8.2f}   per pose",
         f"  jacobian              {k['jacobian_us']:8.2f}",
         f"  forward(inverse(x)) - x, worst: {k['forward_inverse_roundtrip_max_error']:.2e}",
+        "dynamics (ground-truth model), microseconds:",
+        f"  M, C qd, G of one state   {k['dynamics_terms_us']:8.1f}   (pose known; target "
+        "< 100)",
+        f"  the same with forward     {k['dynamics_terms_with_forward_us']:8.1f}",
+        f"  inverse dynamics, batch   {k['inverse_dynamics_batch_us_per_state']:8.1f}   per state",
         "plant (MuJoCo, one control period = 10 ms of simulated time per step):",
     ]
     for label, fig in report["plant"].items():

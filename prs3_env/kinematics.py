@@ -534,15 +534,18 @@ def _cross(a, b):
 
 def _axpy(*terms):
     """Sum of scalar * vector terms, given as (scalar, vector) pairs."""
-    out = [0.0, 0.0, 0.0]
+    x = y = z = 0.0
     for coef, vec in terms:
-        for k in range(3):
-            out[k] = out[k] + coef * vec[k]
-    return tuple(out)
+        x = x + coef * vec[0]
+        y = y + coef * vec[1]
+        z = z + coef * vec[2]
+    return (x, y, z)
 
 
-def _vadd(*vecs):
-    return tuple(sum(v[k] for v in vecs) for k in range(3))
+def _vadd(a, b, c=None):
+    if c is None:
+        return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+    return (a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2])
 
 
 @dataclass(frozen=True)
@@ -632,8 +635,13 @@ def _motion(m, params: RobotParams, st: _RateSetup, z, zd, rolld, pitchd, zdd, r
     return vel, omega, acc, alpha, (yawd, yawdd), q, qd, qdd
 
 
-def _jacobian_entries(st: _RateSetup, params: RobotParams):
-    """Rows of J = dq/d(z, roll, pitch): ``qd_i = n_i . Pd_i`` with n_i = e_z + (w_i/s_i) u_i."""
+def _velocity_map(st: _RateSetup, params: RobotParams):
+    """J = dq/d(z, roll, pitch) by rows, and the platform twist per unit roll and pitch rate.
+
+    ``qd_i = n_i . Pd_i`` with ``n_i = e_z + (w_i/s_i) u_i``. Returns ``(rows, cols)`` with
+    ``cols[j] = ((xd, yd), omega)`` for a unit rate of roll (j = 0) or pitch (j = 1); a unit
+    heave rate moves the platform by e_z without turning it.
+    """
     g, la = params.base_radius, params.rod_length
     cols = []
     for a_vec in (st.a_roll, st.a_pitch):
@@ -651,7 +659,79 @@ def _jacobian_entries(st: _RateSetup, params: RobotParams):
             cr = _cross(om, ri)
             row.append(n[0] * (xd + cr[0]) + n[1] * (yd + cr[1]) + cr[2])
         rows.append(row)
-    return rows
+    return rows, cols
+
+
+def _jacobian_entries(st: _RateSetup, params: RobotParams):
+    """Rows of J = dq/d(z, roll, pitch)."""
+    return _velocity_map(st, params)[0]
+
+
+def _solve3(a, b):
+    """Solution of the 3x3 system a x = b (rows of floats) by Cramer's rule."""
+    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = a
+    c11, c12, c13 = a22 * a33 - a23 * a32, a23 * a31 - a21 * a33, a21 * a32 - a22 * a31
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    if det == 0.0:
+        raise KinematicsError("singular Jacobian: the pose is at a singularity")
+    x1 = (b[0] * c11 + a12 * (a23 * b[2] - b[1] * a33) + a13 * (b[1] * a32 - a22 * b[2])) / det
+    x2 = (a11 * (b[1] * a33 - a23 * b[2]) + b[0] * c12 + a13 * (a21 * b[2] - b[1] * a31)) / det
+    x3 = (a11 * (a22 * b[2] - b[1] * a32) + a12 * (b[1] * a31 - a21 * b[2]) + b[0] * c13) / det
+    return x1, x2, x3
+
+
+@dataclass(frozen=True)
+class StateKinematics:
+    """Velocity kinematics of one state, for model-based control (base frame, SI units).
+
+    pose_d: the pose rate; jacobian: J = dq/d(z, roll, pitch); platform_velocity_map,
+    platform_rate_map (3, 3): the
+    platform origin's velocity and the platform's angular velocity per unit pose rate;
+    rotation (3, 3) and position (3,) of the platform; sphere_offsets (3 legs, 3): R h u_i;
+    velocity, angular_velocity: the platform's twist at ``pose_d``; acceleration,
+    angular_acceleration, qdd: the platform's and sliders' accelerations at ``pose_dd = 0``.
+    """
+
+    pose_d: NDArray
+    jacobian: NDArray
+    platform_velocity_map: NDArray
+    platform_rate_map: NDArray
+    rotation: NDArray
+    position: NDArray
+    sphere_offsets: NDArray
+    velocity: NDArray
+    angular_velocity: NDArray
+    acceleration: NDArray
+    angular_acceleration: NDArray
+    qdd: NDArray
+
+
+def state_kinematics(params: RobotParams, pose: ArrayLike, pose_d: ArrayLike | None = None, *,
+                     qd: ArrayLike | None = None) -> StateKinematics:
+    """:class:`StateKinematics` of one pose and either its rate ``pose_d`` or the slider rates
+    ``qd`` [m/s] (then ``pose_d = J^-1 qd``); pure-math path, tens of microseconds."""
+    z, roll, pitch = (float(x) for x in pose)
+    st = _rate_setup(_MATH, params, z, roll, pitch)
+    rows, cols = _velocity_map(st, params)
+    if (pose_d is None) == (qd is None):
+        raise ValueError("state_kinematics takes exactly one of pose_d and qd")
+    if pose_d is None:
+        zd, rolld, pitchd = _solve3(rows, [float(x) for x in qd])
+    else:
+        zd, rolld, pitchd = (float(x) for x in pose_d)
+    vel, omega, acc, alpha, _, _, _, qdd = _motion(_MATH, params, st, z, zd, rolld, pitchd,
+                                                    0.0, 0.0, 0.0)
+    (xr, yr), wr = cols[0]
+    (xp, yp), wp = cols[1]
+    return StateKinematics(
+        pose_d=np.array((zd, rolld, pitchd)), jacobian=np.array(rows),
+        platform_velocity_map=np.array([[0.0, xr, xp], [0.0, yr, yp], [1.0, 0.0, 0.0]]),
+        platform_rate_map=np.array([[0.0, wr[0], wp[0]], [0.0, wr[1], wp[1]],
+                                    [0.0, wr[2], wp[2]]]),
+        rotation=np.array(st.r).reshape(3, 3), position=np.array(st.p),
+        sphere_offsets=np.array([leg[2] for leg in st.legs]),
+        velocity=np.array(vel), angular_velocity=np.array(omega), acceleration=np.array(acc),
+        angular_acceleration=np.array(alpha), qdd=np.array(qdd))
 
 
 @dataclass(frozen=True)
