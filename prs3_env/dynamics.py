@@ -369,6 +369,13 @@ class _FastTerms:
     u: NDArray
     t: NDArray
     rod_h_list: tuple = ()
+    legs_list: tuple = ()
+    armature_list: tuple = ()
+    carriage_mass_list: tuple = ()
+    rod_mass_list: tuple = ()
+    rod_iyy_list: tuple = ()
+    platform_h_list: tuple = ()
+    platform_inertia_list: tuple = ()
 
     @classmethod
     def build(cls, params: RobotParams, phi: NDArray) -> _FastTerms:
@@ -383,82 +390,128 @@ class _FastTerms:
                    body[3:6, 7].copy(), float(body[6, 0]), body[6, 1:4].copy(),
                    inertia(body[6]), phi[70:73].copy(),
                    np.array([leg_frame(a) for a in kinematics.leg_angles(params)]), u, t,
-                   tuple(body[3 + i, 1:4].tolist() for i in range(3)))
+                   tuple(body[3 + i, 1:4].tolist() for i in range(3)),
+                   tuple(leg_frame(a).tolist() for a in kinematics.leg_angles(params)),
+                   tuple(phi[70:73].tolist()), tuple(body[:3, 0].tolist()),
+                   tuple(body[3:6, 0].tolist()), tuple(body[3:6, 7].tolist()),
+                   tuple(body[6, 1:4].tolist()), tuple(inertia(body[6]).tolist()))
 
     def terms(self, q: ArrayLike, qd: ArrayLike, pose: ArrayLike | None):
+        # Plain floats throughout: this runs in every control period of a model-based law.
+        from prs3_env.kinematics import _MATH, _motion, _rate_setup, _velocity_map
+
         p = self.params
         q = np.asarray(q, dtype=float)
-        qd = np.asarray(qd, dtype=float)
         if pose is None:
             pose = kinematics.forward(p, q)
-        sk = kinematics.state_kinematics(p, pose, qd=qd)
-        jinv = np.linalg.inv(sk.jacobian)
-        vp = sk.platform_velocity_map @ jinv        # platform partial velocities (xyz, k)
-        wp = sk.platform_rate_map @ jinv
-        pose_dd0 = -jinv @ sk.qdd                    # pose acceleration when qdd = 0
-        acc = (sk.acceleration + sk.platform_velocity_map @ pose_dd0).tolist()
-        alpha = (sk.angular_acceleration + sk.platform_rate_map @ pose_dd0).tolist()
-        omega = sk.angular_velocity.tolist()
-        vel = sk.velocity.tolist()
-        pos = sk.position.tolist()
+        z, roll, pitch = (float(x) for x in pose)
+        qd0, qd1, qd2 = (float(x) for x in qd)
+        st = _rate_setup(_MATH, p, z, roll, pitch)
+        rows, cols = _velocity_map(st, p)
+        jinv = _inverse3(rows)
+        pd = [jinv[r][0] * qd0 + jinv[r][1] * qd1 + jinv[r][2] * qd2 for r in range(3)]
+        vel, omega, acc0, alpha0, _, _, _, qdd0 = _motion(_MATH, p, st, z, pd[0], pd[1], pd[2],
+                                                          0.0, 0.0, 0.0)
+        # pose-rate -> platform twist maps (columns: heave, roll, pitch)
+        (xr, yr), wr = cols[0]
+        (xp, yp), wpi = cols[1]
+        tv = ((0.0, xr, xp), (0.0, yr, yp), (1.0, 0.0, 0.0))
+        tw = ((0.0, wr[0], wpi[0]), (0.0, wr[1], wpi[1]), (0.0, wr[2], wpi[2]))
+        pdd0 = [-(jinv[r][0] * qdd0[0] + jinv[r][1] * qdd0[1] + jinv[r][2] * qdd0[2])
+                for r in range(3)]
+        acc = [acc0[j] + tv[j][1] * pdd0[1] + tv[j][2] * pdd0[2] + tv[j][0] * pdd0[0]
+               for j in range(3)]
+        alpha = [alpha0[j] + tw[j][1] * pdd0[1] + tw[j][2] * pdd0[2] for j in range(3)]
+        # platform partial velocities per unit slider rate k: V[k], W[k] (3-vectors)
+        vk = [[tv[j][0] * jinv[0][k] + tv[j][1] * jinv[1][k] + tv[j][2] * jinv[2][k]
+               for j in range(3)] for k in range(3)]
+        wk = [[tw[j][1] * jinv[1][k] + tw[j][2] * jinv[2][k] for j in range(3)]
+              for k in range(3)]
         g = p.gravity
-
-        m_mat = np.diag(self.armature + self.carriage_mass)
-        grav = self.carriage_mass * g
-        cvec = np.zeros(3)
+        arm, mc = self.armature_list, self.carriage_mass_list
+        m_mat = [[arm[i] + mc[i] if i == j else 0.0 for j in range(3)] for i in range(3)]
+        grav = [mc[i] * g for i in range(3)]
+        cvec = [0.0, 0.0, 0.0]
         # rods: scalars per leg
         la, gr, psi0 = p.rod_length, p.base_radius, p.home_rod_elevation
-        vp_l, wp_l = vp.T.tolist(), wp.T.tolist()   # per slider k: platform partial twist
-        for i in range(3):
-            u_i, t_i = self.u[i].tolist(), self.t[i].tolist()
-            r_i = sk.sphere_offsets[i].tolist()
-            w = _dot3(u_i, pos) + _dot3(u_i, r_i) - gr
+        for i, (c_i, s_i_, r_i, _) in enumerate(st.legs):
+            u_i = (c_i, s_i_, 0.0)
+            t_i = (-s_i_, c_i, 0.0)
+            w = c_i * (st.p[0] + r_i[0]) + s_i_ * (st.p[1] + r_i[1]) - gr
             psi = math.atan2(math.sqrt(la * la - w * w), -w)
             lsin, lcos = la * math.sin(psi), la * math.cos(psi)
-            psi_d = (_dot3(u_i, vel) + _dot3(u_i, _cross3(omega, r_i))) / lsin
-            r_x_u = _cross3(r_i, u_i)
-            pi = np.array([(_dot3(u_i, vp_l[k]) + _dot3(r_x_u, wp_l[k])) / lsin
-                           for k in range(3)])          # d psi_d / d qd_k
             wxr = _cross3(omega, r_i)
-            sph_dd = [acc[j] + ax + wx for j, ax, wx in
-                      zip(range(3), _cross3(alpha, r_i), _cross3(omega, wxr), strict=True)]
+            psi_d = (_dot3(u_i, vel) + _dot3(u_i, wxr)) / lsin
+            rxu = _cross3(r_i, u_i)
+            pi = [(_dot3(u_i, vk[k]) + _dot3(rxu, wk[k])) / lsin for k in range(3)]
+            axr = _cross3(alpha, r_i)
+            wwr = _cross3(omega, wxr)
+            sph_dd = (acc[0] + axr[0] + wwr[0], acc[1] + axr[1] + wwr[1],
+                      acc[2] + axr[2] + wwr[2])
             psi_dd = (_dot3(u_i, sph_dd) - lcos * psi_d * psi_d) / lsin
-            h = _rod_moment_in_base(self.legs[i], t_i, psi - psi0, self.rod_h_list[i])
-            s_i = t_i[0] * h[1] - t_i[1] * h[0]        # t . (h x e_z)
-            m_r, i_tt = self.rod_mass[i], self.rod_iyy[i]
-            m_mat[i, i] += m_r
-            m_mat += i_tt * np.outer(pi, pi)
-            m_mat[:, i] += s_i * pi
-            m_mat[i, :] += s_i * pi
-            grav = grav + (g * s_i) * pi
+            h = _rod_moment_in_base(self.legs_list[i], t_i, psi - psi0, self.rod_h_list[i])
+            s_t = t_i[0] * h[1] - t_i[1] * h[0]        # t . (h x e_z) = e_z . (t x h)
+            m_r, i_tt = self.rod_mass_list[i], self.rod_iyy_list[i]
+            m_mat[i][i] += m_r
+            for a_ in range(3):
+                row = m_mat[a_]
+                for b_ in range(3):
+                    row[b_] += i_tt * pi[a_] * pi[b_]
+                m_mat[a_][i] += s_t * pi[a_]
+                m_mat[i][a_] += s_t * pi[a_]
+                grav[a_] += g * s_t * pi[a_]
+                cvec[a_] += pi[a_] * (i_tt * psi_dd)
             grav[i] += m_r * g
-            # e_z . (t x h) psi_dd - psi_d^2 h_z, plus the rotation about the hinge
-            cvec[i] += psi_dd * (t_i[0] * h[1] - t_i[1] * h[0]) - psi_d * psi_d * h[2]
-            cvec += pi * (i_tt * psi_dd)
-        # platform: full rigid body
-        r = sk.rotation
-        h_arr = r @ self.platform_h
-        inert = r @ self.platform_inertia @ r.T
-        h = h_arr.tolist()
+            cvec[i] += psi_dd * s_t - psi_d * psi_d * h[2]
+        # platform: full rigid body, h and I in base axes
+        r = st.r
+        hb = self.platform_h_list
+        h = [r[3 * j] * hb[0] + r[3 * j + 1] * hb[1] + r[3 * j + 2] * hb[2] for j in range(3)]
+        ib = self.platform_inertia_list
+        ri = [[sum(r[3 * a_ + k] * ib[k][b_] for k in range(3)) for b_ in range(3)]
+              for a_ in range(3)]
+        inert = [[sum(ri[a_][k] * r[3 * b_ + k] for k in range(3)) for b_ in range(3)]
+                 for a_ in range(3)]
         mp = self.platform_mass
-        hx = np.array([[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]])
-        x = wp.T @ hx @ vp
-        m_mat += mp * (vp.T @ vp) + wp.T @ inert @ wp + x + x.T
-        grav = grav + g * (mp * vp[2] + wp.T @ np.array([h[1], -h[0], 0.0]))  # h x g e_z
+        iw_k = [[_dot3(inert[j], wk[k]) for j in range(3)] for k in range(3)]   # I W[k]
+        hxv = [_cross3(h, vk[k]) for k in range(3)]                             # [h]x V[k]
+        for a_ in range(3):
+            for b_ in range(3):
+                m_mat[a_][b_] += (mp * _dot3(vk[a_], vk[b_]) + _dot3(wk[a_], iw_k[b_])
+                                  + _dot3(wk[a_], hxv[b_]) + _dot3(wk[b_], hxv[a_]))
+        hxg = (h[1] * g, -h[0] * g, 0.0)                                         # h x g e_z
         wxh = _cross3(omega, h)
-        force = np.array([mp * a + b + c for a, b, c in
-                          zip(acc, _cross3(alpha, h), _cross3(omega, wxh), strict=True)])
-        iw = (inert @ sk.angular_velocity).tolist()
-        moment = inert @ np.array(alpha) + np.array(_cross3(omega, iw)) + np.array(
-            _cross3(h, acc))
-        cvec = cvec + vp.T @ force + wp.T @ moment
-        return m_mat, cvec, grav
+        axh = _cross3(alpha, h)
+        wwh = _cross3(omega, wxh)
+        force = [mp * acc[j] + axh[j] + wwh[j] for j in range(3)]
+        iw = [_dot3(inert[j], omega) for j in range(3)]
+        w_iw = _cross3(omega, iw)
+        hxa = _cross3(h, acc)
+        moment = [_dot3(inert[j], alpha) + w_iw[j] + hxa[j] for j in range(3)]
+        for k in range(3):
+            grav[k] += mp * g * vk[k][2] + _dot3(wk[k], hxg)
+            cvec[k] += _dot3(vk[k], force) + _dot3(wk[k], moment)
+        return np.array(m_mat), np.array(cvec), np.array(grav)
 
 
-def _rod_moment_in_base(leg: NDArray, t: list[float], angle: float,
-                        h_body: list[float]) -> list[float]:
-    """A rod's first moment in base axes: Rot(t, angle) (leg frame) h_body (Rodrigues)."""
-    v = (leg @ h_body).tolist() if isinstance(leg, np.ndarray) else leg
+def _inverse3(a) -> list[list[float]]:
+    """Inverse of a 3x3 matrix given by rows of floats (adjugate / determinant)."""
+    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = a
+    c11, c12, c13 = a22 * a33 - a23 * a32, a23 * a31 - a21 * a33, a21 * a32 - a22 * a31
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    if det == 0.0:
+        raise kinematics.KinematicsError("singular Jacobian: the pose is at a singularity")
+    inv = 1.0 / det
+    return [[c11 * inv, (a13 * a32 - a12 * a33) * inv, (a12 * a23 - a13 * a22) * inv],
+            [c12 * inv, (a11 * a33 - a13 * a31) * inv, (a13 * a21 - a11 * a23) * inv],
+            [c13 * inv, (a12 * a31 - a11 * a32) * inv, (a11 * a22 - a12 * a21) * inv]]
+
+
+def _rod_moment_in_base(leg, t, angle: float, h_body) -> list[float]:
+    """A rod's first moment in base axes: Rot(t, angle) (leg frame) h_body (Rodrigues);
+    ``leg`` is the leg frame by rows of floats."""
+    v = [leg[j][0] * h_body[0] + leg[j][1] * h_body[1] + leg[j][2] * h_body[2]
+         for j in range(3)]
     c, s = math.cos(angle), math.sin(angle)
     txv = _cross3(t, v)
     tv = _dot3(t, v) * (1.0 - c)
