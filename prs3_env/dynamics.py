@@ -463,34 +463,54 @@ class _FastTerms:
                 cvec[a_] += pi[a_] * (i_tt * psi_dd)
             grav[i] += m_r * g
             cvec[i] += psi_dd * s_t - psi_d * psi_d * h[2]
-        # platform: full rigid body, h and I in base axes
+        # platform: full rigid body, in its own axes (every term below is a dot product, the
+        # same in any frame): rotate the motion in instead of the inertia out
         r = st.r
-        hb = self.platform_h_list
-        h = [r[3 * j] * hb[0] + r[3 * j + 1] * hb[1] + r[3 * j + 2] * hb[2] for j in range(3)]
-        ib = self.platform_inertia_list
-        ri = [[sum(r[3 * a_ + k] * ib[k][b_] for k in range(3)) for b_ in range(3)]
-              for a_ in range(3)]
-        inert = [[sum(ri[a_][k] * r[3 * b_ + k] for k in range(3)) for b_ in range(3)]
-                 for a_ in range(3)]
+
+        def body(v):
+            return (r[0] * v[0] + r[3] * v[1] + r[6] * v[2], r[1] * v[0] + r[4] * v[1]
+                    + r[7] * v[2], r[2] * v[0] + r[5] * v[1] + r[8] * v[2])
+
+        (i11, i12, i13), (_, i22, i23), (_, _, i33) = self.platform_inertia_list
+
+        def inertia(v):
+            return (i11 * v[0] + i12 * v[1] + i13 * v[2], i12 * v[0] + i22 * v[1] + i23 * v[2],
+                    i13 * v[0] + i23 * v[1] + i33 * v[2])
+
+        h = self.platform_h_list
         mp = self.platform_mass
-        iw_k = [[_dot3(inert[j], wk[k]) for j in range(3)] for k in range(3)]   # I W[k]
-        hxv = [_cross3(h, vk[k]) for k in range(3)]                             # [h]x V[k]
+        vb = [body(v) for v in vk]
+        wb = [body(w) for w in wk]
+        iwb = [inertia(w) for w in wb]
+        hxv = [_cross3(h, v) for v in vb]
         for a_ in range(3):
+            va, wa, ia, ha = vb[a_], wb[a_], iwb[a_], hxv[a_]
+            row = m_mat[a_]
             for b_ in range(3):
-                m_mat[a_][b_] += (mp * _dot3(vk[a_], vk[b_]) + _dot3(wk[a_], iw_k[b_])
-                                  + _dot3(wk[a_], hxv[b_]) + _dot3(wk[b_], hxv[a_]))
-        hxg = (h[1] * g, -h[0] * g, 0.0)                                         # h x g e_z
-        wxh = _cross3(omega, h)
-        axh = _cross3(alpha, h)
-        wwh = _cross3(omega, wxh)
-        force = [mp * acc[j] + axh[j] + wwh[j] for j in range(3)]
-        iw = [_dot3(inert[j], omega) for j in range(3)]
-        w_iw = _cross3(omega, iw)
-        hxa = _cross3(h, acc)
-        moment = [_dot3(inert[j], alpha) + w_iw[j] + hxa[j] for j in range(3)]
+                vb_, wb_, hb_ = vb[b_], wb[b_], hxv[b_]
+                row[b_] += (mp * (va[0] * vb_[0] + va[1] * vb_[1] + va[2] * vb_[2])
+                            + wa[0] * iwb[b_][0] + wa[1] * iwb[b_][1] + wa[2] * iwb[b_][2]
+                            + wa[0] * hb_[0] + wa[1] * hb_[1] + wa[2] * hb_[2]
+                            + wb_[0] * ha[0] + wb_[1] * ha[1] + wb_[2] * ha[2])
+        g_b = (g * r[6], g * r[7], g * r[8])                                    # R^T g e_z
+        hxg = _cross3(h, g_b)
+        om, al, ac = body(omega), body(alpha), body(acc)
+        wxh = _cross3(om, h)
+        axh = _cross3(al, h)
+        wwh = _cross3(om, wxh)
+        force = (mp * ac[0] + axh[0] + wwh[0], mp * ac[1] + axh[1] + wwh[1],
+                 mp * ac[2] + axh[2] + wwh[2])
+        iw = inertia(om)
+        w_iw = _cross3(om, iw)
+        hxa = _cross3(h, ac)
+        ia = inertia(al)
+        moment = (ia[0] + w_iw[0] + hxa[0], ia[1] + w_iw[1] + hxa[1], ia[2] + w_iw[2] + hxa[2])
         for k in range(3):
-            grav[k] += mp * g * vk[k][2] + _dot3(wk[k], hxg)
-            cvec[k] += _dot3(vk[k], force) + _dot3(wk[k], moment)
+            v, w = vb[k], wb[k]
+            grav[k] += mp * (v[0] * g_b[0] + v[1] * g_b[1] + v[2] * g_b[2]) + (
+                w[0] * hxg[0] + w[1] * hxg[1] + w[2] * hxg[2])
+            cvec[k] += (v[0] * force[0] + v[1] * force[1] + v[2] * force[2]
+                        + w[0] * moment[0] + w[1] * moment[1] + w[2] * moment[2])
         return np.array(m_mat), np.array(cvec), np.array(grav)
 
 
