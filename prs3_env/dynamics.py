@@ -396,32 +396,40 @@ class _FastTerms:
                    tuple(body[3:6, 0].tolist()), tuple(body[3:6, 7].tolist()),
                    tuple(body[6, 1:4].tolist()), tuple(inertia(body[6]).tolist()))
 
-    def terms(self, q: ArrayLike, qd: ArrayLike, pose: ArrayLike | None):
+    def terms(self, q: ArrayLike, qd: ArrayLike, pose: ArrayLike | None,
+              velocities: tuple = ()) -> tuple:
+        """``(M, C(q, qd) qd, G)`` and, for each ``v`` in ``velocities``, ``C(q, qd) v``.
+
+        ``C(q, qd) v`` is the Christoffel form: with ``c(x) = C(q, x) x`` quadratic in x,
+        ``C(q, qd) v = (c(qd + v) - c(qd - v)) / 4`` (polarisation), so ``M' - 2 C`` is skew.
+        """
+        ctx = self._position_terms(q, pose)
+        qd = [float(x) for x in qd]
+        out = [np.array(ctx.mass), np.array(self._bias(ctx, qd)), np.array(ctx.gravity)]
+        for v in velocities:
+            v = [float(x) for x in v]
+            plus = self._bias(ctx, [a + b for a, b in zip(qd, v, strict=True)])
+            minus = self._bias(ctx, [a - b for a, b in zip(qd, v, strict=True)])
+            out.append(np.array([0.25 * (a - b) for a, b in zip(plus, minus, strict=True)]))
+        return tuple(out)
+
+    def _position_terms(self, q: ArrayLike, pose: ArrayLike | None) -> _Context:
+        """Everything that depends on the configuration only: partial velocities, M, G."""
         # Plain floats throughout: this runs in every control period of a model-based law.
-        from prs3_env.kinematics import _MATH, _motion, _rate_setup, _velocity_map
+        from prs3_env.kinematics import _MATH, _rate_setup, _velocity_map
 
         p = self.params
-        q = np.asarray(q, dtype=float)
         if pose is None:
-            pose = kinematics.forward(p, q)
+            pose = kinematics.forward(p, np.asarray(q, dtype=float))
         z, roll, pitch = (float(x) for x in pose)
-        qd0, qd1, qd2 = (float(x) for x in qd)
         st = _rate_setup(_MATH, p, z, roll, pitch)
         rows, cols = _velocity_map(st, p)
         jinv = _inverse3(rows)
-        pd = [jinv[r][0] * qd0 + jinv[r][1] * qd1 + jinv[r][2] * qd2 for r in range(3)]
-        vel, omega, acc0, alpha0, _, _, _, qdd0 = _motion(_MATH, p, st, z, pd[0], pd[1], pd[2],
-                                                          0.0, 0.0, 0.0)
         # pose-rate -> platform twist maps (columns: heave, roll, pitch)
         (xr, yr), wr = cols[0]
         (xp, yp), wpi = cols[1]
         tv = ((0.0, xr, xp), (0.0, yr, yp), (1.0, 0.0, 0.0))
         tw = ((0.0, wr[0], wpi[0]), (0.0, wr[1], wpi[1]), (0.0, wr[2], wpi[2]))
-        pdd0 = [-(jinv[r][0] * qdd0[0] + jinv[r][1] * qdd0[1] + jinv[r][2] * qdd0[2])
-                for r in range(3)]
-        acc = [acc0[j] + tv[j][1] * pdd0[1] + tv[j][2] * pdd0[2] + tv[j][0] * pdd0[0]
-               for j in range(3)]
-        alpha = [alpha0[j] + tw[j][1] * pdd0[1] + tw[j][2] * pdd0[2] for j in range(3)]
         # platform partial velocities per unit slider rate k: V[k], W[k] (3-vectors)
         vk = [[tv[j][0] * jinv[0][k] + tv[j][1] * jinv[1][k] + tv[j][2] * jinv[2][k]
                for j in range(3)] for k in range(3)]
@@ -431,24 +439,16 @@ class _FastTerms:
         arm, mc = self.armature_list, self.carriage_mass_list
         m_mat = [[arm[i] + mc[i] if i == j else 0.0 for j in range(3)] for i in range(3)]
         grav = [mc[i] * g for i in range(3)]
-        cvec = [0.0, 0.0, 0.0]
-        # rods: scalars per leg
         la, gr, psi0 = p.rod_length, p.base_radius, p.home_rod_elevation
+        rods = []
         for i, (c_i, s_i_, r_i, _) in enumerate(st.legs):
             u_i = (c_i, s_i_, 0.0)
             t_i = (-s_i_, c_i, 0.0)
             w = c_i * (st.p[0] + r_i[0]) + s_i_ * (st.p[1] + r_i[1]) - gr
             psi = math.atan2(math.sqrt(la * la - w * w), -w)
             lsin, lcos = la * math.sin(psi), la * math.cos(psi)
-            wxr = _cross3(omega, r_i)
-            psi_d = (_dot3(u_i, vel) + _dot3(u_i, wxr)) / lsin
             rxu = _cross3(r_i, u_i)
             pi = [(_dot3(u_i, vk[k]) + _dot3(rxu, wk[k])) / lsin for k in range(3)]
-            axr = _cross3(alpha, r_i)
-            wwr = _cross3(omega, wxr)
-            sph_dd = (acc[0] + axr[0] + wwr[0], acc[1] + axr[1] + wwr[1],
-                      acc[2] + axr[2] + wwr[2])
-            psi_dd = (_dot3(u_i, sph_dd) - lcos * psi_d * psi_d) / lsin
             h = _rod_moment_in_base(self.legs_list[i], t_i, psi - psi0, self.rod_h_list[i])
             s_t = t_i[0] * h[1] - t_i[1] * h[0]        # t . (h x e_z) = e_z . (t x h)
             m_r, i_tt = self.rod_mass_list[i], self.rod_iyy_list[i]
@@ -460,58 +460,106 @@ class _FastTerms:
                 m_mat[a_][i] += s_t * pi[a_]
                 m_mat[i][a_] += s_t * pi[a_]
                 grav[a_] += g * s_t * pi[a_]
-                cvec[a_] += pi[a_] * (i_tt * psi_dd)
             grav[i] += m_r * g
-            cvec[i] += psi_dd * s_t - psi_d * psi_d * h[2]
-        # platform: full rigid body, in its own axes (every term below is a dot product, the
-        # same in any frame): rotate the motion in instead of the inertia out
+            rods.append((u_i, r_i, lsin, lcos, pi, h, s_t, i_tt))
+        # platform: full rigid body in its own axes (every term is a dot product, the same in
+        # any frame): rotate the motion in instead of the inertia out
         r = st.r
 
         def body(v):
             return (r[0] * v[0] + r[3] * v[1] + r[6] * v[2], r[1] * v[0] + r[4] * v[1]
                     + r[7] * v[2], r[2] * v[0] + r[5] * v[1] + r[8] * v[2])
 
-        (i11, i12, i13), (_, i22, i23), (_, _, i33) = self.platform_inertia_list
-
-        def inertia(v):
-            return (i11 * v[0] + i12 * v[1] + i13 * v[2], i12 * v[0] + i22 * v[1] + i23 * v[2],
-                    i13 * v[0] + i23 * v[1] + i33 * v[2])
-
         h = self.platform_h_list
         mp = self.platform_mass
         vb = [body(v) for v in vk]
         wb = [body(w) for w in wk]
-        iwb = [inertia(w) for w in wb]
+        iwb = [self._platform_inertia_times(w) for w in wb]
         hxv = [_cross3(h, v) for v in vb]
         for a_ in range(3):
-            va, wa, ia, ha = vb[a_], wb[a_], iwb[a_], hxv[a_]
+            va, wa, ha = vb[a_], wb[a_], hxv[a_]
             row = m_mat[a_]
             for b_ in range(3):
-                vb_, wb_, hb_ = vb[b_], wb[b_], hxv[b_]
+                vb_, ib_, hb_, wb_ = vb[b_], iwb[b_], hxv[b_], wb[b_]
                 row[b_] += (mp * (va[0] * vb_[0] + va[1] * vb_[1] + va[2] * vb_[2])
-                            + wa[0] * iwb[b_][0] + wa[1] * iwb[b_][1] + wa[2] * iwb[b_][2]
+                            + wa[0] * ib_[0] + wa[1] * ib_[1] + wa[2] * ib_[2]
                             + wa[0] * hb_[0] + wa[1] * hb_[1] + wa[2] * hb_[2]
                             + wb_[0] * ha[0] + wb_[1] * ha[1] + wb_[2] * ha[2])
         g_b = (g * r[6], g * r[7], g * r[8])                                    # R^T g e_z
         hxg = _cross3(h, g_b)
-        om, al, ac = body(omega), body(alpha), body(acc)
+        for k in range(3):
+            v, w = vb[k], wb[k]
+            grav[k] += mp * (v[0] * g_b[0] + v[1] * g_b[1] + v[2] * g_b[2]) + (
+                w[0] * hxg[0] + w[1] * hxg[1] + w[2] * hxg[2])
+        return _Context(st, z, jinv, tv, tw, rods, body, vb, wb, m_mat, grav)
+
+    def _platform_inertia_times(self, v):
+        (i11, i12, i13), (_, i22, i23), (_, _, i33) = self.platform_inertia_list
+        return (i11 * v[0] + i12 * v[1] + i13 * v[2], i12 * v[0] + i22 * v[1] + i23 * v[2],
+                i13 * v[0] + i23 * v[1] + i33 * v[2])
+
+    def _bias(self, ctx: _Context, qd: list[float]) -> list[float]:
+        """c(q, qd) = C(q, qd) qd [N]: the forces at zero slider acceleration, less gravity."""
+        from prs3_env.kinematics import _MATH, _motion
+
+        jinv, tv, tw = ctx.jinv, ctx.tv, ctx.tw
+        pd = [jinv[r][0] * qd[0] + jinv[r][1] * qd[1] + jinv[r][2] * qd[2] for r in range(3)]
+        vel, omega, acc0, alpha0, _, _, _, qdd0 = _motion(_MATH, self.params, ctx.st, ctx.z,
+                                                          pd[0], pd[1], pd[2], 0.0, 0.0, 0.0)
+        pdd0 = [-(jinv[r][0] * qdd0[0] + jinv[r][1] * qdd0[1] + jinv[r][2] * qdd0[2])
+                for r in range(3)]
+        acc = [acc0[j] + tv[j][0] * pdd0[0] + tv[j][1] * pdd0[1] + tv[j][2] * pdd0[2]
+               for j in range(3)]
+        alpha = [alpha0[j] + tw[j][1] * pdd0[1] + tw[j][2] * pdd0[2] for j in range(3)]
+        cvec = [0.0, 0.0, 0.0]
+        for i, (u_i, r_i, lsin, lcos, pi, h, s_t, i_tt) in enumerate(ctx.rods):
+            wxr = _cross3(omega, r_i)
+            psi_d = (_dot3(u_i, vel) + _dot3(u_i, wxr)) / lsin
+            axr = _cross3(alpha, r_i)
+            wwr = _cross3(omega, wxr)
+            sph_dd = (acc[0] + axr[0] + wwr[0], acc[1] + axr[1] + wwr[1],
+                      acc[2] + axr[2] + wwr[2])
+            psi_dd = (_dot3(u_i, sph_dd) - lcos * psi_d * psi_d) / lsin
+            f = i_tt * psi_dd
+            cvec[0] += pi[0] * f
+            cvec[1] += pi[1] * f
+            cvec[2] += pi[2] * f
+            cvec[i] += psi_dd * s_t - psi_d * psi_d * h[2]
+        h = self.platform_h_list
+        mp = self.platform_mass
+        om, al, ac = ctx.body(omega), ctx.body(alpha), ctx.body(acc)
         wxh = _cross3(om, h)
         axh = _cross3(al, h)
         wwh = _cross3(om, wxh)
         force = (mp * ac[0] + axh[0] + wwh[0], mp * ac[1] + axh[1] + wwh[1],
                  mp * ac[2] + axh[2] + wwh[2])
-        iw = inertia(om)
+        iw = self._platform_inertia_times(om)
         w_iw = _cross3(om, iw)
         hxa = _cross3(h, ac)
-        ia = inertia(al)
+        ia = self._platform_inertia_times(al)
         moment = (ia[0] + w_iw[0] + hxa[0], ia[1] + w_iw[1] + hxa[1], ia[2] + w_iw[2] + hxa[2])
         for k in range(3):
-            v, w = vb[k], wb[k]
-            grav[k] += mp * (v[0] * g_b[0] + v[1] * g_b[1] + v[2] * g_b[2]) + (
-                w[0] * hxg[0] + w[1] * hxg[1] + w[2] * hxg[2])
+            v, w = ctx.vb[k], ctx.wb[k]
             cvec[k] += (v[0] * force[0] + v[1] * force[1] + v[2] * force[2]
                         + w[0] * moment[0] + w[1] * moment[1] + w[2] * moment[2])
-        return np.array(m_mat), np.array(cvec), np.array(grav)
+        return cvec
+
+
+@dataclass(frozen=True)
+class _Context:
+    """Configuration-dependent quantities of one state, shared by the velocity terms."""
+
+    st: object
+    z: float
+    jinv: list
+    tv: tuple
+    tw: tuple
+    rods: list
+    body: object
+    vb: list
+    wb: list
+    mass: list
+    gravity: list
 
 
 def _inverse3(a) -> list[list[float]]:
@@ -601,7 +649,18 @@ class DynamicModel:
         observation), saves the forward kinematics. Same values as :meth:`mass_matrix`,
         :meth:`coriolis` and :meth:`gravity` (to round-off) in tens of microseconds.
         """
-        return self._fast.terms(q, qd, pose)
+        return self._fast.terms(q, qd, pose)[:3]
+
+    def coriolis_times(self, q: ArrayLike, qd: ArrayLike, v: ArrayLike,
+                       pose: ArrayLike | None = None) -> NDArray:
+        """``C(q, qd) v`` [N] with the Christoffel-symbol C (``M' - 2 C`` skew-symmetric), as
+        the passivity-based laws need it (``C(q, qd) qd_d``, ``C(q, qd) qd_r``)."""
+        return self._fast.terms(q, qd, pose, (v,))[3]
+
+    def control_terms(self, q: ArrayLike, qd: ArrayLike, velocities: tuple = (),
+                      pose: ArrayLike | None = None) -> tuple:
+        """``(M, C qd, G, C v_1, C v_2, ...)`` of one state in one pass (shared kinematics)."""
+        return self._fast.terms(q, qd, pose, tuple(velocities))
 
     def gravity(self, q: ArrayLike) -> NDArray:
         """G(q) [N]: slider forces that hold the robot still (eq. 13)."""

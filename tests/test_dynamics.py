@@ -358,3 +358,26 @@ def test_load_rejects_wrong_schema_and_tampered_robot(models, tmp_path):
     bad.write_text(path.read_text()[:200])
     with pytest.raises(ValueError, match="cannot read dynamic model"):
         DynamicModel.load(bad)
+
+
+def test_christoffel_coriolis_matrix_is_consistent_and_passive():
+    """C(q, qd) v from the Christoffel form: C(q, qd) qd is the Coriolis vector, and
+    M' - 2 C is skew-symmetric (the passivity property the paper's tracking laws rely on)."""
+    from prs3_env.dynamics import DynamicModel, random_states
+    from prs3_env.params import RobotParams
+
+    params = RobotParams.default().replace(platform_com=(0.01, -0.02, 0.03))
+    model = DynamicModel.from_params(params)
+    q, qd, _ = random_states(params, 6, seed=11)
+    for k in range(len(q)):
+        m_mat, c, g = model.terms(q[k], qd[k])
+        assert np.allclose(model.coriolis_times(q[k], qd[k], qd[k]), c, rtol=0, atol=1e-12)
+        eps = 1e-6
+        m_dot = (model.mass_matrix(q[k] + eps * qd[k]) - model.mass_matrix(q[k] - eps * qd[k])) \
+            / (2 * eps)
+        c_mat = np.stack([model.coriolis_times(q[k], qd[k], e) for e in np.eye(3)], axis=1)
+        skew = m_dot - 2 * c_mat
+        assert np.max(np.abs(skew + skew.T)) < 1e-6 * max(np.max(np.abs(m_dot)), 1e-3)
+        extra = model.control_terms(q[k], qd[k], (qd[k], np.ones(3)))
+        assert np.allclose(extra[3], c, atol=1e-12)
+        assert np.allclose(extra[4], c_mat @ np.ones(3), atol=1e-10)
