@@ -1,0 +1,92 @@
+"""The nine controllers of the paper drive the virtual robot as control theory says they should."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import baselines
+import prs3_env  # noqa: F401
+from prs3_env.params import RobotParams
+from prs3_env.plant import PlantPerturbation
+from prs3_env.references import MultiSine
+
+ROBOT = RobotParams.default()
+# a Fig. 7-like combined motion: heave 30 mm, roll and pitch 0.1 rad, periods 1.5-2 s
+FIG7 = MultiSine.about_home(ROBOT, amplitude=(0.03, 0.1, 0.1), period=(2.0, 1.5, 1.7),
+                            phase=(0.0, 0.5, 1.0), duration=5.0)
+
+
+def run(name: str, env_id: str, steps: int, seed: int = 0, **kwargs):
+    env = gym.make(env_id, **kwargs)
+    ctl = baselines.make(name, env=env)
+    obs, info = env.reset(seed=seed)
+    ctl.reset()
+    errors = []
+    for _ in range(steps):
+        action, _ = ctl.predict(obs)
+        assert action.dtype == np.float32 and np.all(np.abs(action) <= ROBOT.dac_range)
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not terminated, f"{name}: {info['failure']}"
+        errors.append(info["q"] - info["q_ref"])
+        if truncated:
+            break
+    env.close()
+    return np.array(errors)
+
+
+@pytest.mark.parametrize("name", baselines.TRACKING)
+def test_tracking_controllers_reach_the_papers_millimetre(name):
+    e = run(name, "PRS3-Track-v0", 500, reference=FIG7)[100:]
+    rms = np.sqrt(np.mean(e**2, axis=0))
+    assert np.all(rms < 1e-3), f"{name}: RMS {rms * 1e3} mm"  # paper: 0.8-1 mm (Table 6)
+
+
+@pytest.mark.parametrize("name", baselines.POINT_TO_POINT)
+def test_point_to_point_controllers_settle_on_set_points(name):
+    e = run(name, "PRS3-PointToPoint-v0", 390, seed=1)
+    # 1.9 s after the first step; friction leaves PD laws at most F_c / Kp = 0.39 mm
+    assert np.max(np.abs(e[-1])) < 0.5e-3, f"{name}: {e[-1] * 1e3} mm"
+
+
+def test_integral_action_removes_the_friction_dead_zone_under_mismatch():
+    """Heavier, stickier plant than the model: PD+G and ID stall, PID and ID+I do not."""
+    mismatch = PlantPerturbation(mass_scale=1.3, friction_scale=1.5)
+    final = {}
+    for name in ("pd_g", "pid", "inverse_dynamics_ptp", "inverse_dynamics_integral"):
+        env = gym.make("PRS3-PointToPoint-v0")
+        ctl = baselines.make(name, env=env)
+        obs, _ = env.reset(seed=1, options={"perturbation": mismatch})
+        for _ in range(390):
+            obs, _, terminated, _, info = env.step(ctl.predict(obs)[0])
+            assert not terminated
+        final[name] = np.max(np.abs(info["q"] - info["q_ref"]))
+        env.close()
+    assert final["pd_g"] > 0.3e-3 and final["inverse_dynamics_ptp"] > 0.3e-3
+    assert final["pid"] < 0.25 * final["pd_g"]
+    assert final["inverse_dynamics_integral"] < 0.25 * final["inverse_dynamics_ptp"]
+
+
+def test_policy_interface_batches_nan_and_names():
+    env = gym.make("PRS3-Track-v0")
+    obs, _ = env.reset(seed=0)
+    ctl = baselines.make("paden_panja", env=env)
+    assert isinstance(ctl, baselines.Policy)
+    single, state = ctl.predict(obs)
+    batch, _ = ctl.predict(np.stack([obs, obs]), episode_start=np.array([True, False]))
+    assert single.shape == (3,) and batch.shape == (2, 3) and state is None
+    assert np.allclose(batch[0], single) and np.allclose(batch[1], single)
+    bad = obs.copy()
+    bad[env.unwrapped.obs_layout.slice("qd")][1] = np.nan
+    with pytest.raises(ValueError, match="'qd'"):
+        ctl.predict(bad)
+    with pytest.raises(KeyError, match="pd_g"):
+        baselines.make("lqr", env=env)
+    with pytest.raises(ValueError, match="unknown gains"):
+        baselines.make("pid", env=env, gains={"kq": 1.0})
+    other = gym.make("PRS3-Track-v0", robot=ROBOT.replace(platform_mass=6.0))
+    with pytest.raises(ValueError, match="prs3 identify"):
+        baselines.make("paden_panja", env=other)
+    assert baselines.make("paden_panja", env=other, model="truth").model.source == "ground truth"
+    assert len(baselines.NAMES) == 9
