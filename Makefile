@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 APT_PACKAGES := libegl1 libgl1 libgl1-mesa-dri
 export MUJOCO_GL ?= egl
 
-.PHONY: venv system-packages run test test-fast lint bench robot clean
+.PHONY: venv system-packages run simulate test test-fast lint bench robot clean
 
 venv: $(STAMP)
 
@@ -31,9 +31,13 @@ system-packages:
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing; \
 	fi
 
-# The main job. Until the controller comparison lands, a short simulation of
-# the robot that prints what it did.
+# The main job: the paper's nine controllers on the standard tasks, compared
+# (tables and plots in results/compare).
 run: venv
+	$(BIN)/prs3 compare
+
+# A short simulation of the robot that prints what it did.
+simulate: venv
 	$(BIN)/prs3 simulate
 
 test: venv

@@ -148,6 +148,33 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    import time
+
+    import baselines
+    from experiments.harness import markdown_table, run_comparison, write_outputs
+    from experiments.standard import standard_tasks
+
+    names = args.controllers or list(baselines.NAMES)
+    unknown = [n for n in names if n not in baselines.NAMES]
+    if unknown:
+        print(f"prs3 compare: unknown controllers {unknown}; choose from {list(baselines.NAMES)}",
+              file=sys.stderr)
+        return 2
+    tasks = standard_tasks(seed=args.seed)
+    start = time.perf_counter()
+    print(f"prs3 compare: {len(names)} controllers x {len(tasks)} tasks on the virtual robot "
+          f"({args.workers or 'all'} worker processes)")
+    results = run_comparison(names, tasks, workers=args.workers)
+    paths = write_outputs(results, args.out, tasks)
+    for task in tasks:
+        print(f"\n{task.name}: errors e = q - q_d per slider [m] (Tables 5-6's columns)")
+        print(markdown_table(results, task.name))
+    print(f"\nwrote {', '.join(str(p) for p in paths.values())} in "
+          f"{time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prs3", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -169,6 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="environment steps per environment (0: skip the environments)")
     bench.add_argument("--out", default="results/bench.json", help="JSON output file")
     bench.set_defaults(func=cmd_bench)
+    comp = sub.add_parser("compare", help="run the paper's controllers on the standard tasks "
+                                          "and write the comparison")
+    comp.add_argument("--out", default="results/compare", help="output folder")
+    comp.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    comp.add_argument("--controllers", nargs="*", help="subset of the controllers")
+    comp.add_argument("--seed", type=int, default=0)
+    comp.set_defaults(func=cmd_compare)
     ident = sub.add_parser("identify", help="identify the dynamic model from a log or from "
                                             "runs on the virtual robot")
     ident.add_argument("--robot", help="robot file (TOML) of the robot to identify")

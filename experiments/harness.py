@@ -1,0 +1,280 @@
+"""One evaluation harness for every policy (classical baselines, RL agents) on every task.
+
+A :class:`Task` is an environment, a reference, a seed and a plant perturbation; a policy is
+named (``baselines.NAMES``) or given as a factory ``env -> Policy``. :func:`evaluate` runs one
+episode and returns its :class:`EpisodeResult` with the paper's metrics (Tables 5-6: per
+actuator mean and RMS error in metres) and more: task-space RMS (mm, deg), maximum error,
+settling time and steady-state error for set points, time in voltage saturation, control
+effort, failures. :func:`run_comparison` runs many episodes in parallel processes and
+:func:`write_outputs` writes CSV, JSON, markdown tables and PNG figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+import prs3_env  # noqa: F401  (registers the environments)
+from prs3_env.plant import PlantPerturbation
+from prs3_env.references import PointToPoint, Reference
+
+SETTLE_BAND = 1e-3  # m: a set point is reached when every slider stays within 1 mm of it
+
+
+@dataclass(frozen=True)
+class Task:
+    """One evaluation episode's conditions (everything but the policy)."""
+
+    name: str
+    env_id: str
+    reference: Reference
+    seed: int = 0
+    perturbation: PlantPerturbation | None = None
+    env_kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class Trace:
+    """Time series of one episode, SI units: t (N,), q, q_ref (N, 3) [m], pose, pose_ref
+    (N, 3) [m, rad, rad], volts (N, 3) [V], applied by the DAC."""
+
+    t: NDArray
+    q: NDArray
+    q_ref: NDArray
+    pose: NDArray
+    pose_ref: NDArray
+    volts: NDArray
+
+
+@dataclass
+class EpisodeResult:
+    policy: str
+    task: str
+    seed: int
+    metrics: dict[str, Any]
+    trace: Trace | None = None
+    wall_time: float = 0.0
+
+
+def _policy(policy: str | Callable[[gym.Env], Any], env: gym.Env):
+    if callable(policy):
+        return policy(env)
+    import baselines
+
+    return baselines.make(policy, env=env)
+
+
+def evaluate(policy: str | Callable[[gym.Env], Any], task: Task,
+             keep_trace: bool = True) -> EpisodeResult:
+    """Run one episode of ``policy`` on ``task``; metrics computed from the true motion."""
+    start = time.perf_counter()
+    env = gym.make(task.env_id, reference=task.reference,
+                   max_episode_steps=int(round(task.reference.duration / 0.01)) + 1,
+                   **task.env_kwargs)
+    pol = _policy(policy, env)
+    options = {"perturbation": task.perturbation} if task.perturbation else None
+    obs, info = env.reset(seed=task.seed, options=options)
+    if hasattr(pol, "reset"):
+        pol.reset()
+    rows = [(info["time"], info["q"], info["q_ref"], info["pose"], info["pose_ref"],
+             np.zeros(3))]
+    failure = ""
+    while True:
+        action, _ = pol.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        rows.append((info["time"], info["q"], info["q_ref"], info["pose"], info["pose_ref"],
+                     info["voltage_applied"]))
+        if terminated:
+            failure = info["failure"]
+        if terminated or truncated:
+            break
+    env.close()
+    trace = Trace(*(np.array([r[k] for r in rows]) for k in range(6)))
+    name = policy if isinstance(policy, str) else getattr(policy, "__name__", "policy")
+    result = EpisodeResult(name, task.name, task.seed, metrics(trace, task, failure,
+                                                                 env.unwrapped.params),
+                           trace if keep_trace else None, time.perf_counter() - start)
+    return result
+
+
+def metrics(trace: Trace, task: Task, failure: str, params) -> dict[str, Any]:
+    """The paper's per-actuator mean and RMS errors, and the rest (see the module doc)."""
+    e = trace.q - trace.q_ref                        # the paper's e = q - q_d, per slider
+    pe = trace.pose - trace.pose_ref
+    out: dict[str, Any] = {
+        "failure": failure,
+        "duration_s": float(trace.t[-1]),
+        "mean_error_m": e.mean(axis=0).tolist(),
+        "rms_error_m": np.sqrt(np.mean(e**2, axis=0)).tolist(),
+        "max_error_m": float(np.max(np.abs(e))),
+        "heave_rms_mm": float(1e3 * np.sqrt(np.mean(pe[:, 0] ** 2))),
+        "roll_rms_deg": float(np.degrees(np.sqrt(np.mean(pe[:, 1] ** 2)))),
+        "pitch_rms_deg": float(np.degrees(np.sqrt(np.mean(pe[:, 2] ** 2)))),
+        "saturation_fraction": float(np.mean(np.any(
+            np.abs(trace.volts) >= params.dac_range - params.dac_lsb, axis=1))),
+        "effort_rms_v": float(np.sqrt(np.mean(trace.volts**2))),
+    }
+    if isinstance(task.reference, PointToPoint) and task.reference.transition == 0.0:
+        settle, steady = [], []
+        for seg in task.reference.segments:
+            inside = (trace.t >= seg.t_start - 1e-9) & (trace.t < seg.t_end - 1e-9)
+            if seg.t_start == 0.0 or not np.any(inside):
+                continue
+            err = np.max(np.abs(e[inside]), axis=1)
+            t_seg = trace.t[inside] - seg.t_start
+            outside = np.flatnonzero(err > SETTLE_BAND)
+            settled = t_seg[outside[-1] + 1] if len(outside) and outside[-1] + 1 < len(err) \
+                else (0.0 if not len(outside) else math.inf)
+            settle.append(float(settled))
+            steady.append(float(err[-1]))
+        out["settling_time_s"] = settle
+        out["steady_state_error_m"] = steady
+    return out
+
+
+def _worker(args) -> EpisodeResult:
+    policy, task, keep = args
+    return evaluate(policy, task, keep)
+
+
+def run_comparison(policies: Sequence[str], tasks: Sequence[Task], workers: int | None = None,
+                   keep_traces: bool = True, progress: bool = True) -> list[EpisodeResult]:
+    """Every policy on every task, in parallel processes (``workers``, default: the cores);
+    results in (policy, task) order. Policies are names, so that processes can build them."""
+    jobs = [(p, t, keep_traces) for p in policies for t in tasks]
+    workers = workers or os.cpu_count() or 1
+    results: dict[int, EpisodeResult] = {}
+    start = time.perf_counter()
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            results[i] = _worker(job)
+            _progress(progress, len(results), len(jobs), start)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_worker, job): i for i, job in enumerate(jobs)}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                _progress(progress, len(results), len(jobs), start)
+    if progress:
+        print(file=sys.stderr)
+    return [results[i] for i in range(len(jobs))]
+
+
+def _progress(show: bool, done: int, total: int, start: float) -> None:
+    if show:
+        width = 30
+        filled = int(width * done / total)
+        print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} episodes, "
+              f"{time.perf_counter() - start:5.1f} s", end="", file=sys.stderr, flush=True)
+
+
+# --- outputs ------------------------------------------------------------------------------------
+
+def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
+    """One flat row per episode (CSV columns)."""
+    rows = []
+    for r in results:
+        m = r.metrics
+        row = {"policy": r.policy, "task": r.task, "seed": r.seed, "failure": m["failure"]}
+        for i in range(3):
+            row[f"mean_e{i}_m"] = m["mean_error_m"][i]
+        for i in range(3):
+            row[f"rms_e{i}_m"] = m["rms_error_m"][i]
+        for key in ("max_error_m", "heave_rms_mm", "roll_rms_deg", "pitch_rms_deg",
+                    "saturation_fraction", "effort_rms_v"):
+            row[key] = m[key]
+        if "settling_time_s" in m:
+            row["settling_time_max_s"] = max(m["settling_time_s"], default=math.nan)
+            row["steady_state_error_max_m"] = max(m["steady_state_error_m"], default=math.nan)
+        rows.append(row)
+    return rows
+
+
+def markdown_table(results: Iterable[EpisodeResult], task: str) -> str:
+    """Tables 5-6's columns (mean and RMS per slider, m) plus task-space RMS, for one task."""
+    lines = ["| controller | mean e q1 | mean e q6 | mean e q8 | RMS q1 | RMS q6 | RMS q8 | "
+             "heave RMS [mm] | roll / pitch RMS [deg] | effort RMS [V] | failure |",
+             "| --- |" + " ---: |" * 9 + " --- |"]
+    for r in results:
+        if r.task != task:
+            continue
+        m = r.metrics
+        mean, rms = m["mean_error_m"], m["rms_error_m"]
+        lines.append(f"| {r.policy} | " + " | ".join(f"{x:.5f}" for x in mean + rms)
+                     + f" | {m['heave_rms_mm']:.3f} | {m['roll_rms_deg']:.3f} / "
+                     f"{m['pitch_rms_deg']:.3f} | {m['effort_rms_v']:.3f} | "
+                     f"{m['failure'] or '-'} |")
+    return "\n".join(lines)
+
+
+def plot_joint_responses(results: Sequence[EpisodeResult], task: str, path: Path) -> Path:
+    """Slider positions against the reference, and voltages, per controller (as Figs. 8-9)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chosen = [r for r in results if r.task == task and r.trace is not None]
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    ref = chosen[0].trace
+    for i in range(3):
+        axes[0, i].plot(ref.t, ref.q_ref[:, i], "g", lw=2.0, label="reference")
+        for r in chosen:
+            axes[0, i].plot(r.trace.t, r.trace.q[:, i], lw=0.9, label=r.policy)
+            axes[1, i].plot(r.trace.t, r.trace.volts[:, i], lw=0.8, label=r.policy)
+        axes[0, i].set_title(f"slider {('q1', 'q6', 'q8')[i]}")
+        axes[0, i].set_ylabel("position [m]")
+        axes[1, i].set_ylabel("command [V]")
+        axes[1, i].set_xlabel("time [s]")
+        for ax in axes[:, i]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.suptitle(task)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(results: Sequence[EpisodeResult], out_dir: str | Path,
+                  tasks: Sequence[Task]) -> dict[str, Path]:
+    """CSV, JSON, a markdown page and one PNG per task in ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table_rows(results)
+    paths = {"csv": out / "results.csv", "json": out / "results.json",
+             "markdown": out / "comparison.md"}
+    with paths["csv"].open("w", newline="") as fh:
+        columns: list[str] = []
+        for r in rows:
+            columns += [k for k in r if k not in columns]
+        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    paths["json"].write_text(json.dumps(
+        [{"policy": r.policy, "task": r.task, "seed": r.seed, "metrics": r.metrics,
+          "wall_time_s": r.wall_time} for r in results], indent=1) + "\n")
+    md = ["# Controller comparison on the virtual robot", ""]
+    for task in tasks:
+        png = plot_joint_responses(results, task.name, out / f"{task.name}.png")
+        paths[task.name] = png
+        md += [f"## {task.name}", "", f"Reference: {type(task.reference).__name__}, "
+               f"{task.reference.duration:g} s; seed {task.seed}; plant "
+               f"{asdict(task.perturbation) if task.perturbation else 'nominal'}.", "",
+               "Errors `e = q - q_d` per slider (the paper's q1, q6, q8), in metres.", "",
+               markdown_table(results, task.name), "", f"![{task.name}]({png.name})", ""]
+    paths["markdown"].write_text("\n".join(md))
+    return paths

@@ -1,0 +1,71 @@
+"""The evaluation harness: metrics as defined, reproducible, the same in parallel."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from experiments.harness import Task, Trace, evaluate, metrics, run_comparison, write_outputs
+from experiments.standard import point_to_point_reference, standard_tasks, tracking_reference
+from prs3_env.params import RobotParams
+from prs3_env.references import PointToPoint
+
+ROBOT = RobotParams.default()
+
+
+def test_metrics_follow_their_definitions():
+    t = np.arange(0, 3.01, 0.01)
+    q_ref = np.full((len(t), 3), 0.2)
+    q = q_ref + np.array([0.001, -0.002, 0.0])
+    q[t < 1.5] += 0.01  # 10 mm off until 1.5 s, then within 1 mm
+    pose = np.zeros((len(t), 3))
+    volts = np.zeros((len(t), 3))
+    volts[:30, 0] = ROBOT.dac_range  # saturated for 30 samples
+    ref = PointToPoint([(0.48, 0.0, 0.0), (0.5, 0.0, 0.0)], hold=(0.5, 2.51), transition=0.0)
+    m = metrics(Trace(t, q, q_ref, pose, pose, volts), Task("x", "PRS3-Track-v0", ref), "",
+                ROBOT)
+    e = q - q_ref
+    assert m["mean_error_m"] == pytest.approx(e.mean(axis=0).tolist())
+    assert m["rms_error_m"] == pytest.approx(np.sqrt(np.mean(e**2, axis=0)).tolist())
+    assert m["max_error_m"] == pytest.approx(0.011)
+    assert m["saturation_fraction"] == pytest.approx(30 / len(t))
+    # the second set point is commanded at 0.5 s; the error leaves the 1 mm band at 1.5 s...
+    # but slider 1 stays 2 mm off, so it never settles
+    assert m["settling_time_s"] == [float("inf")]
+    assert m["steady_state_error_m"] == pytest.approx([0.002])
+
+
+def test_episodes_are_reproducible_and_parallel_runs_agree(tmp_path):
+    short = dataclasses.replace(tracking_reference(ROBOT), duration=2.0)
+    tasks = [Task("track", "PRS3-Track-v0", short, seed=3),
+        Task("p2p", "PRS3-PointToPoint-v0", point_to_point_reference(ROBOT), seed=3)]
+    a = evaluate("paden_panja", tasks[0])
+    b = evaluate("paden_panja", tasks[0])
+    assert a.metrics == b.metrics
+    assert np.array_equal(a.trace.q, b.trace.q)
+    serial = run_comparison(["pid", "paden_panja"], tasks, workers=1, progress=False)
+    parallel = run_comparison(["pid", "paden_panja"], tasks, workers=2, progress=False)
+    assert [r.metrics for r in serial] == [r.metrics for r in parallel]
+    assert [(r.policy, r.task) for r in serial] == [
+        ("pid", "track"), ("pid", "p2p"), ("paden_panja", "track"), ("paden_panja", "p2p")]
+    # the tracking law follows a moving reference far better than the point-to-point one
+    rms = {(r.policy, r.task): max(r.metrics["rms_error_m"]) for r in serial}
+    assert rms[("paden_panja", "track")] < 0.3 * rms[("pid", "track")]
+    paths = write_outputs(serial, tmp_path, tasks)
+    with paths["csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 4 and float(rows[0]["rms_e0_m"]) == pytest.approx(
+        serial[0].metrics["rms_error_m"][0])
+    assert len(json.loads(paths["json"].read_text())) == 4
+    assert "| paden_panja |" in paths["markdown"].read_text()
+    assert paths["track"].stat().st_size > 10_000
+
+
+def test_standard_tasks_fit_the_workspace():
+    tasks = standard_tasks(ROBOT)
+    assert [t.name for t in tasks] == ["tracking", "point_to_point"]
+    assert tasks[0].reference.duration == 10.0 and tasks[1].reference.duration == 9.0
