@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 APT_PACKAGES := libegl1 libgl1 libgl1-mesa-dri
 export MUJOCO_GL ?= egl
 
-.PHONY: venv system-packages run simulate test test-fast lint bench robot clean
+.PHONY: venv system-packages run paper simulate test test-fast lint bench robot clean
 
 venv: $(STAMP)
 
@@ -35,6 +35,11 @@ system-packages:
 # (tables and plots in results/compare).
 run: venv
 	$(BIN)/prs3 compare
+
+# The paper's experiments (Tables 5-6, Figs. 7-10) with the paper's numbers beside
+# the simulated ones: docs/results/results.md.
+paper: venv
+	$(BIN)/python -m experiments.paper --out docs/results
 
 # A short simulation of the robot that prints what it did.
 simulate: venv
