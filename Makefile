@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory system-packages
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev,cluster]"
 	@touch $(STAMP)
 
 # Installs the Mesa libraries with apt-get only when one is missing.

@@ -42,7 +42,7 @@ class PDG(ClassicalController):
     name, table, gain_names = "pd_g", "Table 2", ("kp", "kd")
 
     def law(self, q, qd, pose, q_ref, qd_ref, qdd_ref, i) -> NDArray:
-        g = self.model.terms(q, qd, pose)[2]
+        g = self.model.gravity_fast(q, pose)
         return -self.gains["kp"] * (q - q_ref) - self.gains["kd"] * qd + g
 
 
@@ -52,7 +52,7 @@ class PDG0(ClassicalController):
     name, table, gain_names = "pd_g0", "Table 2", ("kp", "kd")
 
     def law(self, q, qd, pose, q_ref, qd_ref, qdd_ref, i) -> NDArray:
-        g = self.model.terms(q_ref, 0.0 * qd, None)[2]
+        g = self.model.gravity_fast(q_ref)
         return -self.gains["kp"] * (q - q_ref) - self.gains["kd"] * qd + g
 
 
@@ -73,7 +73,7 @@ class PadenPanja(ClassicalController):
     name, table, gain_names = "paden_panja", "Table 3", ("kp", "kd")
 
     def law(self, q, qd, pose, q_ref, qd_ref, qdd_ref, i) -> NDArray:
-        m, _, g, c_qd_d = self.model.control_terms(q, qd, (qd_ref,), pose)
+        m, _, g, c_qd_d = self.model.control_terms(q, qd, (qd_ref,), pose, coriolis=False)
         return (m @ qdd_ref + c_qd_d + g - self.gains["kp"] * (q - q_ref)
                 - self.gains["kd"] * (qd - qd_ref))
 
@@ -87,7 +87,7 @@ class SlotineLi(ClassicalController):
         lam = self.gains["lambda"]
         e, ed = q - q_ref, qd - qd_ref
         qd_r, qdd_r = qd_ref - lam * e, qdd_ref - lam * ed
-        m, _, g, c_qd_r = self.model.control_terms(q, qd, (qd_r,), pose)
+        m, _, g, c_qd_r = self.model.control_terms(q, qd, (qd_r,), pose, coriolis=False)
         return m @ qdd_r + c_qd_r + g - self.gains["kd"] * (ed + lam * e)
 
 
@@ -100,7 +100,7 @@ class SadeghHorowitz(ClassicalController):
         lam = self.gains["lambda"]
         e, ed = q - q_ref, qd - qd_ref
         qd_r, qdd_r = qd_ref - lam * e, qdd_ref - lam * ed
-        m, _, g, c_qd_r = self.model.control_terms(q, qd, (qd_r,), pose)
+        m, _, g, c_qd_r = self.model.control_terms(q, qd, (qd_r,), pose, coriolis=False)
         return (m @ qdd_r + c_qd_r + g - self.gains["kp"] * e
                 - self.gains["kd"] * (ed + lam * e))
 

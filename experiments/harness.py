@@ -151,14 +151,25 @@ def _worker(args) -> EpisodeResult:
 
 
 def run_comparison(policies: Sequence[str], tasks: Sequence[Task], workers: int | None = None,
-                   keep_traces: bool = True, progress: bool = True) -> list[EpisodeResult]:
-    """Every policy on every task, in parallel processes (``workers``, default: the cores);
-    results in (policy, task) order. Policies are names, so that processes can build them."""
+                   keep_traces: bool = True, progress: bool = True,
+                   executor: str = "process", ray_address: str | None = None
+                   ) -> list[EpisodeResult]:
+    """Every policy on every task, in parallel; results in (policy, task) order.
+
+    ``executor="process"``: local processes (``workers``, default: the cores).
+    ``executor="ray"``: Ray tasks on the cluster at ``ray_address`` (``None``: start a local
+    Ray instance with ``workers`` CPUs), for sweeps larger than one machine. Policies are names
+    (or picklable factories), so that workers can build them.
+    """
+    if executor not in ("process", "ray"):
+        raise ValueError(f"executor must be 'process' or 'ray', got {executor!r}")
     jobs = [(p, t, keep_traces) for p in policies for t in tasks]
     workers = workers or os.cpu_count() or 1
     results: dict[int, EpisodeResult] = {}
     start = time.perf_counter()
-    if workers == 1:
+    if executor == "ray":
+        results = _run_on_ray(jobs, workers, ray_address, progress, start)
+    elif workers == 1:
         for i, job in enumerate(jobs):
             results[i] = _worker(job)
             _progress(progress, len(results), len(jobs), start)
@@ -171,6 +182,29 @@ def run_comparison(policies: Sequence[str], tasks: Sequence[Task], workers: int 
     if progress:
         print(file=sys.stderr)
     return [results[i] for i in range(len(jobs))]
+
+
+def _run_on_ray(jobs, workers: int, address: str | None, progress: bool,
+                start: float) -> dict[int, EpisodeResult]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError("executor='ray' needs Ray: pip install 'prs3[cluster]'") from exc
+    if not ray.is_initialized():
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(_worker)
+    refs = {remote.remote(job): i for i, job in enumerate(jobs)}
+    results: dict[int, EpisodeResult] = {}
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            results[refs[ref]] = ray.get(ref)
+        _progress(progress, len(results), len(jobs), start)
+    return results
 
 
 def _progress(show: bool, done: int, total: int, start: float) -> None:

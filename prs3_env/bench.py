@@ -80,6 +80,7 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         lambda i: model.terms(qs[i], qd[i]), m, repeats)
     res["inverse_dynamics_batch_us_per_state"] = 1e6 * _time_per_call(
         lambda i: model.inverse_dynamics(qs[:m], qd[:m], qd[:m]), 1, repeats) / m
+    res.update(controller_benchmark())
     iters = [kinematics.forward_solve(params, q).iterations for q in qs[:200]]
     res["forward_cold_iterations_mean"] = float(np.mean(iters))
     worst = float(np.max(np.abs(kinematics.forward(params, qs) - poses)))
@@ -180,6 +181,27 @@ def run_env_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 5000, rounds: 
     }
 
 
+def controller_benchmark(samples: int = 1000) -> dict[str, float]:
+    """Median time of one ``predict`` of each of the paper's nine controllers [us]."""
+    import gymnasium as gym
+
+    import baselines
+
+    env = gym.make("PRS3-Track-v0")
+    obs, _ = env.reset(seed=0)
+    out = {}
+    for name in baselines.NAMES:
+        ctl = baselines.make(name, env=env)
+        times = []
+        for _ in range(samples):
+            start = time.perf_counter()
+            ctl.predict(obs)
+            times.append(time.perf_counter() - start)
+        out[f"predict_{name}_us"] = 1e6 * statistics.median(times)
+    env.close()
+    return out
+
+
 def format_report(report: dict) -> str:
     k = report["kinematics"]
     lines = [
@@ -198,6 +220,9 @@ def format_report(report: dict) -> str:
         "< 100)",
         f"  the same with forward     {k['dynamics_terms_with_forward_us']:8.1f}",
         f"  inverse dynamics, batch   {k['inverse_dynamics_batch_us_per_state']:8.1f}   per state",
+        "controllers, median predict, microseconds (Paden-Panja target < 100):",
+        *(f"  {key[8:-3]:26s} {value:8.1f}" for key, value in k.items()
+          if key.startswith("predict_")),
         "plant (MuJoCo, one control period = 10 ms of simulated time per step):",
     ]
     for label, fig in report["plant"].items():

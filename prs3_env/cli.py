@@ -165,7 +165,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     print(f"prs3 compare: {len(names)} controllers x {len(tasks)} tasks on the virtual robot "
           f"({args.workers or 'all'} worker processes)")
-    results = run_comparison(names, tasks, workers=args.workers)
+    results = run_comparison(names, tasks, workers=args.workers,
+                             executor="ray" if args.ray_address else "process",
+                             ray_address=None if args.ray_address == "local"
+                             else args.ray_address)
     paths = write_outputs(results, args.out, tasks)
     for task in tasks:
         print(f"\n{task.name}: errors e = q - q_d per slider [m] (Tables 5-6's columns)")
@@ -202,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     comp.add_argument("--controllers", nargs="*", help="subset of the controllers")
     comp.add_argument("--seed", type=int, default=0)
+    comp.add_argument("--ray-address", help="run the episodes on a Ray cluster at this address "
+                                            "('local' starts a local Ray instance)")
     comp.set_defaults(func=cmd_compare)
     ident = sub.add_parser("identify", help="identify the dynamic model from a log or from "
                                             "runs on the virtual robot")

@@ -397,15 +397,17 @@ class _FastTerms:
                    tuple(body[6, 1:4].tolist()), tuple(inertia(body[6]).tolist()))
 
     def terms(self, q: ArrayLike, qd: ArrayLike, pose: ArrayLike | None,
-              velocities: tuple = ()) -> tuple:
+              velocities: tuple = (), coriolis: bool = True) -> tuple:
         """``(M, C(q, qd) qd, G)`` and, for each ``v`` in ``velocities``, ``C(q, qd) v``.
 
         ``C(q, qd) v`` is the Christoffel form: with ``c(x) = C(q, x) x`` quadratic in x,
         ``C(q, qd) v = (c(qd + v) - c(qd - v)) / 4`` (polarisation), so ``M' - 2 C`` is skew.
+        ``coriolis=False`` skips ``C(q, qd) qd`` (None in its place).
         """
         ctx = self._position_terms(q, pose)
         qd = [float(x) for x in qd]
-        out = [np.array(ctx.mass), np.array(self._bias(ctx, qd)), np.array(ctx.gravity)]
+        c = np.array(self._bias(ctx, qd)) if coriolis else None
+        out = [np.array(ctx.mass), c, np.array(ctx.gravity)]
         for v in velocities:
             v = [float(x) for x in v]
             plus = self._bias(ctx, [a + b for a, b in zip(qd, v, strict=True)])
@@ -651,16 +653,21 @@ class DynamicModel:
         """
         return self._fast.terms(q, qd, pose)[:3]
 
+    def gravity_fast(self, q: ArrayLike, pose: ArrayLike | None = None) -> NDArray:
+        """G(q) [N] of one state through the fast path (no velocity terms evaluated)."""
+        return self._fast.terms(q, np.zeros(3), pose, (), coriolis=False)[2]
+
     def coriolis_times(self, q: ArrayLike, qd: ArrayLike, v: ArrayLike,
                        pose: ArrayLike | None = None) -> NDArray:
         """``C(q, qd) v`` [N] with the Christoffel-symbol C (``M' - 2 C`` skew-symmetric), as
         the passivity-based laws need it (``C(q, qd) qd_d``, ``C(q, qd) qd_r``)."""
-        return self._fast.terms(q, qd, pose, (v,))[3]
+        return self._fast.terms(q, qd, pose, (v,), coriolis=False)[3]
 
     def control_terms(self, q: ArrayLike, qd: ArrayLike, velocities: tuple = (),
-                      pose: ArrayLike | None = None) -> tuple:
-        """``(M, C qd, G, C v_1, C v_2, ...)`` of one state in one pass (shared kinematics)."""
-        return self._fast.terms(q, qd, pose, tuple(velocities))
+                      pose: ArrayLike | None = None, coriolis: bool = True) -> tuple:
+        """``(M, C qd, G, C v_1, C v_2, ...)`` of one state in one pass (shared kinematics);
+        ``coriolis=False`` leaves out ``C qd`` (None), which the passivity laws do not use."""
+        return self._fast.terms(q, qd, pose, tuple(velocities), coriolis)
 
     def gravity(self, q: ArrayLike) -> NDArray:
         """G(q) [N]: slider forces that hold the robot still (eq. 13)."""

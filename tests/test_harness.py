@@ -69,3 +69,19 @@ def test_standard_tasks_fit_the_workspace():
     tasks = standard_tasks(ROBOT)
     assert [t.name for t in tasks] == ["tracking", "point_to_point"]
     assert tasks[0].reference.duration == 10.0 and tasks[1].reference.duration == 9.0
+
+
+@pytest.mark.slow
+def test_ray_executor_on_a_local_ray_instance_gives_the_same_results():
+    ray = pytest.importorskip("ray")
+    short = dataclasses.replace(tracking_reference(ROBOT), duration=1.5)
+    tasks = [Task("track", "PRS3-Track-v0", short, seed=1)]
+    local = run_comparison(["pid", "paden_panja"], tasks, workers=1, progress=False)
+    try:
+        remote = run_comparison(["pid", "paden_panja"], tasks, workers=2, progress=False,
+                                executor="ray")
+    finally:
+        ray.shutdown()
+    assert [r.metrics for r in remote] == [r.metrics for r in local]
+    with pytest.raises(ValueError, match="executor"):
+        run_comparison(["pid"], tasks, executor="dask")
