@@ -56,7 +56,7 @@ class ClassicalController:
 
     Subclasses set ``name``, ``table`` (where the paper gives the law), ``gain_names`` and
     implement :meth:`law`, which returns slider forces [N]. The forces become amplifier
-    commands through the drive constants (``model.force_to_volts``) and are saturated at the
+    commands through the drive constants (force / ``params.force_per_volt``), saturated at the
     DAC range (``params.dac_range``), as the card would; integral terms, where a law has
     one, are clamped at ``integral_limit`` [N] (anti-windup) and reset by :meth:`reset` or
     ``episode_start``.
@@ -93,8 +93,12 @@ class ClassicalController:
         self.layout = layout or ObsLayout(params)
         self.dt = params.control_period
         self._integral = np.zeros((1, 3))
-        self._fields = {n: self.layout.field(n) for n in
-                        ("q", "qd", "pose", "q_ref", "qd_ref", "qdd_ref")}
+        # one gather decodes the six fields the laws read (q, qd, pose, q_ref, qd_ref, qdd_ref)
+        fields = [self.layout.field(n) for n in ("q", "qd", "pose", "q_ref", "qd_ref",
+                                                  "qdd_ref")]
+        self._idx = np.concatenate([np.arange(f.start, f.start + f.size) for f in fields])
+        self._scale = np.concatenate([f.scale for f in fields])
+        self._offset = np.concatenate([f.offset for f in fields])
 
     def reset(self) -> None:
         """Forget the integral of the error (a new episode)."""
@@ -110,7 +114,7 @@ class ClassicalController:
         if batch.ndim != 2 or batch.shape[1] != self.layout.size:
             raise ValueError(f"{self.name}: observation must have {self.layout.size} values "
                              f"(or shape (n, {self.layout.size})), got shape {obs.shape}")
-        if not np.all(np.isfinite(batch)):
+        if not np.isfinite(batch.sum()):
             row, col = (int(x) for x in np.argwhere(~np.isfinite(batch))[0])
             field = next(f for f in self.layout.fields if f.start <= col < f.start + f.size)
             where = f"row {row}, " if not single else ""
@@ -124,12 +128,11 @@ class ClassicalController:
             self._integral[starts] = 0.0
         out = np.empty((n, 3), dtype=np.float32)
         limit = self.params.dac_range
+        decoded = batch[:, self._idx] * self._scale + self._offset
         for i in range(n):
-            f = {k: batch[i, fl.slice] * fl.scale + fl.offset for k, fl in self._fields.items()}
-            force = self.law(f["q"], f["qd"], f["pose"], f["q_ref"], f["qd_ref"], f["qdd_ref"],
-                             i)
-            volts = self.model.force_to_volts(force)
-            out[i] = np.clip(volts, -limit, limit)
+            d = decoded[i]
+            force = self.law(d[0:3], d[3:6], d[6:9], d[9:12], d[12:15], d[15:18], i)
+            out[i] = np.clip(force / self.params.force_per_volt, -limit, limit)
         return (out[0] if single else out), state
 
     def law(self, q: NDArray, qd: NDArray, pose: NDArray, q_ref: NDArray, qd_ref: NDArray,

@@ -357,44 +357,13 @@ class _FastTerms:
     """
 
     params: RobotParams
-    carriage_mass: NDArray        # (3,)
-    rod_mass: NDArray             # (3,)
-    rod_h: NDArray                # (3, 3) body-frame first moments
-    rod_iyy: NDArray              # (3,) inertia about the revolute axis
-    platform_mass: float
-    platform_h: NDArray           # (3,)
-    platform_inertia: NDArray     # (3, 3)
-    armature: NDArray             # (3,)
-    legs: NDArray                 # (3, 3, 3) leg frames
-    u: NDArray
-    t: NDArray
-    rod_h_list: tuple = ()
-    legs_list: tuple = ()
-    armature_list: tuple = ()
-    carriage_mass_list: tuple = ()
-    rod_mass_list: tuple = ()
-    rod_iyy_list: tuple = ()
-    platform_h_list: tuple = ()
-    platform_inertia_list: tuple = ()
+    constants: tuple
 
     @classmethod
     def build(cls, params: RobotParams, phi: NDArray) -> _FastTerms:
-        body = phi[:70].reshape(7, 10)
+        from prs3_env.dynamics_kernel import kernel_constants
 
-        def inertia(row):
-            ixx, ixy, ixz, iyy, iyz, izz = row[4:]
-            return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-
-        u, t = kinematics.leg_frames(params)
-        return cls(params, body[:3, 0].copy(), body[3:6, 0].copy(), body[3:6, 1:4].copy(),
-                   body[3:6, 7].copy(), float(body[6, 0]), body[6, 1:4].copy(),
-                   inertia(body[6]), phi[70:73].copy(),
-                   np.array([leg_frame(a) for a in kinematics.leg_angles(params)]), u, t,
-                   tuple(body[3 + i, 1:4].tolist() for i in range(3)),
-                   tuple(leg_frame(a).tolist() for a in kinematics.leg_angles(params)),
-                   tuple(phi[70:73].tolist()), tuple(body[:3, 0].tolist()),
-                   tuple(body[3:6, 0].tolist()), tuple(body[3:6, 7].tolist()),
-                   tuple(body[6, 1:4].tolist()), tuple(inertia(body[6]).tolist()))
+        return cls(params, kernel_constants(params, phi))
 
     def terms(self, q: ArrayLike, qd: ArrayLike, pose: ArrayLike | None,
               velocities: tuple = (), coriolis: bool = True) -> tuple:
@@ -402,198 +371,17 @@ class _FastTerms:
 
         ``C(q, qd) v`` is the Christoffel form: with ``c(x) = C(q, x) x`` quadratic in x,
         ``C(q, qd) v = (c(qd + v) - c(qd - v)) / 4`` (polarisation), so ``M' - 2 C`` is skew.
-        ``coriolis=False`` skips ``C(q, qd) qd`` (None in its place).
+        ``coriolis=False`` skips ``C(q, qd) qd`` (None in its place). Compiled kernel:
+        :mod:`prs3_env.dynamics_kernel`.
         """
-        ctx = self._position_terms(q, pose)
-        qd = [float(x) for x in qd]
-        c = np.array(self._bias(ctx, qd)) if coriolis else None
-        out = [np.array(ctx.mass), c, np.array(ctx.gravity)]
-        for v in velocities:
-            v = [float(x) for x in v]
-            plus = self._bias(ctx, [a + b for a, b in zip(qd, v, strict=True)])
-            minus = self._bias(ctx, [a - b for a, b in zip(qd, v, strict=True)])
-            out.append(np.array([0.25 * (a - b) for a, b in zip(plus, minus, strict=True)]))
-        return tuple(out)
+        from prs3_env.dynamics_kernel import terms_kernel
 
-    def _position_terms(self, q: ArrayLike, pose: ArrayLike | None) -> _Context:
-        """Everything that depends on the configuration only: partial velocities, M, G."""
-        # Plain floats throughout: this runs in every control period of a model-based law.
-        from prs3_env.kinematics import _MATH, _rate_setup, _velocity_map
-
-        p = self.params
         if pose is None:
-            pose = kinematics.forward(p, np.asarray(q, dtype=float))
-        z, roll, pitch = (float(x) for x in pose)
-        st = _rate_setup(_MATH, p, z, roll, pitch)
-        rows, cols = _velocity_map(st, p)
-        jinv = _inverse3(rows)
-        # pose-rate -> platform twist maps (columns: heave, roll, pitch)
-        (xr, yr), wr = cols[0]
-        (xp, yp), wpi = cols[1]
-        tv = ((0.0, xr, xp), (0.0, yr, yp), (1.0, 0.0, 0.0))
-        tw = ((0.0, wr[0], wpi[0]), (0.0, wr[1], wpi[1]), (0.0, wr[2], wpi[2]))
-        # platform partial velocities per unit slider rate k: V[k], W[k] (3-vectors)
-        vk = [[tv[j][0] * jinv[0][k] + tv[j][1] * jinv[1][k] + tv[j][2] * jinv[2][k]
-               for j in range(3)] for k in range(3)]
-        wk = [[tw[j][1] * jinv[1][k] + tw[j][2] * jinv[2][k] for j in range(3)]
-              for k in range(3)]
-        g = p.gravity
-        arm, mc = self.armature_list, self.carriage_mass_list
-        m_mat = [[arm[i] + mc[i] if i == j else 0.0 for j in range(3)] for i in range(3)]
-        grav = [mc[i] * g for i in range(3)]
-        la, gr, psi0 = p.rod_length, p.base_radius, p.home_rod_elevation
-        rods = []
-        for i, (c_i, s_i_, r_i, _) in enumerate(st.legs):
-            u_i = (c_i, s_i_, 0.0)
-            t_i = (-s_i_, c_i, 0.0)
-            w = c_i * (st.p[0] + r_i[0]) + s_i_ * (st.p[1] + r_i[1]) - gr
-            psi = math.atan2(math.sqrt(la * la - w * w), -w)
-            lsin, lcos = la * math.sin(psi), la * math.cos(psi)
-            rxu = _cross3(r_i, u_i)
-            pi = [(_dot3(u_i, vk[k]) + _dot3(rxu, wk[k])) / lsin for k in range(3)]
-            h = _rod_moment_in_base(self.legs_list[i], t_i, psi - psi0, self.rod_h_list[i])
-            s_t = t_i[0] * h[1] - t_i[1] * h[0]        # t . (h x e_z) = e_z . (t x h)
-            m_r, i_tt = self.rod_mass_list[i], self.rod_iyy_list[i]
-            m_mat[i][i] += m_r
-            for a_ in range(3):
-                row = m_mat[a_]
-                for b_ in range(3):
-                    row[b_] += i_tt * pi[a_] * pi[b_]
-                m_mat[a_][i] += s_t * pi[a_]
-                m_mat[i][a_] += s_t * pi[a_]
-                grav[a_] += g * s_t * pi[a_]
-            grav[i] += m_r * g
-            rods.append((u_i, r_i, lsin, lcos, pi, h, s_t, i_tt))
-        # platform: full rigid body in its own axes (every term is a dot product, the same in
-        # any frame): rotate the motion in instead of the inertia out
-        r = st.r
-
-        def body(v):
-            return (r[0] * v[0] + r[3] * v[1] + r[6] * v[2], r[1] * v[0] + r[4] * v[1]
-                    + r[7] * v[2], r[2] * v[0] + r[5] * v[1] + r[8] * v[2])
-
-        h = self.platform_h_list
-        mp = self.platform_mass
-        vb = [body(v) for v in vk]
-        wb = [body(w) for w in wk]
-        iwb = [self._platform_inertia_times(w) for w in wb]
-        hxv = [_cross3(h, v) for v in vb]
-        for a_ in range(3):
-            va, wa, ha = vb[a_], wb[a_], hxv[a_]
-            row = m_mat[a_]
-            for b_ in range(3):
-                vb_, ib_, hb_, wb_ = vb[b_], iwb[b_], hxv[b_], wb[b_]
-                row[b_] += (mp * (va[0] * vb_[0] + va[1] * vb_[1] + va[2] * vb_[2])
-                            + wa[0] * ib_[0] + wa[1] * ib_[1] + wa[2] * ib_[2]
-                            + wa[0] * hb_[0] + wa[1] * hb_[1] + wa[2] * hb_[2]
-                            + wb_[0] * ha[0] + wb_[1] * ha[1] + wb_[2] * ha[2])
-        g_b = (g * r[6], g * r[7], g * r[8])                                    # R^T g e_z
-        hxg = _cross3(h, g_b)
-        for k in range(3):
-            v, w = vb[k], wb[k]
-            grav[k] += mp * (v[0] * g_b[0] + v[1] * g_b[1] + v[2] * g_b[2]) + (
-                w[0] * hxg[0] + w[1] * hxg[1] + w[2] * hxg[2])
-        return _Context(st, z, jinv, tv, tw, rods, body, vb, wb, m_mat, grav)
-
-    def _platform_inertia_times(self, v):
-        (i11, i12, i13), (_, i22, i23), (_, _, i33) = self.platform_inertia_list
-        return (i11 * v[0] + i12 * v[1] + i13 * v[2], i12 * v[0] + i22 * v[1] + i23 * v[2],
-                i13 * v[0] + i23 * v[1] + i33 * v[2])
-
-    def _bias(self, ctx: _Context, qd: list[float]) -> list[float]:
-        """c(q, qd) = C(q, qd) qd [N]: the forces at zero slider acceleration, less gravity."""
-        from prs3_env.kinematics import _MATH, _motion
-
-        jinv, tv, tw = ctx.jinv, ctx.tv, ctx.tw
-        pd = [jinv[r][0] * qd[0] + jinv[r][1] * qd[1] + jinv[r][2] * qd[2] for r in range(3)]
-        vel, omega, acc0, alpha0, _, _, _, qdd0 = _motion(_MATH, self.params, ctx.st, ctx.z,
-                                                          pd[0], pd[1], pd[2], 0.0, 0.0, 0.0)
-        pdd0 = [-(jinv[r][0] * qdd0[0] + jinv[r][1] * qdd0[1] + jinv[r][2] * qdd0[2])
-                for r in range(3)]
-        acc = [acc0[j] + tv[j][0] * pdd0[0] + tv[j][1] * pdd0[1] + tv[j][2] * pdd0[2]
-               for j in range(3)]
-        alpha = [alpha0[j] + tw[j][1] * pdd0[1] + tw[j][2] * pdd0[2] for j in range(3)]
-        cvec = [0.0, 0.0, 0.0]
-        for i, (u_i, r_i, lsin, lcos, pi, h, s_t, i_tt) in enumerate(ctx.rods):
-            wxr = _cross3(omega, r_i)
-            psi_d = (_dot3(u_i, vel) + _dot3(u_i, wxr)) / lsin
-            axr = _cross3(alpha, r_i)
-            wwr = _cross3(omega, wxr)
-            sph_dd = (acc[0] + axr[0] + wwr[0], acc[1] + axr[1] + wwr[1],
-                      acc[2] + axr[2] + wwr[2])
-            psi_dd = (_dot3(u_i, sph_dd) - lcos * psi_d * psi_d) / lsin
-            f = i_tt * psi_dd
-            cvec[0] += pi[0] * f
-            cvec[1] += pi[1] * f
-            cvec[2] += pi[2] * f
-            cvec[i] += psi_dd * s_t - psi_d * psi_d * h[2]
-        h = self.platform_h_list
-        mp = self.platform_mass
-        om, al, ac = ctx.body(omega), ctx.body(alpha), ctx.body(acc)
-        wxh = _cross3(om, h)
-        axh = _cross3(al, h)
-        wwh = _cross3(om, wxh)
-        force = (mp * ac[0] + axh[0] + wwh[0], mp * ac[1] + axh[1] + wwh[1],
-                 mp * ac[2] + axh[2] + wwh[2])
-        iw = self._platform_inertia_times(om)
-        w_iw = _cross3(om, iw)
-        hxa = _cross3(h, ac)
-        ia = self._platform_inertia_times(al)
-        moment = (ia[0] + w_iw[0] + hxa[0], ia[1] + w_iw[1] + hxa[1], ia[2] + w_iw[2] + hxa[2])
-        for k in range(3):
-            v, w = ctx.vb[k], ctx.wb[k]
-            cvec[k] += (v[0] * force[0] + v[1] * force[1] + v[2] * force[2]
-                        + w[0] * moment[0] + w[1] * moment[1] + w[2] * moment[2])
-        return cvec
-
-
-@dataclass(frozen=True)
-class _Context:
-    """Configuration-dependent quantities of one state, shared by the velocity terms."""
-
-    st: object
-    z: float
-    jinv: list
-    tv: tuple
-    tw: tuple
-    rods: list
-    body: object
-    vb: list
-    wb: list
-    mass: list
-    gravity: list
-
-
-def _inverse3(a) -> list[list[float]]:
-    """Inverse of a 3x3 matrix given by rows of floats (adjugate / determinant)."""
-    (a11, a12, a13), (a21, a22, a23), (a31, a32, a33) = a
-    c11, c12, c13 = a22 * a33 - a23 * a32, a23 * a31 - a21 * a33, a21 * a32 - a22 * a31
-    det = a11 * c11 + a12 * c12 + a13 * c13
-    if det == 0.0:
-        raise kinematics.KinematicsError("singular Jacobian: the pose is at a singularity")
-    inv = 1.0 / det
-    return [[c11 * inv, (a13 * a32 - a12 * a33) * inv, (a12 * a23 - a13 * a22) * inv],
-            [c12 * inv, (a11 * a33 - a13 * a31) * inv, (a13 * a21 - a11 * a23) * inv],
-            [c13 * inv, (a12 * a31 - a11 * a32) * inv, (a11 * a22 - a12 * a21) * inv]]
-
-
-def _rod_moment_in_base(leg, t, angle: float, h_body) -> list[float]:
-    """A rod's first moment in base axes: Rot(t, angle) (leg frame) h_body (Rodrigues);
-    ``leg`` is the leg frame by rows of floats."""
-    v = [leg[j][0] * h_body[0] + leg[j][1] * h_body[1] + leg[j][2] * h_body[2]
-         for j in range(3)]
-    c, s = math.cos(angle), math.sin(angle)
-    txv = _cross3(t, v)
-    tv = _dot3(t, v) * (1.0 - c)
-    return [v[k] * c + txv[k] * s + t[k] * tv for k in range(3)]
-
-
-def _cross3(a, b) -> list[float]:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _dot3(a, b) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+            pose = kinematics.forward(self.params, np.asarray(q, dtype=float))
+        vels = np.array(velocities, dtype=float).reshape(-1, 3)
+        m_mat, c, g, cv = terms_kernel(*self.constants, np.asarray(pose, dtype=float),
+                                       np.asarray(qd, dtype=float), vels, coriolis)
+        return (m_mat, c if coriolis else None, g, *cv)
 
 
 # --- the model ----------------------------------------------------------------------------------
