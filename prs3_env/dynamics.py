@@ -378,9 +378,12 @@ class _FastTerms:
 
         if pose is None:
             pose = kinematics.forward(self.params, np.asarray(q, dtype=float))
-        vels = np.array(velocities, dtype=float).reshape(-1, 3)
-        m_mat, c, g, cv = terms_kernel(*self.constants, np.asarray(pose, dtype=float),
-                                       np.asarray(qd, dtype=float), vels, coriolis)
+        # always C-contiguous float64: one compiled specialisation serves every caller
+        vels = np.ascontiguousarray(np.reshape(np.asarray(velocities, dtype=float), (-1, 3)))
+        m_mat, c, g, cv = terms_kernel(*self.constants,
+                                       np.ascontiguousarray(pose, dtype=float),
+                                       np.ascontiguousarray(qd, dtype=float), vels,
+                                       bool(coriolis))
         return (m_mat, c if coriolis else None, g, *cv)
 
 
