@@ -178,6 +178,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from agents import train
+
+    record = train(args.algo, env_id=args.env, timesteps=args.timesteps, seed=args.seed,
+                   config=args.config, residual=args.residual, bound=args.bound,
+                   n_envs=args.n_envs, out=args.out, resume=args.resume,
+                   eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
+                   progress_bar=not args.no_progress)
+    print(f"trained {record.timesteps} steps in {record.wall_time_s:.0f} s "
+          f"({record.steps_per_s:.0f} environment steps/s); agent: {record.agent_path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prs3", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -199,6 +212,23 @@ def build_parser() -> argparse.ArgumentParser:
                        help="environment steps per environment (0: skip the environments)")
     bench.add_argument("--out", default="results/bench.json", help="JSON output file")
     bench.set_defaults(func=cmd_bench)
+    tr = sub.add_parser("train", help="train an RL agent (stable-baselines3)")
+    tr.add_argument("--algo", choices=("sac", "td3", "ppo"), required=True)
+    tr.add_argument("--env", default="PRS3-Track-v0")
+    tr.add_argument("--timesteps", type=int, required=True)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--config", help="hyperparameter file (TOML); default agents/configs/ALGO")
+    tr.add_argument("--residual", help="residual RL on top of this baseline (e.g. paden_panja)")
+    tr.add_argument("--bound", type=float, default=0.5,
+                    help="largest residual correction [V] (with --residual)")
+    tr.add_argument("--n-envs", type=int, default=2, help="environments in subprocesses")
+    tr.add_argument("--out", default="runs/agent", help="run folder (agent.zip, logs, "
+                                                        "checkpoints)")
+    tr.add_argument("--resume", help="checkpoint .zip to continue from")
+    tr.add_argument("--eval-freq", type=int, default=20_000)
+    tr.add_argument("--checkpoint-freq", type=int, default=50_000)
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(func=cmd_train)
     comp = sub.add_parser("compare", help="run the paper's controllers on the standard tasks "
                                           "and write the comparison")
     comp.add_argument("--out", default="results/compare", help="output folder")

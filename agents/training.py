@@ -1,0 +1,144 @@
+"""Training agents with stable-baselines3 on the prs3 environments (``prs3 train``).
+
+Vectorised environments (subprocesses for ``n_envs > 1``), observation normalisation
+(``VecNormalize``, saved into the agent file), TensorBoard logs, periodic checkpoints (model and
+normaliser), evaluation on held-out references during training (episodes seeded apart from the
+training ones, so their random references are new), a progress bar, and resuming from a
+checkpoint. Hyperparameters come from ``agents/configs/<algo>.toml`` or a user's file.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.policy import ALGORITHMS, save_agent
+from agents.wrappers import ResidualAction, VoltageAction
+
+EVAL_SEED_OFFSET = 1_000_000  # evaluation episodes draw their references from other seeds
+
+
+def load_config(algo: str, path: str | Path | None = None) -> dict[str, Any]:
+    """The hyperparameters of an algorithm: ``agents/configs/<algo>.toml`` or ``path``."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
+    text = (Path(path).read_text() if path is not None
+            else resources.files("agents").joinpath("configs", f"{algo}.toml").read_text())
+    config = tomllib.loads(text)
+    if config.get("algo", algo) != algo:
+        raise ValueError(f"config {path} is for {config['algo']!r}, not {algo!r}")
+    return config
+
+
+def make_env(env_id: str, residual: str | None, bound: float, seed: int,
+             env_kwargs: dict | None = None):
+    """A factory of one training environment (for the vectorised environments)."""
+    def build() -> gym.Env:
+        from stable_baselines3.common.monitor import Monitor
+
+        import prs3_env  # noqa: F401  (registers the environments in subprocesses)
+
+        env = gym.make(env_id, **(env_kwargs or {}))
+        env = ResidualAction(env, residual, bound) if residual else VoltageAction(env)
+        env = Monitor(env)
+        env.reset(seed=seed)
+        return env
+
+    return build
+
+
+@dataclass(frozen=True)
+class TrainingRecord:
+    """What a training run produced and how fast."""
+
+    agent_path: Path
+    timesteps: int
+    wall_time_s: float
+    steps_per_s: float
+
+
+def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, seed: int = 0,
+          config: str | Path | None = None, residual: str | None = None, bound: float = 0.5,
+          n_envs: int = 2, out: str | Path = "runs/agent", resume: str | Path | None = None,
+          eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
+          progress_bar: bool = True, env_kwargs: dict | None = None) -> TrainingRecord:
+    """Train an agent and write ``out/agent.zip`` (see :mod:`agents.policy`).
+
+    ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
+    otherwise the action is the voltage itself. ``resume``: a checkpoint ``.zip`` written by an
+    earlier run (its ``_vecnormalize.pkl`` beside it).
+    """
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    cfg = load_config(algo, config)
+    hyper = dict(cfg.get("hyperparameters", {}))
+    policy_kwargs = dict(cfg.get("policy", {}))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fns = [make_env(env_id, residual, bound, seed + i, env_kwargs) for i in range(n_envs)]
+    venv = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+    eval_env = DummyVecEnv([make_env(env_id, residual, bound, seed + EVAL_SEED_OFFSET,
+                                     env_kwargs)])
+    cls = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
+    if resume is not None:
+        resume = Path(resume)
+        norm_path = resume.with_name(resume.stem.replace("_steps", "") + "_vecnormalize.pkl")
+        candidates = sorted(resume.parent.glob("*vecnormalize*.pkl"))
+        norm_path = norm_path if norm_path.exists() else (candidates[-1] if candidates else None)
+        if norm_path is None:
+            raise FileNotFoundError(f"no normaliser (*_vecnormalize.pkl) beside {resume}")
+        venv = VecNormalize.load(str(norm_path), venv)
+        model = cls.load(str(resume), env=venv, device="cpu",
+                         tensorboard_log=str(out / "tensorboard"))
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+        if algo == "td3":
+            std = float(hyper.pop("action_noise_std", 0.1))
+            hyper["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
+        model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
+                    tensorboard_log=str(out / "tensorboard"), policy_kwargs=policy_kwargs,
+                    **hyper)
+    eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False,
+                            clip_obs=10.0)
+    callbacks = [
+        CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1),
+                           save_path=str(out / "checkpoints"), name_prefix=algo,
+                           save_vecnormalize=True),
+        EvalCallback(eval_env, n_eval_episodes=eval_episodes,
+                     eval_freq=max(eval_freq // n_envs, 1), log_path=str(out / "eval"),
+                     best_model_save_path=None, deterministic=True, verbose=0),
+    ]
+    start = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=callbacks, progress_bar=progress_bar,
+                reset_num_timesteps=resume is None)
+    wall = time.perf_counter() - start
+    from prs3_env.dynamics import robot_hash
+
+    params = venv.get_attr("unwrapped")[0].params
+    meta = {
+        "name": f"{algo}{'+' + residual if residual else ''}", "algo": algo, "env_id": env_id,
+        "residual": residual, "action_scale": bound if residual else params.dac_range,
+        "robot": params.to_toml_string(), "robot_hash": robot_hash(params),
+        "config": cfg, "seed": seed, "timesteps": int(model.num_timesteps),
+        "n_envs": n_envs, "wall_time_s": wall, "steps_per_s": timesteps / wall,
+        "command": None,
+    }
+    rms = venv.obs_rms
+    path = save_agent(out / "agent.zip", model, meta, rms.mean, rms.var, venv.clip_obs,
+                      venv.epsilon)
+    (out / "training.json").write_text(json.dumps(
+        {k: v for k, v in meta.items() if k != "robot"}, indent=1, default=str) + "\n")
+    venv.close()
+    eval_env.close()
+    return TrainingRecord(path, int(model.num_timesteps), wall, timesteps / wall)

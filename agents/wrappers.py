@@ -1,0 +1,79 @@
+"""Action interfaces between stable-baselines3 (normalised actions in [-1, 1]) and the robot.
+
+* :class:`VoltageAction`: plain RL, ``volts = dac_range * a``.
+* :class:`ResidualAction`: residual RL on top of a classical controller,
+  ``volts = baseline(obs) + bound * a``: the learned part is a bounded correction (``bound``
+  volts at most) of the identified-model law, so "RL on top of Paden-Panja" is a flag.
+
+Both take ``a`` in [-1, 1]^3 (the wrapped action space); components outside are clipped to it,
+as stable-baselines3 does for a Box space: the bound is the definition of the action, not a
+silent limit.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+UNIT_BOX = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+
+
+def to_volts(action: NDArray, scale: float) -> NDArray:
+    """Normalised action(s) -> volts, ``scale * clip(a, -1, 1)``."""
+    return scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+
+
+class VoltageAction(gym.ActionWrapper):
+    """Normalised actions in [-1, 1] mapped to the DAC's +-dac_range volts."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.scale = float(env.unwrapped.params.dac_range)
+        self.action_space = UNIT_BOX
+
+    def action(self, action: NDArray) -> NDArray[np.float32]:
+        return to_volts(action, self.scale).astype(np.float32)
+
+
+class ResidualAction(gym.Wrapper):
+    """``volts = baseline.predict(obs) + bound * clip(a, -1, 1)`` on the wrapped environment.
+
+    Args:
+        env: a prs3 environment.
+        baseline: a controller name (``baselines.NAMES``) or a policy object.
+        bound: the largest correction [V] the learned part may add per slider.
+        model: the dynamic model of a named baseline (default: the bundled identified one).
+    """
+
+    def __init__(self, env: gym.Env, baseline: Any, bound: float = 0.5,
+                 model: Any = None) -> None:
+        super().__init__(env)
+        if not (np.isfinite(bound) and bound > 0.0):
+            raise ValueError(f"ResidualAction.bound must be positive volts, got {bound}")
+        if isinstance(baseline, str):
+            import baselines
+
+            baseline = baselines.make(baseline, env=env, model=model)
+        self.baseline = baseline
+        self.bound = float(bound)
+        self.action_space = UNIT_BOX
+        self._obs: NDArray | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.baseline.reset()
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: NDArray):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        base, _ = self.baseline.predict(self._obs)
+        volts = (base + to_volts(action, self.bound)).astype(np.float32)
+        obs, reward, terminated, truncated, info = self.env.step(volts)
+        info["voltage_baseline"] = np.asarray(base, dtype=float)
+        self._obs = obs
+        return obs, reward, terminated, truncated, info

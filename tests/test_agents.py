@@ -1,0 +1,113 @@
+"""RL agents: short trainings of each algorithm complete, save, load and run like baselines."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import baselines
+import prs3_env  # noqa: F401
+from experiments.harness import Task, evaluate
+from experiments.standard import tracking_reference
+from prs3_env.params import RobotParams
+
+ROBOT = RobotParams.default()
+SHORT = dataclasses.replace(tracking_reference(ROBOT), duration=1.0)
+TINY = {  # settings that make a few hundred steps a real (if useless) training run
+    "sac": "[hyperparameters]\nlearning_starts = 64\nbatch_size = 32\nbuffer_size = 2000\n"
+           "[policy]\nnet_arch = [16, 16]\n",
+    "td3": "[hyperparameters]\nlearning_starts = 64\nbatch_size = 32\nbuffer_size = 2000\n"
+           "action_noise_std = 0.1\n[policy]\nnet_arch = [16, 16]\n",
+    "ppo": "[hyperparameters]\nn_steps = 64\nbatch_size = 32\nn_epochs = 2\n"
+           "[policy]\nnet_arch = [16, 16]\n",
+}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = {}
+    for algo, text in TINY.items():
+        root = tmp_path_factory.mktemp(algo)
+        cfg = root / "config.toml"
+        cfg.write_text(f'algo = "{algo}"\n' + text)
+        record = agents.train(algo, timesteps=192, seed=1, config=cfg, n_envs=1,
+                              out=root / "run", eval_freq=128, eval_episodes=1,
+                              checkpoint_freq=128, progress_bar=False,
+                              residual="paden_panja" if algo == "sac" else None)
+        out[algo] = (record, root)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_short_training_saves_loads_and_runs_through_the_harness(trained, algo):
+    record, root = trained[algo]
+    assert record.timesteps >= 192 and record.steps_per_s > 0
+    assert (root / "run" / "checkpoints").is_dir() and any((root / "run" / "checkpoints").glob(
+        "*vecnormalize*.pkl"))
+    assert any((root / "run" / "tensorboard").iterdir())
+    assert (root / "run" / "eval" / "evaluations.npz").exists()  # held-out evaluation ran
+    policy = agents.load(record.agent_path)
+    assert isinstance(policy, baselines.Policy)
+    env = gym.make("PRS3-Track-v0")
+    obs, _ = env.reset(seed=0)
+    action, state = policy.predict(obs)
+    assert action.shape == (3,) and action.dtype == np.float32 and state is None
+    batch, _ = policy.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, 3) and np.allclose(batch[0], action)
+    if algo != "sac":  # plain RL: volts within the DAC range
+        assert np.all(np.abs(batch) <= ROBOT.dac_range)
+    result = evaluate(lambda env: agents.load(record.agent_path),
+                      Task("short", "PRS3-Track-v0", SHORT))
+    assert np.all(np.isfinite(result.metrics["rms_error_m"]))
+    meta = json.loads(zipfile.ZipFile(record.agent_path).read("agent.json"))
+    assert meta["algo"] == algo and meta["timesteps"] == record.timesteps
+
+
+@pytest.mark.slow
+def test_training_resumes_from_a_checkpoint(trained, tmp_path):
+    record, root = trained["ppo"]
+    checkpoint = sorted((root / "run" / "checkpoints").glob("ppo_*_steps.zip"))[-1]
+    again = agents.train("ppo", timesteps=64, seed=1, config=root / "config.toml", n_envs=1,
+                         out=tmp_path / "resumed", resume=checkpoint, eval_freq=10_000,
+                         checkpoint_freq=10_000, progress_bar=False)
+    assert again.timesteps > record.timesteps - 64  # continued counting, not restarted
+
+
+def test_residual_action_adds_a_bounded_correction_to_its_baseline():
+    env = agents.ResidualAction(gym.make("PRS3-Track-v0"), "paden_panja", bound=0.3)
+    ref = baselines.make("paden_panja", env=env)
+    obs, _ = env.reset(seed=0)
+    expected, _ = ref.predict(obs)
+    _, _, _, _, info = env.step(np.array([1.0, -5.0, 0.0], dtype=np.float32))
+    assert info["voltage_baseline"] == pytest.approx(expected, abs=1e-6)
+    # +1 -> +0.3 V, -5 is outside [-1, 1] and means -1 -> -0.3 V; then the DAC quantises
+    assert info["voltage_applied"] == pytest.approx(expected + [0.3, -0.3, 0.0],
+                                                    abs=ROBOT.dac_lsb)
+    assert env.action_space.high[0] == 1.0
+    with pytest.raises(ValueError, match="bound"):
+        agents.ResidualAction(gym.make("PRS3-Track-v0"), "paden_panja", bound=0.0)
+
+
+def test_corrupt_or_foreign_agent_files_fail_clearly(tmp_path):
+    garbage = tmp_path / "garbage.zip"
+    garbage.write_bytes(b"not a zip file")
+    with pytest.raises(agents.AgentError, match="not a prs3 agent"):
+        agents.load(garbage)
+    with pytest.raises(agents.AgentError, match="no agent file"):
+        agents.load(tmp_path / "missing.zip")
+    other = tmp_path / "other.zip"
+    with zipfile.ZipFile(other, "w") as zf:
+        zf.writestr("agent.json", json.dumps({"schema": "someone-else/3"}))
+        zf.writestr("model.zip", b"")
+        zf.writestr("normalization.npz", b"")
+    with pytest.raises(agents.AgentError, match="not a prs3 agent|schema"):
+        agents.load(other)
+    with pytest.raises(ValueError, match="algo"):
+        agents.load_config("a2c")
