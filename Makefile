@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 APT_PACKAGES := libegl1 libgl1 libgl1-mesa-dri
 export MUJOCO_GL ?= egl
 
-.PHONY: venv system-packages run paper simulate test test-fast lint bench robot clean
+.PHONY: venv system-packages run paper agents-compare simulate test test-fast lint bench robot clean
 
 venv: $(STAMP)
 
@@ -40,6 +40,10 @@ run: venv
 # the simulated ones: docs/results/results.md.
 paper: venv
 	$(BIN)/python -m experiments.paper --out docs/results
+
+# The shipped RL agent beside the nine baselines on held-out references.
+agents-compare: venv
+	$(BIN)/python -m experiments.agent_comparison --out docs/results
 
 # A short simulation of the robot that prints what it did.
 simulate: venv

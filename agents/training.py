@@ -69,7 +69,8 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
           config: str | Path | None = None, residual: str | None = None, bound: float = 0.5,
           n_envs: int = 2, out: str | Path = "runs/agent", resume: str | Path | None = None,
           eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
-          progress_bar: bool = True, env_kwargs: dict | None = None) -> TrainingRecord:
+          progress_bar: bool = True, env_kwargs: dict | None = None,
+          command: str | None = None) -> TrainingRecord:
     """Train an agent and write ``out/agent.zip`` (see :mod:`agents.policy`).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
@@ -132,7 +133,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
         "robot": params.to_toml_string(), "robot_hash": robot_hash(params),
         "config": cfg, "seed": seed, "timesteps": int(model.num_timesteps),
         "n_envs": n_envs, "wall_time_s": wall, "steps_per_s": timesteps / wall,
-        "command": None,
+        "command": command,
     }
     rms = venv.obs_rms
     path = save_agent(out / "agent.zip", model, meta, rms.mean, rms.var, venv.clip_obs,

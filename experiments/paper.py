@@ -279,6 +279,11 @@ model, grows very little; on the real robot, model errors make its error grow wi
 
 ![Fig. 10]({f10_png.name})
 
+## The RL agent
+
+The shipped residual-SAC agent, on references it never saw, beside these nine controllers:
+[agents.md](agents.md) (`python -m experiments.agent_comparison`).
+
 ## All nine controllers
 
 Point to point:

@@ -185,7 +185,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                    config=args.config, residual=args.residual, bound=args.bound,
                    n_envs=args.n_envs, out=args.out, resume=args.resume,
                    eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
-                   progress_bar=not args.no_progress)
+                   progress_bar=not args.no_progress,
+                   command="prs3 train " + " ".join(sys.argv[2:]))
     print(f"trained {record.timesteps} steps in {record.wall_time_s:.0f} s "
           f"({record.steps_per_s:.0f} environment steps/s); agent: {record.agent_path}")
     return 0

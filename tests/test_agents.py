@@ -111,3 +111,24 @@ def test_corrupt_or_foreign_agent_files_fail_clearly(tmp_path):
         agents.load(other)
     with pytest.raises(ValueError, match="algo"):
         agents.load_config("a2c")
+
+
+def test_shipped_agent_is_a_residual_on_paden_panja_and_beats_it_on_new_references():
+    from experiments.agent_comparison import HELD_OUT_SEEDS
+    from prs3_env.envs.track_v0 import random_training_reference
+
+    policy = agents.load()
+    meta = policy.meta
+    assert meta["algo"] == "sac" and meta["residual"] == "paden_panja"
+    assert meta["command"].startswith("prs3 train --algo sac")
+    seed = HELD_OUT_SEEDS[0]
+    ref = dataclasses.replace(random_training_reference(ROBOT, np.random.default_rng(seed)),
+                              duration=4.0)
+    task = Task("held_out", "PRS3-Track-v0", ref, seed=seed)
+    agent = evaluate(lambda env: agents.load(), task, keep_trace=False)
+    paden = evaluate("paden_panja", task, keep_trace=False)
+    rms_agent = np.sqrt(np.mean(np.square(agent.metrics["rms_error_m"])))
+    rms_paden = np.sqrt(np.mean(np.square(paden.metrics["rms_error_m"])))
+    assert agent.metrics["failure"] == ""
+    assert rms_agent <= rms_paden, f"agent {rms_agent * 1e3:.3f} mm, Paden-Panja " \
+                                   f"{rms_paden * 1e3:.3f} mm"

@@ -100,7 +100,7 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `randomization` | none | relative ranges, e.g. `{"mass": 0.2, "friction": 0.3, "gain": 0.1}`, drawn uniformly at each reset |
     | `action_latency` | 0 | control periods between an action and its application |
     | `render_mode` | None | `"rgb_array"` (headless with `MUJOCO_GL=egl`), `"human"` (needs a display) |
-    | `sim_options` | RK4, 2 ms | `SimOptions`: integrator, physics step, constraint softness, friction model |
+    | `sim_options` | RK4, 5 ms (2 physics steps per control step, `env.unwrapped.frame_skip`) | `SimOptions`: integrator, physics step, constraint softness, friction model |
     | `tracking_scale`, `effort_weight`, `failure_penalty` | 0.005 m, 0.01, 1000 | reward |
     | `preview` | (1, 2, 5, 10) | preview times in control periods |
     | `velocity_cutoff_hz` | 20 | cut-off of the velocity estimator |
