@@ -192,6 +192,88 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _deploy_reference(spec: str, params: RobotParams):
+    from experiments.standard import point_to_point_reference, tracking_reference
+    from prs3_env.references import HeaveSine, SampledTable
+
+    if spec == "tracking":
+        return tracking_reference(params)
+    if spec == "point_to_point":
+        return point_to_point_reference(params)
+    if spec == "hold":
+        return HeaveSine.about_home(params, amplitude=0.0, period=1.0, duration=60.0)
+    return SampledTable.from_csv(spec)
+
+
+def _deploy_policy(spec: str, env):
+    import baselines
+
+    if spec in baselines.NAMES:
+        return baselines.make(spec, env=env)
+    import agents
+
+    return agents.load(spec)
+
+
+def cmd_deploy(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    from hw_bridge.loop import realtime_setup, run
+    from hw_bridge.safety import SafetyConfig
+
+    params = _load_robot(args.robot)
+    reference = _deploy_reference(args.reference, params)
+    env = gym.make("PRS3-Track-v0", robot=params)  # the layout the policy was built for
+    policy = _deploy_policy(args.policy, env)
+    safety = SafetyConfig(max_volts=args.max_volts)
+    if args.backend == "emulated":
+        from hw_bridge.backends import EmulatedBackend
+        from hw_bridge.emulator import CardEmulator
+        from prs3_env.plant import Plant
+
+        plant = Plant(params)
+        plant.reset(reference.initial_pose())  # the robot homed at the reference's start
+        emulator = CardEmulator(plant)
+        backend = EmulatedBackend(params, emulator, realtime=args.realtime)
+    elif args.backend == "devport":
+        from hw_bridge.backends import PortBackend, SplitPortIO
+        from hw_bridge.ports import DevPortIO, SysfsResourceIO
+
+        if not args.pci_resource:
+            print("prs3 deploy: --backend devport needs --pci-resource (the PCI-1720's BAR2 "
+                  "resource file in /sys/bus/pci/devices/...)", file=sys.stderr)
+            return 2
+        io = SplitPortIO(SysfsResourceIO(args.pci_resource), DevPortIO(), args.pcl_base)
+        if not args.yes:
+            answer = input(f"The robot will move for {args.duration or reference.duration} s "
+                           f"under {args.policy}, commands clamped at {args.max_volts} V. Is "
+                           "the emergency stop in reach? Type 'yes' to start: ")
+            if answer.strip().lower() != "yes":
+                print("prs3 deploy: not started", file=sys.stderr)
+                return 1
+        missing = realtime_setup()
+        for item in missing:
+            print(f"prs3 deploy: running without {item}", file=sys.stderr)
+        backend = PortBackend(params, io, 0, args.pcl_base)
+    else:
+        print(f"prs3 deploy: backend {args.backend!r} is not available; use emulated or devport",
+              file=sys.stderr)
+        return 2
+    summary = run(policy, backend, reference, duration=args.duration, safety=safety,
+                  log_path=args.log, dry_run=args.dry_run)
+    if args.journal and args.backend == "emulated":
+        from hw_bridge.ports import journal_to_csv
+
+        journal_to_csv(emulator.journal, args.journal)
+    print(f"{summary.cycles} cycles ({summary.duration_s:.2f} s): {summary.ended}")
+    print(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
+          f"lateness {summary.lateness_ms} ms; compute {summary.compute_ms} ms; "
+          f"missed deadlines {summary.missed_deadlines}")
+    if args.log:
+        print(f"log: {args.log}")
+    return 0 if summary.ended == "completed" else 3
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prs3", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +312,24 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-freq", type=int, default=50_000)
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(func=cmd_train)
+    dep = sub.add_parser("deploy", help="run a policy on the robot's cards (or their emulator)")
+    dep.add_argument("--policy", required=True, help="a baseline name or an agent file")
+    dep.add_argument("--backend", choices=("emulated", "devport", "comedi"), default="emulated")
+    dep.add_argument("--reference", default="tracking",
+                     help="tracking, point_to_point, hold, or a CSV table (t, z, roll, pitch)")
+    dep.add_argument("--duration", type=float, default=None, help="seconds (default: the "
+                                                                  "reference's)")
+    dep.add_argument("--log", help="per-cycle CSV log")
+    dep.add_argument("--journal", help="emulated backend: register-write journal (CSV)")
+    dep.add_argument("--robot", help="robot file (TOML)")
+    dep.add_argument("--max-volts", type=float, default=3.0, help="command clamp [V]")
+    dep.add_argument("--realtime", action="store_true", help="pace the emulator by the clock")
+    dep.add_argument("--dry-run", action="store_true", help="compute commands, write 0 V")
+    dep.add_argument("--yes", action="store_true", help="answer the confirmation prompt")
+    dep.add_argument("--pci-resource", help="devport: PCI-1720 resource file (sysfs)")
+    dep.add_argument("--pcl-base", type=lambda x: int(x, 0), default=0x300,
+                     help="devport: PCL-833 base I/O address (switches on the card)")
+    dep.set_defaults(func=cmd_deploy)
     comp = sub.add_parser("compare", help="run the paper's controllers on the standard tasks "
                                           "and write the comparison")
     comp.add_argument("--out", default="results/compare", help="output folder")
