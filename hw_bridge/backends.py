@@ -60,14 +60,21 @@ class EmulatedBackend(CardBackend):
         super().__init__(params, emulator, emulator.pci_base, emulator.pcl_base)
         self.emulator = emulator
         self.realtime = realtime
-        self._wall0 = time.monotonic()
+        self._wall0: float | None = None
 
     def now(self) -> float:
-        return self.emulator.clock()
+        """Simulated time [s]; in real time, the first call also fixes the wall-clock origin
+        (the loop calls it just before its first cycle)."""
+        t = self.emulator.clock()
+        if self.realtime and self._wall0 is None:
+            self._wall0 = time.monotonic() - t
+        return t
 
     def wait_until(self, deadline: float) -> float:
         self.emulator.advance(self.params.control_period)
         if self.realtime:
+            if self._wall0 is None:
+                self.now()
             return sleep_then_spin(self._wall0 + deadline)
         return 0.0
 

@@ -160,6 +160,45 @@ class RunLogger:
             self._fh = None
 
 
+def _save_run_log(params: RobotParams, logger: RunLogger, q_home: NDArray, path: Path) -> None:
+    """The run in the identification's format (:class:`prs3_env.run_log.RunLog`)."""
+    from prs3_env.dynamics import robot_hash
+    from prs3_env.run_log import RunLog
+
+    if len(logger.counts) < 2:
+        return
+    RunLog.from_signals(params, q_home, np.array(logger.counts), np.array(logger.codes),
+                        robot_hash(params), "bridge", "prs3 deploy run").save(path)
+
+
+def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
+    """PNG of a logged run: slider positions against the reference, and the voltages."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i in range(3):
+        axes[0].plot(t, [float(r[f"q{i}"]) for r in rows], label=f"q{i}")
+        axes[0].plot(t, [float(r[f"q_ref{i}"]) for r in rows], "k--", lw=0.7)
+        axes[1].plot(t, [float(r[f"v_applied{i}"]) for r in rows], label=f"slider {i}")
+    axes[0].set_ylabel("slider position [m]")
+    axes[1].set_ylabel("applied [V]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(png_path) if png_path else Path(csv_path).with_suffix(".png")
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
+
+
 def run(policy: Any, backend: Backend, reference: Reference, *, duration: float | None = None,
         safety: SafetyConfig | None = None, log_path: str | Path | None = None,
         dry_run: bool = False, max_late_cycles: int = 3, late_threshold: float = 0.5,
@@ -220,12 +259,18 @@ def run(policy: Any, backend: Backend, reference: Reference, *, duration: float 
             else:
                 pose = builder.pose
             start = time.perf_counter()
-            try:
-                action, _ = policy.predict(obs, deterministic=True)
+            if late_row:
+                # the last cycle came late: hold the last safe command instead of computing a
+                # new one from a stale measurement (bounded by max_late_cycles below)
+                action = last_safe.copy()
                 verdict = guard.check(q, builder.qd, pose, action)
-            except Exception as exc:  # the policy's own failure stops the run safely
-                action = np.full(3, np.nan)
-                verdict = guard.fault(f"policy raised {type(exc).__name__}: {exc}")
+            else:
+                try:
+                    action, _ = policy.predict(obs, deterministic=True)
+                    verdict = guard.check(q, builder.qd, pose, action)
+                except Exception as exc:  # the policy's own failure stops the run safely
+                    action = np.full(3, np.nan)
+                    verdict = guard.fault(f"policy raised {type(exc).__name__}: {exc}")
             spent = time.perf_counter() - start
             if spent > dt * late_threshold and verdict.mode == "run":
                 verdict = guard.fault(f"policy overran: {spent * 1e3:.1f} ms of the "
@@ -259,6 +304,8 @@ def run(policy: Any, backend: Backend, reference: Reference, *, duration: float 
     finally:
         backend.zero()  # every exit path: 0 V on every channel
         logger.close()
+        if log_path is not None and logger.counts:
+            _save_run_log(params, logger, samples.q[0], Path(log_path).with_suffix(".npz"))
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         backend.close()

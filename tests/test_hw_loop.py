@@ -72,6 +72,13 @@ def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path)
         assert len(rows) == 300 and float(rows[-1]["t"]) == pytest.approx(2.99)
         # the encoders wrapped below their homing position and the loop did not notice
         assert any(int(r["count0"]) < 0 for r in rows)
+        # the identification's format, beside the CSV, and a plot
+        from hw_bridge.loop import plot_run
+        from prs3_env.run_log import RunLog
+
+        log = RunLog.load(tmp_path / f"{name}.npz", P.control_period)
+        assert log.n_samples == 300 and log.source == "bridge"
+        assert plot_run(tmp_path / f"{name}.csv").stat().st_size > 10_000
 
 
 class Faulty:
@@ -154,3 +161,18 @@ def test_deploy_command_on_the_emulator(tmp_path):
 
     entries = journal_from_csv(journal)
     assert entries[-1].card == "pci1720" and entries[-1].offset == 0x09  # the final strobe
+
+
+def test_late_cycles_hold_the_last_command_then_stop():
+    emulator, backend = emulated()
+
+    class LateBackend(EmulatedBackend):
+        def wait_until(self, deadline):
+            super().wait_until(deadline)
+            return 0.008 if emulator.clock() > 0.5 else 0.0  # every cycle late after 0.5 s
+
+    late = LateBackend(P, emulator)
+    summary = run(policy_for("paden_panja"), late, REF, safety=LOOSE, max_late_cycles=3)
+    assert summary.ended == "4 late cycles in a row"
+    assert summary.missed_deadlines == 4
+    assert last_dac_writes_are_zero(emulator)
