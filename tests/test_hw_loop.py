@@ -100,14 +100,15 @@ class Faulty:
                 return np.array([np.nan, 0.0, 0.0], dtype=np.float32), None
             if self.kind == "slow":
                 time.sleep(0.008)
-            if self.kind == "sigint" and self.calls == self.after + 1:
-                os.kill(os.getpid(), signal.SIGINT)
+            if self.kind in ("sigint", "sigterm") and self.calls == self.after + 1:
+                os.kill(os.getpid(), signal.SIGINT if self.kind == "sigint" else signal.SIGTERM)
         return self.inner.predict(obs)
 
 
 @pytest.mark.parametrize("kind, reason", [("raise", "policy raised RuntimeError"),
                                           ("nan", "non-finite"), ("slow", "overran"),
-                                          ("sigint", "signal SIGINT")])
+                                          ("sigint", "signal SIGINT"),
+                                          ("sigterm", "signal SIGTERM")])
 def test_faults_stop_the_run_with_zero_volts_and_a_readable_log(kind, reason, tmp_path):
     emulator, backend = emulated()
     log = tmp_path / "run.csv"
