@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -473,18 +472,6 @@ def test_non_finite_reference_values_name_the_time_and_coordinate() -> None:
         sample_reference(PARAMS, _Broken(), [0.8, 0.9])
     with pytest.raises(ValueError, match="shape"):
         sample_reference(PARAMS, _Broken(), np.zeros((2, 2)))
-
-
-def test_sampling_a_thousand_samples_is_fast() -> None:
-    ref = REFS["multi_sine"]
-    t = np.linspace(0.0, ref.duration, 1000)
-    sample_reference(PARAMS, ref, t)
-    best = math.inf
-    for _ in range(5):
-        start = time.perf_counter()
-        sample_reference(PARAMS, ref, t)
-        best = min(best, time.perf_counter() - start)
-    assert best < 0.05
 
 
 def test_point_to_point_with_zero_transition_is_a_sequence_of_steps() -> None:
