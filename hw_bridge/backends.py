@@ -85,6 +85,8 @@ class EmulatedBackend(CardBackend):
 class PortBackend(CardBackend):
     """The real cards: absolute deadlines on the monotonic clock, sleep then spin."""
 
+    realtime = True
+
     def now(self) -> float:
         return time.monotonic()
 

@@ -207,7 +207,9 @@ def run(policy: Any, backend: Backend, reference: Reference, *, duration: float 
 
     The robot must be at the reference's initial pose (homing). A cycle later than
     ``late_threshold`` periods repeats the last safe command; after ``max_late_cycles`` late
-    cycles in a row the run stops. ``dry_run``: everything but the DAC, which receives 0 V.
+    cycles in a row the run stops; on a paced backend (``backend.realtime``), a policy that
+    computes longer than ``late_threshold`` periods stops the run too. ``dry_run``: everything
+    but the DAC, which receives 0 V.
     """
     params = backend.params
     dt = params.control_period
@@ -229,6 +231,7 @@ def run(policy: Any, backend: Backend, reference: Reference, *, duration: float 
             previous[sig] = signal.signal(sig, on_signal)
         except ValueError:  # not the main thread: signals stay with the caller
             pass
+    paced = bool(getattr(backend, "realtime", True))
     lateness, compute, errors = [], [], []
     ended, late_row, missed = "completed", 0, 0
     last_safe = np.zeros(3)
@@ -272,7 +275,10 @@ def run(policy: Any, backend: Backend, reference: Reference, *, duration: float 
                     action = np.full(3, np.nan)
                     verdict = guard.fault(f"policy raised {type(exc).__name__}: {exc}")
             spent = time.perf_counter() - start
-            if spent > dt * late_threshold and verdict.mode == "run":
+            # a deadline exists only when the loop is paced by the wall clock (the real cards,
+            # or the emulator with realtime=True); in simulated time the host's stalls are not
+            # the robot's
+            if paced and spent > dt * late_threshold and verdict.mode == "run":
                 verdict = guard.fault(f"policy overran: {spent * 1e3:.1f} ms of the "
                                       f"{dt * 1e3:.0f} ms period")
             compute.append(spent)

@@ -28,11 +28,11 @@ REF = dataclasses.replace(tracking_reference(P), duration=3.0)
 LOOSE = SafetyConfig(max_volts=10.0, max_slew=1e4)
 
 
-def emulated(reference=REF):
+def emulated(reference=REF, realtime=False):
     plant = Plant(P)
     plant.reset(reference.initial_pose())
     emulator = CardEmulator(plant)
-    return emulator, EmulatedBackend(P, emulator)
+    return emulator, EmulatedBackend(P, emulator, realtime=realtime)
 
 
 def last_dac_writes_are_zero(emulator) -> bool:
@@ -110,7 +110,8 @@ class Faulty:
                                           ("sigint", "signal SIGINT"),
                                           ("sigterm", "signal SIGTERM")])
 def test_faults_stop_the_run_with_zero_volts_and_a_readable_log(kind, reason, tmp_path):
-    emulator, backend = emulated()
+    # an overrun is a fault only against a wall-clock deadline: pace that run by the clock
+    emulator, backend = emulated(realtime=kind == "slow")
     log = tmp_path / "run.csv"
     summary = run(Faulty(kind), backend, REF, safety=LOOSE, log_path=log)
     assert reason in summary.ended
