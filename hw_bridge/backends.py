@@ -30,8 +30,7 @@ class CardBackend:
         reset, homed at the known start pose ``q_home`` [m]."""
         self.dac.safe_start()
         self.encoders.configure()
-        self.encoders.reset_counters()
-        self.encoders.home(np.asarray(q_home, dtype=float))
+        self.encoders.home(np.asarray(q_home, dtype=float))  # resets the counters to 0
 
     def read(self) -> tuple[NDArray, NDArray]:
         counts = self.encoders.read_counts()
