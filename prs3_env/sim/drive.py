@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from prs3_env.robot.compiled import jit
 from prs3_env.robot.params import RobotParams
 
 FRICTION_MODELS = ("coulomb", "stribeck")
@@ -94,6 +95,28 @@ class DriveConstants:
             static=tuple(friction_scale * f for f in params.leg_values("static_friction")),
             stribeck_velocity=params.stribeck_velocity)
 
+    def packed(self, friction: str = "stribeck") -> NDArray[np.float64]:
+        """The constants as the compiled drive reads them: :data:`DRIVE_CONSTANTS` float64
+        values in the order of the module's place names, with the friction model
+        (``"stribeck"`` or ``"coulomb"``) as a flag."""
+        if friction not in FRICTION_MODELS:
+            raise ValueError(f"friction must be one of {FRICTION_MODELS}, got {friction!r}")
+        out = np.empty(DRIVE_CONSTANTS)
+        for place, values in ((GAIN, self.gain), (FORCE_PER_AMP, self.force_per_amp),
+                              (EMF_PER_SPEED, self.emf_per_speed),
+                              (REFLECTED_INERTIA, self.reflected_inertia),
+                              (EFFECTIVE_MASS, self.effective_mass), (COULOMB, self.coulomb),
+                              (STATIC, self.static)):
+            out[place:place + 3] = values
+        for place, value in ((PEAK_CURRENT, self.peak_current),
+                             (CONTINUOUS_CURRENT, self.continuous_current),
+                             (I2T_BUDGET, self.i2t_budget), (BUS_VOLTAGE, self.bus_voltage),
+                             (RESISTANCE, self.resistance), (SCREW_LOSS, self.screw_loss),
+                             (STRIBECK_VELOCITY, self.stribeck_velocity),
+                             (STRIBECK_ON, 1.0 if friction == "stribeck" else 0.0)):
+            out[place] = value
+        return out
+
 
 class Drive:
     """The three drives' state (the amplifiers' I^2 t budgets, the last currents) and their
@@ -102,19 +125,41 @@ class Drive:
     Args:
         constants: the drives' constants.
         friction: ``"stribeck"`` (breakaway level at rest) or ``"coulomb"`` (constant level).
+        state: the array holding the state (:data:`DRIVE_STATE` float64 values: the spent
+            budgets, then the currents), or None for a fresh one; a plant passes a row of its
+            own state so that its compiled period advances this very drive.
+
+    The arithmetic is :func:`drive_substep`, compiled, which the plant's compiled control period
+    (:mod:`prs3_env.sim.period`) calls too: one implementation of the drives.
     """
 
-    def __init__(self, constants: DriveConstants, friction: str = "stribeck") -> None:
+    def __init__(self, constants: DriveConstants, friction: str = "stribeck",
+                 state: NDArray[np.float64] | None = None) -> None:
         if friction not in FRICTION_MODELS:
             raise ValueError(f"friction must be one of {FRICTION_MODELS}, got {friction!r}")
         self.constants = constants
         self.friction = friction
+        #: the packed constants (:meth:`DriveConstants.packed`), what the compiled code reads
+        self.packed = constants.packed(friction)
+        self.state = np.zeros(DRIVE_STATE) if state is None else state
+        if self.state.shape != (DRIVE_STATE,) or self.state.dtype != np.float64:
+            raise ValueError(f"a drive's state is {DRIVE_STATE} float64 values, got "
+                             f"{self.state.shape} {self.state.dtype}")
         self.reset()
 
     def reset(self) -> None:
         """Cold amplifiers, no current."""
-        self.i2t = [0.0, 0.0, 0.0]     # spent I^2 t budget [A^2 s]
-        self.current = [0.0, 0.0, 0.0]  # amplifier output currents of the last sub-step [A]
+        self.state[:] = 0.0
+
+    @property
+    def i2t(self) -> list[float]:
+        """The spent I^2 t budgets [A^2 s] of the three amplifiers."""
+        return self.state[I2T:I2T + 3].tolist()
+
+    @property
+    def current(self) -> list[float]:
+        """The amplifiers' output currents of the last sub-step [A]."""
+        return self.state[CURRENT:CURRENT + 3].tolist()
 
     @property
     def folded_back(self) -> list[bool]:
@@ -128,80 +173,104 @@ class Drive:
         volts: command voltages [V] at the amplifiers' inputs; speed [m/s] and accel [m/s^2]:
         the sliders' velocities now and accelerations over the last sub-step; dt [s].
         """
-        c = self.constants
-        v_cmd = np.asarray(volts, dtype=float).tolist()
-        vel = np.asarray(speed, dtype=float).tolist()
-        acc = np.asarray(accel, dtype=float).tolist()
-        currents, levels = [], []
-        for i in range(3):
-            limit = c.continuous_current if self.i2t[i] >= c.i2t_budget else c.peak_current
-            i_amp = min(max(c.gain[i] * v_cmd[i], -limit), limit)
-            # every force on the slider but the motor's, as the last step realised it
-            load = c.force_per_amp[i] * self.current[i] - c.effective_mass[i] * acc[i]
-            current = self._average_current(i, i_amp, vel[i], load, dt)
-            self.i2t[i] = max(self.i2t[i] + (current * current - c.continuous_current ** 2) * dt,
-                              0.0)
-            # the screw carries the motor's force less what accelerates the rotor itself
-            rate = (c.force_per_amp[i] * current - load) / c.effective_mass[i]
-            transmitted = c.force_per_amp[i] * current - c.reflected_inertia[i] * rate
-            dry = c.coulomb[i]
-            if self.friction == "stribeck":
-                dry += (c.static[i] - c.coulomb[i]) * math.exp(
-                    -(vel[i] / c.stribeck_velocity) ** 2)
-            currents.append(current)
-            levels.append(dry + c.screw_loss * abs(transmitted))
-        self.current = currents
-        return currents, levels
-
-    def _average_current(self, i: int, i_amp: float, speed: float, load: float,
-                         dt: float) -> float:
-        """The current of drive i averaged over a sub-step of ``dt`` seconds.
-
-        In current mode the amplifier delivers ``i_amp``, as long as the winding's voltage
-        ``R i_amp + K_e w`` stays within the bus voltage; the slider accelerates at the rate of
-        the last sub-step's balance. If it reaches the speed where the headroom ends within the
-        step, the rest of the step is at the bus voltage: the slider relaxes exponentially to
-        its limit speed (time constant ``m R / (k_f K_e)``). The average over both parts makes
-        the step's end exact for the slider alone with a constant ``load`` [N].
-        """
-        c = self.constants
-        kf, ke, res, mass = (c.force_per_amp[i], c.emf_per_speed[i], c.resistance,
-                             c.effective_mass[i])
-        if i_amp == 0.0:
-            return 0.0
-        sign = 1.0 if i_amp > 0.0 else -1.0
-        v_knee = (sign * c.bus_voltage - res * i_amp) / ke  # headroom ends here
-        if sign * (speed - v_knee) < 0.0:                  # below the knee: current mode
-            rate = (kf * i_amp - load) / mass
-            if sign * rate <= 0.0 or sign * (speed + rate * dt - v_knee) <= 0.0:
-                return i_amp                               # stays in current mode all step
-            t_knee = (v_knee - speed) / rate
-            tail = dt - t_knee
-            return (i_amp * t_knee + tail * self._at_bus_voltage(i, sign, v_knee, load, tail,
-                                                                 i_amp)) / dt
-        return self._at_bus_voltage(i, sign, speed, load, dt, i_amp)
-
-    def _at_bus_voltage(self, i: int, sign: float, speed: float, load: float, dt: float,
-                        i_amp: float) -> float:
-        """The average current over ``dt`` seconds with the amplifier at ``sign`` times its bus
-        voltage, the slider starting at ``speed`` [m/s] against a constant ``load`` [N]."""
-        c = self.constants
-        kf, ke, res, mass = (c.force_per_amp[i], c.emf_per_speed[i], c.resistance,
-                             c.effective_mass[i])
-        damping = kf * ke / res                                   # N s/m
-        v_limit = (kf * sign * c.bus_voltage / res - load) / damping
-        x = dt * damping / mass                                   # dt / time constant
-        average = (1.0 - math.exp(-x)) / x if x > 1e-9 else 1.0 - 0.5 * x
-        v_mean = v_limit + (speed - v_limit) * average
-        current = (sign * c.bus_voltage - ke * v_mean) / res
-        # the amplifier never exceeds its command: once the motor slows, current mode resumes
-        return min(current, i_amp) if sign > 0 else max(current, i_amp)
+        current, level = np.empty(3), np.empty(3)
+        drive_substep(self.packed, self.state, np.asarray(volts, dtype=float),
+                      np.asarray(speed, dtype=float), np.asarray(accel, dtype=float),
+                      float(dt), current, level)
+        return current.tolist(), level.tolist()
 
     def limit_speed(self, i: int, force: float = 0.0) -> float:
         """The slider speed [m/s] at which drive i's bus voltage is used up, delivering motor
         force ``force`` [N] (steady state: ``(V_bus - R F / k_f) / (K_e r)``)."""
         c = self.constants
         return (c.bus_voltage - c.resistance * force / c.force_per_amp[i]) / c.emf_per_speed[i]
+
+
+# --- the compiled arithmetic ------------------------------------------------------------------
+# Places in the packed constants (DriveConstants.packed): three per-leg values from each of the
+# per-leg names, one value from each of the others.
+GAIN, FORCE_PER_AMP, EMF_PER_SPEED, REFLECTED_INERTIA, EFFECTIVE_MASS, COULOMB, STATIC = (
+    0, 3, 6, 9, 12, 15, 18)
+PEAK_CURRENT, CONTINUOUS_CURRENT, I2T_BUDGET, BUS_VOLTAGE, RESISTANCE, SCREW_LOSS = (
+    21, 22, 23, 24, 25, 26)
+STRIBECK_VELOCITY, STRIBECK_ON = 27, 28
+DRIVE_CONSTANTS = 29
+# Places in a drive's state: the spent I^2 t budgets [A^2 s], the last sub-step's currents [A].
+I2T, CURRENT = 0, 3
+DRIVE_STATE = 6
+
+
+@jit
+def drive_substep(c, state, volts, speed, accel, dt, current_out, level_out):  # pragma: no cover
+    """Advance the three drives by one sub-step of ``dt`` seconds (compiled; see the module).
+
+    c: packed constants; state: the drives' state (updated); volts [V], speed [m/s], accel
+    [m/s^2]: per drive, the command, the slider's velocity now and its acceleration over the
+    last sub-step; writes the sub-step's currents [A] and dry-friction levels [N].
+    """
+    for i in range(3):
+        limit = c[CONTINUOUS_CURRENT] if state[I2T + i] >= c[I2T_BUDGET] else c[PEAK_CURRENT]
+        i_amp = min(max(c[GAIN + i] * volts[i], -limit), limit)
+        # every force on the slider but the motor's, as the last step realised it
+        load = c[FORCE_PER_AMP + i] * state[CURRENT + i] - c[EFFECTIVE_MASS + i] * accel[i]
+        current = _average_current(c, i, i_amp, speed[i], load, dt)
+        cont = c[CONTINUOUS_CURRENT]
+        state[I2T + i] = max(state[I2T + i] + (current * current - cont * cont) * dt, 0.0)
+        # the screw carries the motor's force less what accelerates the rotor itself
+        rate = (c[FORCE_PER_AMP + i] * current - load) / c[EFFECTIVE_MASS + i]
+        transmitted = c[FORCE_PER_AMP + i] * current - c[REFLECTED_INERTIA + i] * rate
+        dry = c[COULOMB + i]
+        if c[STRIBECK_ON] != 0.0:
+            x = speed[i] / c[STRIBECK_VELOCITY]
+            dry += (c[STATIC + i] - c[COULOMB + i]) * math.exp(-(x * x))
+        current_out[i] = current
+        level_out[i] = dry + c[SCREW_LOSS] * abs(transmitted)
+    for i in range(3):
+        state[CURRENT + i] = current_out[i]
+
+
+@jit
+def _average_current(c, i, i_amp, speed, load, dt):  # pragma: no cover
+    """The current of drive i averaged over a sub-step of ``dt`` seconds.
+
+    In current mode the amplifier delivers ``i_amp``, as long as the winding's voltage
+    ``R i_amp + K_e w`` stays within the bus voltage; the slider accelerates at the rate of
+    the last sub-step's balance. If it reaches the speed where the headroom ends within the
+    step, the rest of the step is at the bus voltage: the slider relaxes exponentially to
+    its limit speed (time constant ``m R / (k_f K_e)``). The average over both parts makes
+    the step's end exact for the slider alone with a constant ``load`` [N].
+    """
+    kf, ke, res, mass = (c[FORCE_PER_AMP + i], c[EMF_PER_SPEED + i], c[RESISTANCE],
+                         c[EFFECTIVE_MASS + i])
+    if i_amp == 0.0:
+        return 0.0
+    sign = 1.0 if i_amp > 0.0 else -1.0
+    v_knee = (sign * c[BUS_VOLTAGE] - res * i_amp) / ke  # headroom ends here
+    if sign * (speed - v_knee) < 0.0:                   # below the knee: current mode
+        rate = (kf * i_amp - load) / mass
+        if sign * rate <= 0.0 or sign * (speed + rate * dt - v_knee) <= 0.0:
+            return i_amp                                # stays in current mode all step
+        t_knee = (v_knee - speed) / rate
+        tail = dt - t_knee
+        return (i_amp * t_knee + tail * _at_bus_voltage(c, i, sign, v_knee, load, tail,
+                                                        i_amp)) / dt
+    return _at_bus_voltage(c, i, sign, speed, load, dt, i_amp)
+
+
+@jit
+def _at_bus_voltage(c, i, sign, speed, load, dt, i_amp):  # pragma: no cover
+    """The average current over ``dt`` seconds with the amplifier at ``sign`` times its bus
+    voltage, the slider starting at ``speed`` [m/s] against a constant ``load`` [N]."""
+    kf, ke, res, mass = (c[FORCE_PER_AMP + i], c[EMF_PER_SPEED + i], c[RESISTANCE],
+                         c[EFFECTIVE_MASS + i])
+    damping = kf * ke / res                                    # N s/m
+    v_limit = (kf * sign * c[BUS_VOLTAGE] / res - load) / damping
+    x = dt * damping / mass                                    # dt / time constant
+    average = (1.0 - math.exp(-x)) / x if x > 1e-9 else 1.0 - 0.5 * x
+    v_mean = v_limit + (speed - v_limit) * average
+    current = (sign * c[BUS_VOLTAGE] - ke * v_mean) / res
+    # the amplifier never exceeds its command: once the motor slows, current mode resumes
+    return min(current, i_amp) if sign > 0 else max(current, i_amp)
 
 
 def stribeck_level(params: RobotParams, qd: ArrayLike) -> NDArray[np.float64]:

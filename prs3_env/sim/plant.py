@@ -26,8 +26,9 @@ from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.dynamics.parameters import BODIES, leg_frame
 from prs3_env.robot.params import RobotParams
+from prs3_env.sim import period as kernel
 from prs3_env.sim.assembly import assemble
-from prs3_env.sim.drive import Drive, DriveConstants
+from prs3_env.sim.drive import DRIVE_STATE, Drive, DriveConstants
 from prs3_env.sim.mjcf import (
     PLATFORM_BODY,
     PLATFORM_JOINT,
@@ -94,7 +95,9 @@ class Plant:
         params: the robot (default: the bundled robot file).
         options: numerical settings (:class:`~prs3_env.sim.mjcf.SimOptions`).
 
-    ``model`` and ``data`` are the MuJoCo objects; ``drive`` the drives' state.
+    ``model`` and ``data`` are the MuJoCo objects; ``drive`` the drives' state. A control
+    period runs in one compiled call (:mod:`prs3_env.sim.period`) that works on MuJoCo's
+    memory in place and holds no GIL.
     """
 
     def __init__(self, params: RobotParams | None = None,
@@ -116,24 +119,20 @@ class Plant:
         self._actuators = np.array([m.actuator(actuator_name(i)).id for i in range(3)])
         site_a = [m.site(rod_end_site(i)).id for i in range(3)]
         site_b = [m.site(sphere_site(i)).id for i in range(3)]
-        # views into data.site_xpos (fixed buffers) for a cheap per-substep violation check
         self._site_a, self._site_b = np.array(site_a), np.array(site_b)
-        self._ends = self.data.site_xpos[site_a[0]:site_a[0] + 3]
-        self._spheres = self.data.site_xpos[site_b[0]:site_b[0] + 3]
         if list(np.diff(site_a)) != [1, 1] or list(np.diff(site_b)) != [1, 1]:
             raise PlantError("model sites are not laid out as expected (rod ends, spheres)")
         # Strided views of the joint coordinates (the builder lays out slide i, hinge i in turn).
         if list(self._slide_qpos) != [0, 2, 4] or list(self._hinge_qpos) != [1, 3, 5] or \
                 list(self._slide_dof) != [0, 2, 4] or list(self._hinge_dof) != [1, 3, 5]:
             raise PlantError("unexpected joint layout in the generated model")
-        self._q_view = self.data.qpos[0:6:2]
-        self._qd_view = self.data.qvel[0:6:2]
-        self._psi_view = self.data.qpos[1:6:2]
-        self._ctrl_view = self.data.ctrl[0:3]
-        self._friction_view = self.model.dof_frictionloss[0:6:2]
         if list(self._actuators) != [0, 1, 2]:
             raise PlantError("unexpected actuator layout in the generated model")
-        self.drive = Drive(DriveConstants.from_params(self.params), self.options.friction)
+        #: the running state the compiled period updates (drives, accelerations, charge)
+        self.kernel_state = np.zeros(kernel.PLANT_STATE)
+        self.drive = self._new_drive(DriveConstants.from_params(self.params))
+        self._bind_views()
+        self._schedules: dict[float, tuple[float, int, float, int]] = {}
         self._moving_bodies = np.array([m.body(f"carriage{i}").id for i in range(3)]
                                        + [m.body(f"rod{i}").id for i in range(3)]
                                        + [self._platform_body])
@@ -151,11 +150,56 @@ class Plant:
         m.body_mass[bodies] = nom["body_mass"][bodies] * perturbation.mass_scale
         m.body_inertia[bodies] = nom["body_inertia"][bodies] * perturbation.mass_scale
         m.dof_damping[slides] = nom["dof_damping"][slides] * perturbation.friction_scale
-        self.drive = Drive(DriveConstants.from_params(
+        self.drive = self._new_drive(DriveConstants.from_params(
             self.params, perturbation.mass_scale, perturbation.friction_scale,
-            perturbation.gain_scale), self.options.friction)
+            perturbation.gain_scale))
         self.perturbation = perturbation
 
+    def _bind_views(self) -> None:
+        """Views into this plant's MuJoCo buffers (the slides' and hinges' coordinates, the
+        rod ends and spheres), the drives' state as a part of the plant's, and no address row
+        yet (made on first use)."""
+        site_a, site_b = int(self._site_a[0]), int(self._site_b[0])
+        self._ends = self.data.site_xpos[site_a:site_a + 3]
+        self._spheres = self.data.site_xpos[site_b:site_b + 3]
+        self._q_view = self.data.qpos[0:6:2]
+        self._qd_view = self.data.qvel[0:6:2]
+        self._psi_view = self.data.qpos[1:6:2]
+        self.drive.state = self.kernel_state[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE]
+        self._addresses: NDArray[np.int64] | None = None
+
+    def _new_drive(self, constants: DriveConstants) -> Drive:
+        """Drives of these constants whose state is this plant's (cold)."""
+        return Drive(constants, self.options.friction,
+                     self.kernel_state[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE])
+
+    @property
+    def addresses(self) -> NDArray[np.int64]:
+        """The address row of this plant's MuJoCo model and data for the compiled period
+        (:func:`prs3_env.sim.period.plant_addresses`), made on first use: a copy of the plant
+        has its own model and data, and makes its own."""
+        if self._addresses is None:
+            self._addresses = kernel.plant_addresses(self.model, self.data,
+                                                     self._platform_body,
+                                                     int(self._site_a[0]),
+                                                     int(self._site_b[0]))
+        return self._addresses
+
+    def schedule(self, delay: float = 0.0) -> tuple[float, int, float, int]:
+        """The parts of a control period with computation delay ``delay`` [s]: (duration [s]
+        and physics steps of the previous output, the same of the new one); no first part
+        without a delay."""
+        cached = self._schedules.get(delay)
+        if cached is None:
+            if not 0.0 <= delay < self.period:
+                raise ValueError(f"delay must lie in [0, {self.period}) s, got {delay}")
+            if delay == 0.0:
+                cached = (0.0, 0, self.period, self.options.steps_of(self.period))
+            else:
+                rest = self.period - delay
+                cached = (delay, self.options.steps_of(delay), rest, self.options.steps_of(rest))
+            self._schedules[delay] = cached
+        return cached
     # --- state ------------------------------------------------------------------------------
     def reset(self, pose: ArrayLike | None = None, pose_d: ArrayLike | None = None) -> None:
         """Put the robot at a task pose (default: home), at rest or moving; cold drives.
@@ -196,9 +240,7 @@ class Plant:
         qvel[self._free_dof:self._free_dof + 3] = velocity
         # free-joint angular velocity is expressed in the body frame
         qvel[self._free_dof + 3:self._free_dof + 6] = rotation.T @ omega
-        self.drive.reset()
-        self._accel = [0.0, 0.0, 0.0]
-        self._charge, self._charge_time = [0.0, 0.0, 0.0], 0.0
+        self.kernel_state[:] = 0.0  # cold drives, no acceleration, no charge
         mujoco.mj_forward(self.model, self.data)
 
     def _built_state(self, pose: NDArray, pose_d: NDArray, eps: float = 1e-7) -> tuple:
@@ -243,8 +285,9 @@ class Plant:
     def mean_current(self) -> NDArray:
         """Amplifier output currents [A] averaged over the last :meth:`step` (the period, both
         DAC values and every limit included; zeros before the first step)."""
-        t = self._charge_time
-        return np.array(self._charge) / t if t > 0.0 else np.zeros(3)
+        state = self.kernel_state
+        t = float(state[kernel.CHARGE_TIME])
+        return state[kernel.CHARGE:kernel.CHARGE + 3] / t if t > 0.0 else np.zeros(3)
 
     @property
     def current(self) -> NDArray:
@@ -294,42 +337,38 @@ class Plant:
         v = _volts(voltage, "voltage")
         if not 0.0 <= delay < self.period:
             raise ValueError(f"delay must lie in [0, {self.period}) s, got {delay}")
-        self._charge, self._charge_time = [0.0, 0.0, 0.0], 0.0
         if previous is None or delay == 0.0:
-            return self.advance(v, self.period)
-        first = self.advance(_volts(previous, "previous"), delay)
-        return max(first, self.advance(v, self.period - delay))
+            first, n_first, second, n_second = 0.0, 0, self.period, self._steps(self.period)
+            prev = v
+        else:
+            first, n_first, second, n_second = self.schedule(delay)
+            prev = _volts(previous, "previous")
+        gap, status = kernel.advance_period(self.addresses, self.drive.packed, self.kernel_state,
+                                            v, prev, first, n_first, second, n_second)
+        if status != kernel.OK:
+            self._raise_divergence()
+        return gap
 
     def advance(self, voltage: ArrayLike, duration: float) -> float:
         """Hold amplifier voltages [V] for ``duration`` seconds of physics (equal steps of at
-        most ``options.timestep``); the worst loop-closure violation [m] (see :meth:`step`)."""
-        v = _volts(voltage, "voltage").tolist()
-        n = self.options.steps_of(duration)
+        most ``options.timestep``); the worst loop-closure violation [m] (see :meth:`step`).
+        The charge adds to the period's (:meth:`step` starts it afresh)."""
+        v = _volts(voltage, "voltage")
+        n = self._steps(duration)
         if n == 0:
             return 0.0
-        h = duration / n
-        model, data, drive = self.model, self.data, self.drive
-        model.opt.timestep = h
-        worst = 0.0
-        charge = [0.0, 0.0, 0.0]
-        for _ in range(n):
-            before = self._qd_view.tolist()
-            current, level = drive.substep(v, before, self._accel, h)
-            charge = [c + i * h for c, i in zip(charge, current, strict=True)]
-            self._ctrl_view[:] = current
-            self._friction_view[:] = level
-            mujoco.mj_step(model, data)
-            mujoco.mj_kinematics(model, data)
-            # the sliders' mean acceleration over the step (RK4 leaves qacc of one stage)
-            self._accel = [(a - b) / h for a, b in zip(self._qd_view.tolist(), before,
-                                                       strict=True)]
-            worst = max(worst, self._squared_violation())
-        self._charge = [a + b for a, b in zip(self._charge, charge, strict=True)]
-        self._charge_time += duration
-        problem = self.divergence()
-        if problem:
-            raise PlantError(f"simulation diverged at t={self.time:.4f} s: {problem}")
+        worst, status = kernel.advance_part(self.addresses, self.drive.packed, self.kernel_state,
+                                            v, float(duration), n)
+        if status != kernel.OK:
+            self._raise_divergence()
         return math.sqrt(worst)
+
+    def _steps(self, duration: float) -> int:
+        return self.options.steps_of(duration)
+
+    def _raise_divergence(self) -> None:
+        raise PlantError(f"simulation diverged at t={self.time:.4f} s: "
+                         f"{self.divergence() or 'MuJoCo warning(s)'}")
 
     def step_lengths(self, delay: float = 0.0) -> list[float]:
         """The physics steps [s] of one control period with a computation delay ``delay``."""
@@ -353,6 +392,19 @@ class Plant:
             names = [mujoco.mjtWarning(i).name for i, n in enumerate(counts) if n]
             return f"MuJoCo warning(s) {', '.join(names)}"
         return None
+
+    # --- copies ----------------------------------------------------------------------------
+    _VIEWS = ("_ends", "_spheres", "_q_view", "_qd_view", "_psi_view", "_addresses")
+
+    def __getstate__(self) -> dict:
+        """State for ``pickle`` and ``copy.deepcopy``: the MuJoCo model and data pickle
+        themselves with every buffer, so a copy steps on bit for bit; the views into them and
+        the address row belong to this model and data, and the copy makes its own."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     # --- statics and parameters ----------------------------------------------------------
     def gravity_voltage(self, pose: ArrayLike | None = None) -> NDArray:
