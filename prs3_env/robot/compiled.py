@@ -64,14 +64,14 @@ def _install_locators() -> bool:
 
         impl = caching.CacheImpl
         bases = (caching.InTreeCacheLocator, caching.UserWideCacheLocator)
-        classes = impl._locator_classes
+        classes: list[Any] = impl._locator_classes
     except AttributeError:
         return False
     if any(getattr(c, "prs3_kernel_locator", False) for c in classes):
         return True
 
     def locator(base: type) -> type:
-        class KernelLocator(base):  # type: ignore[misc, valid-type]
+        class KernelLocator(base):
             prs3_kernel_locator = True
 
             @classmethod

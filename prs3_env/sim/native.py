@@ -20,6 +20,7 @@ import ctypes
 import glob
 import os
 from functools import cache
+from typing import Any
 
 import llvmlite.binding as llvm
 import mujoco
@@ -49,26 +50,23 @@ mj_step = types.ExternalFunction("mj_step", types.void(types.intp, types.intp))
 mj_kinematics = types.ExternalFunction("mj_kinematics", types.void(types.intp, types.intp))
 
 
-@intrinsic
-def f64_at(typingctx, address):  # type: ignore[no-untyped-def]
-    """A float64 pointer at an integer address (compiled code only)."""
-    sig = types.CPointer(types.float64)(types.intp)
+def _pointer_at(element: Any) -> Any:
+    """An intrinsic that turns an integer address into a pointer to ``element`` values."""
+    pointer = types.CPointer(element)
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    def typer(typingctx: Any, address: Any) -> Any:
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            return builder.inttoptr(args[0], context.get_value_type(pointer))
 
-    return sig, codegen
+        return pointer(types.intp), codegen
+
+    return intrinsic(typer)
 
 
-@intrinsic
-def i32_at(typingctx, address):  # type: ignore[no-untyped-def]
-    """An int32 pointer at an integer address (compiled code only)."""
-    sig = types.CPointer(types.int32)(types.intp)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
-
-    return sig, codegen
+#: ``f64_at(address)``: a float64 pointer at an integer address (compiled code only).
+f64_at: Any = _pointer_at(types.float64)
+#: ``i32_at(address)``: an int32 pointer at an integer address (compiled code only).
+i32_at: Any = _pointer_at(types.int32)
 
 
 def array_address(array: np.ndarray) -> int:
