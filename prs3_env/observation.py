@@ -10,6 +10,11 @@ One implementation, shared by the Gymnasium environments and the hardware bridge
   observation vector (float32), with the velocity estimate and forward kinematics inside.
 
 Every field is stored as ``(value - offset) / scale`` so that its typical range is about [-1, 1].
+
+The arithmetic of an observation (the velocity update, the forward kinematics, the fields) is
+one compiled function, :func:`observe_into`, working on a builder's state and reference rows as
+arrays: the builder calls it for one observation, the environments' compiled step for many
+(``prs3_env.envs``), so both give the very same numbers.
 """
 
 from __future__ import annotations
@@ -21,6 +26,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from prs3_env.robot import kinematics
+from prs3_env.robot.compiled import jit
+from prs3_env.robot.kinematics.forward import (
+    ELEVATION_STATE,
+    SOLVED,
+    TRACKING_GEOMETRY,
+    tracking_failure,
+    tracking_solve,
+)
 from prs3_env.robot.params import RobotParams
 
 DEFAULT_PREVIEW = (1, 2, 5, 10)  # control periods ahead: 10, 20, 50, 100 ms
@@ -35,38 +48,42 @@ class VelocityEstimator:
     quantisation (0.25 mm/s steps in a plain difference for 2.5 um counts) comes out with
     ``(1 - a) / sqrt(1 + a)`` = 63 % of the plain difference's RMS, while the estimate lags a
     real motion by a / (1 - a) = 0.4 periods more than a plain difference.
-    The hardware bridge uses this very class.
+    The hardware bridge uses this very class; its update is :func:`velocity_update`.
+
+    ``state`` (optional): the array holding the estimator's :data:`VELOCITY_STATE` values (the
+    last positions [m], then the estimate [m/s]), such as a part of a builder's state.
     """
 
-    def __init__(self, dt: float, cutoff_hz: float = 20.0) -> None:
+    def __init__(self, dt: float, cutoff_hz: float = 20.0,
+                 state: NDArray[np.float64] | None = None) -> None:
         if not (dt > 0.0 and cutoff_hz > 0.0):
             raise ValueError(f"VelocityEstimator needs dt > 0 and cutoff_hz > 0, got {dt}, "
                              f"{cutoff_hz}")
         self.dt = dt
         self.cutoff_hz = cutoff_hz
         self.alpha = math.exp(-2.0 * math.pi * cutoff_hz * dt)
-        self._gain = (1.0 - self.alpha) / dt
-        self._q = [0.0, 0.0, 0.0]
-        self._v = [0.0, 0.0, 0.0]
+        self.gain = (1.0 - self.alpha) / dt
+        self.state = np.zeros(VELOCITY_STATE) if state is None else state
 
     def reset(self, q: ArrayLike, qd: ArrayLike | None = None) -> None:
         """Start from positions q [m] (and a known velocity, default rest)."""
-        self._q = [float(x) for x in np.asarray(q, dtype=float)]
-        self._v = [0.0] * 3 if qd is None else [float(x) for x in np.asarray(qd, dtype=float)]
+        self.state[VEL_Q:VEL_Q + 3] = np.asarray(q, dtype=float)
+        self.state[VEL_V:VEL_V + 3] = 0.0 if qd is None else np.asarray(qd, dtype=float)
 
     @property
     def position(self) -> NDArray:
         """The last positions given [m]."""
-        return np.array(self._q)
+        return self.state[VEL_Q:VEL_Q + 3].copy()
+
+    @property
+    def estimate(self) -> NDArray:
+        """The velocity estimate [m/s]."""
+        return self.state[VEL_V:VEL_V + 3].copy()
 
     def update(self, q: ArrayLike) -> NDArray:
         """New positions q [m] one period later; returns the velocity estimate [m/s]."""
-        q_new = [float(x) for x in np.asarray(q, dtype=float)]
-        a, gain = self.alpha, self._gain
-        self._v = [a * v + gain * (x - x0) for v, x, x0 in zip(self._v, q_new, self._q,
-                                                                 strict=True)]
-        self._q = q_new
-        return np.array(self._v)
+        velocity_update(self.alpha, self.gain, self.state, np.asarray(q, dtype=float))
+        return self.estimate
 
 
 @dataclass(frozen=True)
@@ -216,11 +233,15 @@ class ObservationBuilder:
         params: the robot.
         layout: the observation layout (default: :class:`ObsLayout` with the default preview).
         velocity_cutoff_hz: cut-off of the :class:`VelocityEstimator`.
+        state: the array holding the builder's :data:`OBS_STATE` values (the velocity
+            estimator's, the forward solver's, the last pose and velocity), or None for its
+            own; the environments give each builder a row of theirs.
 
     Per episode: :meth:`set_reference` with the reference sampled every control period (rows =
     time, row k at k control periods), then :meth:`reset` with the first measurement; then
     :meth:`observe` once per control period. The reference fields, previews included, are
-    scaled once in :meth:`set_reference`; preview rows beyond the end repeat the last row.
+    scaled once in :meth:`set_reference` (or row by row, :meth:`write_reference`, as a lazily
+    sampled reference arrives); preview rows beyond the end repeat the last row.
     """
 
     _MEASURED = ("q", "qd", "pose")
@@ -228,26 +249,41 @@ class ObservationBuilder:
     _TAIL = ("q_error", "qd_error", "pose_error", "last_action")
 
     def __init__(self, params: RobotParams, layout: ObsLayout | None = None,
-                 velocity_cutoff_hz: float = 20.0) -> None:
+                 velocity_cutoff_hz: float = 20.0,
+                 state: NDArray[np.float64] | None = None) -> None:
         self.params = params
         self.layout = layout or ObsLayout(params)
-        self.velocity = VelocityEstimator(params.control_period, velocity_cutoff_hz)
-        self.forward = kinematics.ForwardSolver(params)
         lay = self.layout
         names = [f.name for f in lay.fields]
         if names != [*self._MEASURED, *self._REFERENCE, *self._TAIL]:
             raise ValueError(f"ObservationBuilder expects the fields in the order of ObsLayout, "
                              f"got {names}")
+        self.state = np.zeros(OBS_STATE) if state is None else state
+        if self.state.shape != (OBS_STATE,):
+            raise ValueError(f"an observation builder's state is {OBS_STATE} values, got "
+                             f"shape {self.state.shape}")
+        self.velocity = VelocityEstimator(params.control_period, velocity_cutoff_hz,
+                                          self.state[VEL:VEL + VELOCITY_STATE])
+        self.forward = kinematics.ForwardSolver(params,
+                                                elevations=self.state[FK:FK + ELEVATION_STATE])
+        self.constants = builder_constants(lay, self.velocity, self.forward)
         self._ref_slice = slice(lay.field("q_ref").start,
                                 lay.field("pose_ref_preview").slice.stop)
-        head = [lay.field(n) for n in (*self._MEASURED, *self._TAIL)]
-        self._head_offset = np.concatenate([f.offset for f in head]).tolist()
-        self._head_inv_scale = (1.0 / np.concatenate([f.scale for f in head])).tolist()
-        self._n_measured = sum(lay.field(n).size for n in self._MEASURED)
-        self._ref_rows: list[list[float]] | None = None  # scaled reference fields per row
-        self._q_ref_rows = self._qd_ref_rows = self._pose_ref_rows = [[0.0, 0.0, 0.0]]
-        self.pose = np.array(params.home_pose)
-        self.qd = np.zeros(3)
+        self.ref_scaled = np.zeros((0, self._ref_slice.stop - self._ref_slice.start))
+        self.ref_raw = np.zeros((0, REF_RAW))
+        self.rows = 0  # reference rows written
+        self.state[POSE:POSE + 3] = params.home_pose
+        self._out = np.empty(lay.size, dtype=np.float32)
+
+    @property
+    def pose(self) -> NDArray:
+        """The task pose of the last observation (z [m], roll, pitch [rad])."""
+        return self.state[POSE:POSE + 3].copy()
+
+    @property
+    def qd(self) -> NDArray:
+        """The slider velocities of the last observation [m/s]."""
+        return self.state[QD:QD + 3].copy()
 
     def set_reference(self, q_ref: ArrayLike, qd_ref: ArrayLike, qdd_ref: ArrayLike,
                       pose_ref: ArrayLike) -> None:
@@ -258,21 +294,43 @@ class ObservationBuilder:
         n = len(q_ref)
         if not all(a.shape == (n, 3) for a in (qd_ref, qdd_ref, pose_ref)) or n < 1:
             raise ValueError("reference arrays must all have shape (N, 3), N >= 1")
-        rows = np.minimum(np.arange(n)[:, None] + np.array(self.layout.preview), n - 1)
-        raw = np.concatenate((q_ref, qd_ref, qdd_ref, pose_ref, q_ref[rows].reshape(n, -1),
-                              pose_ref[rows].reshape(n, -1)), axis=1)
-        sl = self._ref_slice
-        self._ref_rows = ((raw - self.layout.offset[sl]) / self.layout.scale[sl]).tolist()
-        self._q_ref_rows, self._qd_ref_rows = q_ref.tolist(), qd_ref.tolist()
-        self._pose_ref_rows = pose_ref.tolist()
+        self.start_reference(n)
+        self.write_reference(0, n, n, q_ref, qd_ref, qdd_ref, pose_ref)
 
-    def reset(self, q_measured: ArrayLike, pose_guess: ArrayLike | None = None) -> None:
-        """Start from a first measurement [m] at rest (homing pose known to ``pose_guess``)."""
+    def start_reference(self, n: int) -> None:
+        """Make room for a reference of ``n`` rows (none written yet)."""
+        if len(self.ref_scaled) < n:
+            self.ref_scaled = np.zeros((n, self.ref_scaled.shape[1]))
+            self.ref_raw = np.zeros((n, REF_RAW))
+        self.rows = 0
+
+    def write_reference(self, start: int, stop: int, n: int, q_ref: NDArray, qd_ref: NDArray,
+                        qdd_ref: NDArray, pose_ref: NDArray) -> None:
+        """Scale rows ``start`` to ``stop`` of a reference of ``n`` rows whose samples from row
+        ``start`` on are given (at least up to row ``min(stop - 1 + max preview, n - 1)``, for
+        the previews), arrays of shape (M, 3) starting at row ``start``."""
+        pre = np.array(self.layout.preview)
+        rows = np.minimum(np.arange(start, stop)[:, None] + pre, n - 1) - start
+        sl = self._ref_slice
+        count = stop - start
+        raw = np.concatenate((q_ref[:count], qd_ref[:count], qdd_ref[:count], pose_ref[:count],
+                              q_ref[rows].reshape(count, -1), pose_ref[rows].reshape(count, -1)),
+                             axis=1)
+        self.ref_scaled[start:stop] = (raw - self.layout.offset[sl]) / self.layout.scale[sl]
+        self.ref_raw[start:stop, REF_Q:REF_Q + 3] = q_ref[:count]
+        self.ref_raw[start:stop, REF_QD:REF_QD + 3] = qd_ref[:count]
+        self.ref_raw[start:stop, REF_POSE:REF_POSE + 3] = pose_ref[:count]
+        self.rows = max(self.rows, stop)
+
+    def reset(self, q_measured: ArrayLike, pose_guess: ArrayLike | None = None,
+              qd: ArrayLike | None = None) -> None:
+        """Start from a first measurement [m] (homing pose known to ``pose_guess``), at rest or,
+        in a simulation that starts moving, at known slider velocities ``qd`` [m/s]."""
         q = np.array(q_measured, dtype=float)
         self.forward.reset(pose_guess)
-        self.velocity.reset(q)
-        self.pose = self.forward.solve(q)
-        self.qd = np.zeros(3)
+        self.velocity.reset(q, qd)
+        self.state[POSE:POSE + 3] = self.forward.solve(q)
+        self.state[QD:QD + 3] = 0.0 if qd is None else np.asarray(qd, dtype=float)
 
     def observe(self, q_measured: NDArray, k: int, last_action: NDArray,
                 first: bool = False) -> NDArray[np.float32]:
@@ -280,20 +338,105 @@ class ObservationBuilder:
 
         ``first`` marks the observation right after :meth:`reset` (no velocity update).
         Raises :class:`~prs3_env.robot.kinematics.KinematicsError` if the forward kinematics of the
-        measurement fails.
+        measurement fails (the velocity estimate has moved on, the pose has not).
         """
-        if self._ref_rows is None:
-            raise RuntimeError("ObservationBuilder.observe() before set_reference()")
-        if not first:
-            self.qd = self.velocity.update(q_measured)
-            self.pose = self.forward.solve(q_measured)
-        qm, qd, pose = q_measured.tolist(), self.qd.tolist(), self.pose.tolist()
-        qr, qdr, pr = self._q_ref_rows[k], self._qd_ref_rows[k], self._pose_ref_rows[k]
-        raw = [*qm, *qd, *pose,
-               qm[0] - qr[0], qm[1] - qr[1], qm[2] - qr[2],
-               qd[0] - qdr[0], qd[1] - qdr[1], qd[2] - qdr[2],
-               pose[0] - pr[0], pose[1] - pr[1], pose[2] - pr[2], *last_action.tolist()]
-        head = [(x - o) * s for x, o, s in zip(raw, self._head_offset, self._head_inv_scale,
-                                               strict=True)]
-        n = self._n_measured
-        return np.array(head[:n] + self._ref_rows[k] + head[n:], dtype=np.float32)
+        if not 0 <= k < self.rows:
+            if self.rows == 0:
+                raise RuntimeError("ObservationBuilder.observe() before set_reference()")
+            raise IndexError(f"reference row {k} is not written (rows 0-{self.rows - 1})")
+        q = np.asarray(q_measured, dtype=float)
+        status, residual = observe_into(self.constants, self.state, self.ref_scaled,
+                                        self.ref_raw, k, q, np.asarray(last_action, dtype=float),
+                                        first, self._out)
+        if status != SOLVED:
+            raise kinematics.KinematicsError(
+                tracking_failure(status, q, self.forward.max_iter, residual))
+        return self._out.copy()
+
+
+# --- the compiled arithmetic ------------------------------------------------------------------
+# Places in a builder's state: the velocity estimator's (the last positions [m], the estimate
+# [m/s]), the forward solver's (rod elevations [rad]), the last pose and velocity observed.
+VEL_Q, VEL_V = 0, 3
+VELOCITY_STATE = 6
+VEL = 0
+FK = VEL + VELOCITY_STATE
+POSE = FK + ELEVATION_STATE
+QD = POSE + 3
+OBS_STATE = QD + 3
+# Places in a builder's constants: the estimator's coefficient and gain [1/s], the forward
+# solver's tolerance [rad] and iteration limit, its geometry, then the offsets and the inverse
+# scales of the fields computed per observation (q, qd, pose, q_error, qd_error, pose_error,
+# last_action: 21 values each).
+ALPHA, VEL_GAIN, FK_TOL, FK_MAX_ITER = 0, 1, 2, 3
+FK_GEOMETRY = 4
+HEAD = FK_GEOMETRY + TRACKING_GEOMETRY
+N_HEAD = 21
+N_MEASURED = 9
+OBS_CONSTANTS = HEAD + 2 * N_HEAD
+# Columns of a builder's raw reference rows: q_ref [m], qd_ref [m/s], pose_ref [m, rad, rad].
+REF_Q, REF_QD, REF_POSE = 0, 3, 6
+REF_RAW = 9
+
+
+def builder_constants(layout: ObsLayout, velocity: VelocityEstimator,
+                      forward: kinematics.ForwardSolver) -> NDArray[np.float64]:
+    """The constants :func:`observe_into` reads for a layout, an estimator and a solver."""
+    head = [layout.field(n) for n in (*ObservationBuilder._MEASURED, *ObservationBuilder._TAIL)]
+    out = np.empty(OBS_CONSTANTS)
+    out[ALPHA], out[VEL_GAIN] = velocity.alpha, velocity.gain
+    out[FK_TOL], out[FK_MAX_ITER] = forward.tol, forward.max_iter
+    out[FK_GEOMETRY:FK_GEOMETRY + TRACKING_GEOMETRY] = forward.geometry
+    out[HEAD:HEAD + N_HEAD] = np.concatenate([f.offset for f in head])
+    out[HEAD + N_HEAD:] = 1.0 / np.concatenate([f.scale for f in head])
+    return out
+
+
+@jit
+def velocity_update(alpha, gain, state, q):  # pragma: no cover
+    """One step of the velocity estimator (:class:`VelocityEstimator`) on its state."""
+    for i in range(3):
+        state[VEL_V + i] = alpha * state[VEL_V + i] + gain * (q[i] - state[VEL_Q + i])
+        state[VEL_Q + i] = q[i]
+
+
+@jit
+def observe_into(constants, state, ref_scaled, ref_raw, k, q, last_action, first,
+                 out):  # pragma: no cover
+    """The observation at reference row ``k`` for measured slider positions ``q`` [m] into
+    ``out`` (float32), the builder's state moved on (:meth:`ObservationBuilder.observe`).
+
+    Returns the forward kinematics' status (:data:`~prs3_env.robot.kinematics.forward.SOLVED`
+    or why it failed: then the velocity estimate has moved on, the pose has not, and ``out``
+    holds the fields with the last pose) and the residual Newton saw [m^2].
+    """
+    status, residual = SOLVED, 0.0
+    if not first:
+        velocity_update(constants[ALPHA], constants[VEL_GAIN], state[VEL:VEL + VELOCITY_STATE],
+                        q)
+        for i in range(3):
+            state[QD + i] = state[VEL + VEL_V + i]
+        pose = np.empty(3)
+        status, _, residual = tracking_solve(
+            constants[FK_GEOMETRY:FK_GEOMETRY + TRACKING_GEOMETRY], q,
+            state[FK:FK + ELEVATION_STATE], constants[FK_TOL], int(constants[FK_MAX_ITER]), pose)
+        if status == SOLVED:
+            for i in range(3):
+                state[POSE + i] = pose[i]
+    raw = np.empty(N_HEAD)
+    for i in range(3):
+        raw[i] = q[i]
+        raw[3 + i] = state[QD + i]
+        raw[6 + i] = state[POSE + i]
+        raw[9 + i] = q[i] - ref_raw[k, REF_Q + i]
+        raw[12 + i] = state[QD + i] - ref_raw[k, REF_QD + i]
+        raw[15 + i] = state[POSE + i] - ref_raw[k, REF_POSE + i]
+        raw[18 + i] = last_action[i]
+    n_ref = ref_scaled.shape[1]
+    for j in range(N_MEASURED):
+        out[j] = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
+    for j in range(n_ref):
+        out[N_MEASURED + j] = ref_scaled[k, j]
+    for j in range(N_MEASURED, N_HEAD):
+        out[n_ref + j] = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
+    return status, residual

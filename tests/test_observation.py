@@ -79,3 +79,24 @@ def test_builder_gives_encoder_positions_kinematics_and_errors(robot):
     # preview rows 1, 2, 5, 10 ahead of row 1, clamped to the last row (2)
     assert d["q_ref_preview"] == pytest.approx(np.concatenate([q_ref[2]] * 4), abs=1e-8)
     assert d["last_action"] == pytest.approx([0.1, -0.2, 0.3], abs=1e-6)
+
+
+def test_the_tracking_solver_follows_a_trajectory_like_the_cold_solve(robot):
+    """The compiled warm-started forward kinematics (what every observation runs) gives the
+    cold Newton solve's poses along a fast trajectory, and its errors."""
+    t = np.arange(1500) * robot.control_period
+    poses = np.array(robot.home_pose) + np.array([0.04, 0.12, 0.12]) * np.sin(
+        2 * np.pi * np.array([0.7, 1.9, 1.3]) * t[:, None])
+    qs = kinematics.inverse(robot, poses)
+    solver = kinematics.ForwardSolver(robot)
+    solver.reset(poses[0])
+    tracked = np.array([solver.solve(q) for q in qs])
+    assert np.max(np.abs(tracked - poses)) < 1e-12
+    assert np.max(np.abs(tracked - kinematics.forward(robot, qs))) < 1e-12
+    assert solver.iterations <= 3
+    before = solver.rod_elevation
+    with pytest.raises(kinematics.KinematicsError, match="did not converge in 30 iterations"):
+        solver.solve(np.array([0.9, 0.1, 0.1]))
+    np.testing.assert_array_equal(solver.rod_elevation, before)  # a failure moves nothing
+    with pytest.raises(kinematics.KinematicsError, match="three finite values"):
+        solver.solve(np.array([0.2, np.nan, 0.2]))

@@ -29,6 +29,9 @@ import numba as nb
 #: The modules whose functions are compiled with :func:`jit` (paths inside ``prs3_env``).
 KERNEL_MODULES = (
     "robot/compiled.py",
+    "robot/kinematics/forward.py",
+    "robot/sensors.py",
+    "observation.py",
     "sim/native.py",
     "sim/drive.py",
     "sim/period.py",

@@ -35,6 +35,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from prs3_env.robot.compiled import jit
+
 __all__ = [
     "CounterSpec",
     "CounterUnwrapper",
@@ -43,8 +45,10 @@ __all__ = [
     "counts_to_position",
     "dac_code_to_volts",
     "dac_output",
+    "dac_output_into",
     "dac_zero_code",
     "encoder_reading",
+    "encoder_reading_into",
     "encoder_resolution",
     "position_to_counts",
     "volts_to_dac_code",
@@ -430,3 +434,35 @@ def dac_output(params: DacSpec, volts: ArrayLike) -> NDArray[np.float64]:
     np.maximum(steps, -zero, out=steps)
     np.minimum(steps, zero - 1, out=steps)
     return steps * lsb
+
+
+# --- compiled, for the step pipeline --------------------------------------------------------------
+
+@jit
+def encoder_reading_into(resolution, q, q_offset, out):  # pragma: no cover
+    """:func:`encoder_reading` of three finite positions [m] into ``out``, compiled (the same
+    arithmetic); False, leaving ``out`` alone, when a count would be non-finite or beyond
+    +-2**62 (the caller reports it with :func:`encoder_reading`'s message)."""
+    x0 = (q[0] - q_offset[0]) / resolution
+    x1 = (q[1] - q_offset[1]) / resolution
+    x2 = (q[2] - q_offset[2]) / resolution
+    if not (abs(x0) < _MAX_COUNT and abs(x1) < _MAX_COUNT and abs(x2) < _MAX_COUNT):
+        return False
+    out[0] = q_offset[0] + (math.floor(x0 + _COUNT_GUARD) + 0.5) * resolution
+    out[1] = q_offset[1] + (math.floor(x1 + _COUNT_GUARD) + 0.5) * resolution
+    out[2] = q_offset[2] + (math.floor(x2 + _COUNT_GUARD) + 0.5) * resolution
+    return True
+
+
+@jit
+def dac_output_into(lsb, zero_code, volts, out):  # pragma: no cover
+    """:func:`dac_output` of three finite voltages [V] into ``out``, compiled (the same
+    arithmetic: round half to even, saturate at the end codes); ``zero_code`` is
+    :func:`dac_zero_code`. The caller checks that the voltages are finite."""
+    for i in range(3):
+        n = np.rint(volts[i] / lsb)
+        if n < -zero_code:
+            n = -zero_code
+        elif n > zero_code - 1:
+            n = zero_code - 1
+        out[i] = lsb * n
