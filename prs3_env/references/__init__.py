@@ -20,7 +20,7 @@ every sample lies inside the robot's workspace.
 from prs3_env.references.base import TIME_TOLERANCE, Evaluation, Pose, Reference
 from prs3_env.references.point_to_point import PointToPoint, Segment
 from prs3_env.references.random_smooth import RANDOM_MIN_FREQUENCY, RandomSmooth
-from prs3_env.references.sampling import ReferenceSamples, sample_reference
+from prs3_env.references.sampling import ReferenceSampler, ReferenceSamples, sample_reference
 from prs3_env.references.sines import HeaveSine, MultiSine, paper_fig10_periods
 from prs3_env.references.table import SampledTable
 
@@ -34,6 +34,7 @@ __all__ = [
     "Pose",
     "RandomSmooth",
     "Reference",
+    "ReferenceSampler",
     "ReferenceSamples",
     "SampledTable",
     "Segment",

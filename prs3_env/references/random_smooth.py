@@ -109,12 +109,18 @@ class RandomSmooth(Reference):
         dt = self.duration / (n - 1)
         peak = np.zeros(3)
         for start in range(0, n, 20000):
-            dev = self._deviation(grid[start:start + 20000])[0]
+            dev = self._position_deviation(grid[start:start + 20000])
             peak = np.maximum(peak, np.max(np.abs(dev), axis=0))
         w, om = np.abs(self._weight), self._omega
         s0, s1, s2 = w.sum(axis=1), (w * om).sum(axis=1), (w * om**2).sum(axis=1)
         e1, e2 = 1.875 / self.fade_in, (10.0 / math.sqrt(3.0)) / self.fade_in**2
         return peak + (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0
+
+    def _position_deviation(self, ts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The first of :meth:`_deviation`'s results alone (the same arithmetic)."""
+        sin = np.sin(ts[:, None, None] * self._omega + self._phase)
+        g0 = np.sum(self._weight * sin, axis=-1)
+        return quintic(ts / self.fade_in)[0][:, None] * g0
 
     def _deviation(self, ts: NDArray[np.float64]) -> Evaluation:
         arg = ts[:, None, None] * self._omega + self._phase          # (N, 3, K)

@@ -1,7 +1,15 @@
-"""A reference sampled in task and joint space, checked against the workspace."""
+"""A reference sampled in task and joint space, checked against the workspace.
+
+:func:`sample_reference` samples a whole reference at once; :class:`ReferenceSampler` samples
+one every control period lazily, in blocks, as an episode reaches them (an environment's reset
+then costs one small block, and an episode that ends early never samples the rest). Both give
+the same numbers and refuse a reference at its earliest sample outside the workspace with the
+same message; the lazy one does so when it reaches that block.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from prs3_env.references.base import Reference
 from prs3_env.robot import kinematics
 from prs3_env.robot.kinematics import POSE_NAMES, KinematicsError
+from prs3_env.robot.kinematics.trajectory import trajectory_geometry, trajectory_rows
 from prs3_env.robot.params import RobotParams
 
 
@@ -48,8 +57,29 @@ def sample_reference(params: RobotParams, reference: Reference, times: ArrayLike
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size == 0:
         raise ValueError(f"times must have shape (N,) with N >= 1, got shape {t.shape}")
+    arrays = [t.copy(), *_sample(params, reference, t, min_conditioning)]
+    for a in arrays:
+        a.setflags(write=False)
+    return ReferenceSamples(*arrays)
+
+
+def _sample(params: RobotParams, reference: Reference, t: NDArray[np.float64],
+            min_conditioning: float) -> tuple[NDArray[np.float64], ...]:
+    """pose, pose_d, pose_dd, q, qd, qdd at times t, checked (see :func:`sample_reference`).
+
+    The slider motion comes from the compiled pass of
+    :func:`~prs3_env.robot.kinematics.trajectory.trajectory_rows`; when it finds a sample not
+    clearly inside the workspace, the samples are checked by the workspace's own evaluation
+    (which raises, naming the limit) and mapped by :func:`~prs3_env.robot.kinematics.inverse`
+    and :func:`~prs3_env.robot.kinematics.joint_rates`.
+    """
     pose, pose_d, pose_dd = (np.array(a, dtype=float).reshape(-1, 3)
                              for a in reference.evaluate(t))
+    q, qd, qdd = (np.empty_like(pose) for _ in range(3))
+    inside = np.empty(len(pose), dtype=bool)
+    geometry = trajectory_geometry(params, min_conditioning)
+    if trajectory_rows(geometry, pose, pose_d, pose_dd, q, qd, qdd, inside) == 0:
+        return pose, pose_d, pose_dd, q, qd, qdd
     _check_finite(t, pose, pose_d, pose_dd)
     _check_workspace(params, t, pose, min_conditioning)
     try:
@@ -57,10 +87,64 @@ def sample_reference(params: RobotParams, reference: Reference, times: ArrayLike
         qd, qdd = kinematics.joint_rates(params, pose, pose_d, pose_dd)
     except KinematicsError as exc:  # not expected after _check_workspace; keep the cause
         raise ValueError(f"reference leaves the workspace: {exc}") from exc
-    arrays = [t.copy(), pose, pose_d, pose_dd, np.asarray(q), np.asarray(qd), np.asarray(qdd)]
-    for a in arrays:
-        a.setflags(write=False)
-    return ReferenceSamples(*arrays)
+    return pose, pose_d, pose_dd, np.asarray(q), np.asarray(qd), np.asarray(qdd)
+
+
+
+class ReferenceSampler:
+    """A reference sampled every control period, lazily: rows as they are needed, in blocks.
+
+    Args:
+        params: the robot (its workspace).
+        reference: the reference.
+        period: the sampling period [s]; rows at ``k * period`` for k = 0 ...
+            ``floor(duration / period)``.
+        min_conditioning: as for :func:`sample_reference`.
+
+    :meth:`ensure` samples blocks until the rows asked for are there: the first block of
+    :attr:`FIRST_BLOCK` rows, each next one twice as long, up to :attr:`LARGEST_BLOCK`. The
+    arrays ``pose``, ``pose_d``, ``pose_dd``, ``q``, ``qd``, ``qdd`` (shape (rows, 3), units of
+    :class:`ReferenceSamples`) hold valid values in their first :attr:`ready` rows. A reference
+    leaving the workspace raises ``ValueError`` (naming the time) from the :meth:`ensure` that
+    reaches it.
+    """
+
+    FIRST_BLOCK = 32
+    LARGEST_BLOCK = 512
+
+    def __init__(self, params: RobotParams, reference: Reference, period: float, *,
+                 min_conditioning: float = kinematics.DEFAULT_MIN_CONDITIONING) -> None:
+        self.params = params
+        self.reference = reference
+        self.min_conditioning = min_conditioning
+        n = int(math.floor(reference.duration / period + 1e-9))
+        self.times = np.arange(n + 1) * period
+        self.rows = n + 1
+        self.pose, self.pose_d, self.pose_dd, self.q, self.qd, self.qdd = (
+            np.empty((self.rows, 3)) for _ in range(6))
+        self.ready = 0
+        self._block = self.FIRST_BLOCK
+
+    def ensure(self, rows: int) -> None:
+        """Sample until the first ``rows`` rows (at most all) are ready."""
+        while self.ready < min(rows, self.rows):
+            start, stop = self.ready, min(self.ready + self._block, self.rows)
+            self._block = min(2 * self._block, self.LARGEST_BLOCK)
+            values = _sample(self.params, self.reference, self.times[start:stop],
+                             self.min_conditioning)
+            for store, value in zip((self.pose, self.pose_d, self.pose_dd, self.q, self.qd,
+                                     self.qdd), values, strict=True):
+                store[start:stop] = value
+            self.ready = stop
+
+    def samples(self) -> ReferenceSamples:
+        """Every row, as :class:`ReferenceSamples` (read-only copies; samples the rest)."""
+        self.ensure(self.rows)
+        arrays = [a.copy() for a in (self.times, self.pose, self.pose_d, self.pose_dd, self.q,
+                                     self.qd, self.qdd)]
+        for a in arrays:
+            a.setflags(write=False)
+        return ReferenceSamples(*arrays)
 
 
 def _pose_text(pose: NDArray[np.float64]) -> str:

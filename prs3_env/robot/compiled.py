@@ -30,6 +30,7 @@ import numba as nb
 KERNEL_MODULES = (
     "robot/compiled.py",
     "robot/kinematics/forward.py",
+    "robot/kinematics/trajectory.py",
     "robot/sensors.py",
     "observation.py",
     "sim/native.py",
