@@ -517,3 +517,43 @@ def test_workspace_extent(robot: Robot) -> None:
         inner[axis], outer[axis] = low + 1e-6, low - 1e-6
         assert kin.workspace_check(p, inner).inside
         assert not kin.workspace_check(p, outer).inside
+
+
+# --- the compiled pass over sampled trajectories ---------------------------------------------
+
+def test_the_compiled_trajectory_pass_is_the_vectorised_kinematics(robot: Robot) -> None:
+    """Slider motion and workspace membership of random poses, rates and accelerations, inside
+    and outside the workspace: the compiled pass gives the vectorised functions' slider motion
+    to round-off, calls no pose inside that the workspace evaluation puts outside, and doubts
+    only poses within a hair of a limit."""
+    from prs3_env.robot.kinematics.trajectory import MARGIN, trajectory_geometry, trajectory_rows
+
+    p = robot.params
+    rng = np.random.default_rng(7)
+    n = 4000
+    pose = np.array(p.home_pose) + rng.uniform(-1.0, 1.0, (n, 3)) * [0.6 * p.stroke, 0.5, 0.5]
+    pose_d = rng.normal(size=(n, 3)) * [0.1, 0.5, 0.5]
+    pose_dd = rng.normal(size=(n, 3)) * [1.0, 5.0, 5.0]
+    q, qd, qdd = (np.empty((n, 3)) for _ in range(3))
+    inside = np.empty(n, dtype=bool)
+    doubtful = trajectory_rows(trajectory_geometry(p, kin.DEFAULT_MIN_CONDITIONING), pose,
+                               pose_d, pose_dd, q, qd, qdd, inside)
+    ev = kin.evaluate_workspace(p, pose)
+    truth = ev.inside()
+    assert 0.1 * n < truth.sum() < 0.9 * n  # both kinds of pose are tried
+    assert not np.any(inside & ~truth)
+    assert doubtful == np.count_nonzero(~inside)
+    # a pose it doubts although the evaluation has it inside is within MARGIN of a limit
+    near = truth & ~inside
+    margins = np.concatenate([ev.stroke_margin[near], ev.rod_margin[near]], axis=1)
+    assert np.all(np.min(margins, axis=1) < 1e3 * MARGIN) or not near.any()
+    ok = truth
+    np.testing.assert_allclose(q[ok], kin.inverse(p, pose[ok]), rtol=0, atol=1e-14)
+    qd_np, qdd_np = kin.joint_rates(p, pose[ok], pose_d[ok], pose_dd[ok])
+    np.testing.assert_allclose(qd[ok], qd_np, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(qdd[ok], qdd_np, rtol=1e-12, atol=1e-13)
+    # non-finite input is never inside
+    pose[0, 1] = np.nan
+    trajectory_rows(trajectory_geometry(p, 0.0), pose[:1], pose_d[:1], pose_dd[:1], q[:1],
+                    qd[:1], qdd[:1], inside[:1])
+    assert not inside[0]

@@ -482,3 +482,32 @@ def test_point_to_point_with_zero_transition_is_a_sequence_of_steps() -> None:
     pose, vel, acc = ref.evaluate(t)
     assert pose == pytest.approx(np.array([a, a, b, b, b]), abs=0.0)
     assert np.all(vel == 0.0) and np.all(acc == 0.0)
+
+
+def test_the_lazy_sampler_gives_the_eager_samples_block_by_block() -> None:
+    """A reference sampled in blocks as an episode reaches them is the reference sampled at
+    once, and refuses a trajectory that leaves the workspace at the same time with the same
+    message, when it reaches that block (not before)."""
+    from prs3_env.references import ReferenceSampler
+
+    ref = RandomSmooth.about_home(PARAMS, (0.04, 0.12, 0.12), 1.0, 10.0, seed=4)
+    eager = sample_reference(PARAMS, ref, np.arange(1001) * 0.01)
+    lazy = ReferenceSampler(PARAMS, ref, 0.01)
+    lazy.ensure(1)
+    assert lazy.ready == ReferenceSampler.FIRST_BLOCK
+    lazy.ensure(300)
+    assert lazy.ready == 32 + 64 + 128 + 256
+    samples = lazy.samples()
+    for name in ("t", "pose", "pose_d", "pose_dd", "q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(samples, name), getattr(eager, name), name)
+    assert samples.q.flags.writeable is False
+    too_high = HeaveSine(amplitude=0.1, period=4.0, duration=6.0,
+                         center=(PARAMS.home_pose[0] + 0.05, 0.0, 0.0))
+    with pytest.raises(ValueError) as eager_error:
+        sample_reference(PARAMS, too_high, np.arange(601) * 0.01)
+    sampler = ReferenceSampler(PARAMS, too_high, 0.01)
+    sampler.ensure(32)  # the first 0.32 s are inside
+    with pytest.raises(ValueError) as lazy_error:
+        sampler.ensure(601)
+    assert str(lazy_error.value) == str(eager_error.value)
+    assert "leaves the workspace at t =" in str(lazy_error.value)

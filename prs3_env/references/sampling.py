@@ -118,10 +118,10 @@ class ReferenceSampler:
         self.reference = reference
         self.min_conditioning = min_conditioning
         n = int(math.floor(reference.duration / period + 1e-9))
-        self.times = np.arange(n + 1) * period
+        self.times: NDArray[np.float64] = np.arange(n + 1, dtype=np.float64) * period
         self.rows = n + 1
         self.pose, self.pose_d, self.pose_dd, self.q, self.qd, self.qdd = (
-            np.empty((self.rows, 3)) for _ in range(6))
+            np.empty((self.rows, 3), dtype=np.float64) for _ in range(6))
         self.ready = 0
         self._block = self.FIRST_BLOCK
 
@@ -140,8 +140,9 @@ class ReferenceSampler:
     def samples(self) -> ReferenceSamples:
         """Every row, as :class:`ReferenceSamples` (read-only copies; samples the rest)."""
         self.ensure(self.rows)
-        arrays = [a.copy() for a in (self.times, self.pose, self.pose_d, self.pose_dd, self.q,
-                                     self.qd, self.qdd)]
+        arrays: list[NDArray[np.float64]] = [
+            a.copy() for a in (self.times, self.pose, self.pose_d, self.pose_dd, self.q, self.qd,
+                               self.qdd)]
         for a in arrays:
             a.setflags(write=False)
         return ReferenceSamples(*arrays)

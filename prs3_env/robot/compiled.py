@@ -12,7 +12,7 @@ machinery is not the one this was written for, :func:`jit` compiles without a ca
 start, never stale.
 
 Compiled functions hold no GIL (``nogil``) and use no fast-math, so they give the same numbers
-as the same arithmetic in Python.
+as the same arithmetic in Python; a division by zero gives inf or NaN as in numpy.
 """
 
 from __future__ import annotations
@@ -99,5 +99,7 @@ CACHE = _install_locators()
 
 
 def jit(function: Callable[..., Any]) -> Any:
-    """``numba.njit`` with the kit's options: no GIL, no fast-math, the kernel cache."""
-    return nb.njit(cache=CACHE, nogil=True, fastmath=False)(function)
+    """``numba.njit`` with the kit's options: no GIL, no fast-math, the kernel cache, and
+    numpy's floating-point error model (a division by zero gives inf or NaN, as in arrays,
+    which the kernels check for, rather than raising)."""
+    return nb.njit(cache=CACHE, nogil=True, fastmath=False, error_model="numpy")(function)
