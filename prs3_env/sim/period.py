@@ -198,3 +198,15 @@ def read_true_state(addr, out):  # pragma: no cover
     out[TRUE_POSE] = xpos[2]
     out[TRUE_POSE + 1] = math.atan2(r[7], r[8])
     out[TRUE_POSE + 2] = math.atan2(-r[6], math.hypot(r[7], r[8]))
+
+
+@jit
+def advance_periods(lo, hi, addr, drive, state, volts, previous, schedule, gap,
+                    status):  # pragma: no cover
+    """:func:`advance_period` for plants ``lo`` to ``hi - 1`` of a batch (rows of ``addr``,
+    ``drive``, ``state``, ``volts``, ``previous``; ``schedule`` rows: first [s], its steps,
+    second [s], its steps), their gaps [m] and statuses into ``gap`` and ``status``."""
+    for i in range(lo, hi):
+        gap[i], status[i] = advance_period(addr[i], drive[i], state[i], volts[i], previous[i],
+                                           schedule[i, 0], int(schedule[i, 1]), schedule[i, 2],
+                                           int(schedule[i, 3]))

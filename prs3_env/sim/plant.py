@@ -62,6 +62,10 @@ class PlantPerturbation:
                 raise ValueError(f"PlantPerturbation.{name} must be positive, got {value}")
 
 
+#: How many assembled start states (task pose and rate -> joint state) a plant keeps.
+ASSEMBLIES_KEPT = 16
+
+
 class PlantError(RuntimeError):
     """The simulation diverged or was given an invalid input or state."""
 
@@ -133,6 +137,7 @@ class Plant:
         self.drive = self._new_drive(DriveConstants.from_params(self.params))
         self._bind_views()
         self._schedules: dict[float, tuple[float, int, float, int]] = {}
+        self._assemblies: dict[tuple[float, ...], tuple[NDArray, NDArray]] = {}
         self._moving_bodies = np.array([m.body(f"carriage{i}").id for i in range(3)]
                                        + [m.body(f"rod{i}").id for i in range(3)]
                                        + [self._platform_body])
@@ -213,8 +218,24 @@ class Plant:
         """
         x = np.array(self.params.home_pose if pose is None else pose, dtype=float)
         xd = np.zeros(3) if pose_d is None else np.asarray(pose_d, dtype=float)
-        kinematics.inverse(self.params, x)  # raises with a clear message when out of stroke
+        key = (*x.tolist(), *xd.tolist())
+        joints = self._assemblies.get(key)
+        if joints is None:
+            joints = self._assemble(x, xd)
+            if len(self._assemblies) >= ASSEMBLIES_KEPT:
+                self._assemblies.pop(next(iter(self._assemblies)))
+            self._assemblies[key] = joints
         mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = joints[0]
+        self.data.qvel[:] = joints[1]
+        self.kernel_state[:] = 0.0  # cold drives, no acceleration, no charge
+        mujoco.mj_forward(self.model, self.data)
+
+    def _assemble(self, x: NDArray, xd: NDArray) -> tuple[NDArray, NDArray]:
+        """MuJoCo's joint positions and velocities (``qpos``, ``qvel``) of the robot at task pose
+        ``x`` moving at ``xd`` (see :meth:`reset`; the geometry alone decides them, so a plant
+        keeps the last few it made)."""
+        kinematics.inverse(self.params, x)  # raises with a clear message when out of stroke
         if self.params.is_as_built:
             q, qd, psi, psi_d, position, rotation, velocity, omega = self._built_state(x, xd)
         else:
@@ -228,7 +249,7 @@ class Plant:
             q, qd = mot.q[0], mot.qd[0]
             position, rotation = mot.position[0], mot.rotation[0]
             velocity, omega = mot.velocity[0], mot.angular_velocity[0]
-        qpos, qvel = self.data.qpos, self.data.qvel
+        qpos, qvel = np.zeros(self.model.nq), np.zeros(self.model.nv)
         qpos[self._slide_qpos] = q
         qpos[self._hinge_qpos] = psi
         qpos[self._free_qpos:self._free_qpos + 3] = position
@@ -240,8 +261,7 @@ class Plant:
         qvel[self._free_dof:self._free_dof + 3] = velocity
         # free-joint angular velocity is expressed in the body frame
         qvel[self._free_dof + 3:self._free_dof + 6] = rotation.T @ omega
-        self.kernel_state[:] = 0.0  # cold drives, no acceleration, no charge
-        mujoco.mj_forward(self.model, self.data)
+        return qpos, qvel
 
     def _built_state(self, pose: NDArray, pose_d: NDArray, eps: float = 1e-7) -> tuple:
         """Sliders, rods and platform of the robot as built for a pose the drawing commands:
