@@ -275,6 +275,24 @@ class ObservationBuilder:
         self.state[POSE:POSE + 3] = params.home_pose
         self._out = np.empty(lay.size, dtype=np.float32)
 
+    def bind(self, state: NDArray[np.float64], ref_scaled: NDArray[np.float64],
+             ref_raw: NDArray[np.float64]) -> None:
+        """Keep the state and the reference rows in the caller's arrays (rows of a batch's
+        tables: :data:`OBS_STATE` values; (capacity, reference columns) and (capacity,
+        :data:`REF_RAW`)), the values written so far carried over."""
+        if state.shape != (OBS_STATE,) or ref_scaled.shape[1:] != self.ref_scaled.shape[1:] \
+                or ref_raw.shape[1:] != (REF_RAW,) or len(ref_scaled) != len(ref_raw):
+            raise ValueError("ObservationBuilder.bind: arrays of the wrong shape")
+        if len(ref_scaled) < self.rows:
+            raise ValueError(f"ObservationBuilder.bind: room for {len(ref_scaled)} reference "
+                             f"rows, {self.rows} written")
+        state[:] = self.state
+        ref_scaled[:self.rows] = self.ref_scaled[:self.rows]
+        ref_raw[:self.rows] = self.ref_raw[:self.rows]
+        self.state, self.ref_scaled, self.ref_raw = state, ref_scaled, ref_raw
+        self.velocity.state = state[VEL:VEL + VELOCITY_STATE]
+        self.forward.elevations = state[FK:FK + ELEVATION_STATE]
+
     @property
     def pose(self) -> NDArray:
         """The task pose of the last observation (z [m], roll, pitch [rad])."""

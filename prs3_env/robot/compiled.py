@@ -36,6 +36,7 @@ KERNEL_MODULES = (
     "sim/native.py",
     "sim/drive.py",
     "sim/period.py",
+    "envs/kernel.py",
 )
 
 PACKAGE = Path(__file__).resolve().parents[1]

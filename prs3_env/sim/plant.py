@@ -173,6 +173,17 @@ class Plant:
         self.drive.state = self.kernel_state[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE]
         self._addresses: NDArray[np.int64] | None = None
 
+    def bind_state(self, row: NDArray[np.float64]) -> None:
+        """Keep the running state (:attr:`kernel_state`, the drives' state with it) in ``row``
+        (:data:`~prs3_env.sim.period.PLANT_STATE` float64 values, such as a row of a batch's
+        table), its values carried over."""
+        if row.shape != (kernel.PLANT_STATE,) or row.dtype != np.float64:
+            raise ValueError(f"a plant's state row is {kernel.PLANT_STATE} float64 values, got "
+                             f"{row.shape} {row.dtype}")
+        row[:] = self.kernel_state
+        self.kernel_state = row
+        self.drive.state = row[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE]
+
     def _new_drive(self, constants: DriveConstants) -> Drive:
         """Drives of these constants whose state is this plant's (cold)."""
         return Drive(constants, self.options.friction,

@@ -1,0 +1,470 @@
+"""N environments of the same robot as rows of arrays, stepped together: the one pipeline.
+
+:class:`EnvBatch` is what both the single environment (:class:`~prs3_env.envs.base.PRS3BaseEnv`,
+a batch of one) and the vector environment (:class:`~prs3_env.envs.vector.PRS3VectorEnv`) run.
+Each environment has its own plant (MuJoCo model and data), observation builder, reference and
+settings (:class:`EnvSettings`: reference source, sensor noise, randomisation, action latency,
+computation delay); their running values are rows of shared arrays, which the compiled step
+(:mod:`prs3_env.envs.kernel`) advances, rows split over threads that hold no GIL.
+
+A reset (:meth:`EnvBatch.reset`) is per environment and does no work that can be done once or
+later: the plant, its compiled period and the observation's constants exist from construction,
+a plant reuses the joint state it assembled for the same start, and the reference is sampled
+lazily in blocks (:class:`~prs3_env.references.ReferenceSampler`) as the episode reaches them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prs3_env.envs import kernel
+from prs3_env.envs.options import RandomizationOptions, RewardOptions
+from prs3_env.observation import (
+    OBS_STATE,
+    REF_POSE,
+    REF_Q,
+    REF_RAW,
+    ObservationBuilder,
+    ObsLayout,
+)
+from prs3_env.references import Reference, ReferenceSampler, ReferenceSamples
+from prs3_env.robot import kinematics, sensors
+from prs3_env.robot.kinematics.forward import tracking_failure
+from prs3_env.robot.params import RobotParams
+from prs3_env.sim.drive import DRIVE_CONSTANTS
+from prs3_env.sim.mjcf import SimOptions
+from prs3_env.sim.period import ADDRESSES, PLANT_STATE, TRUE_CURRENT, TRUE_POSE, TRUE_Q, TRUE_STATE
+from prs3_env.sim.period import read_true_state as _read_true_state
+from prs3_env.sim.plant import Plant, PlantPerturbation
+
+ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
+RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """What may differ between the environments of a batch.
+
+    reference: the reference source (a :class:`~prs3_env.references.Reference`, a callable
+    ``(params, rng) -> Reference`` drawn at each reset, or None for the environment's default);
+    sensor_noise: encoder noise [counts, standard deviation]; randomization: the plant's
+    domain randomisation; action_latency: control periods between an action and its
+    application; compute_delay: time from the encoders' sampling to the DAC's write [s].
+    """
+
+    reference: ReferenceSource | None
+    sensor_noise: float
+    randomization: RandomizationOptions
+    action_latency: int
+    compute_delay: float
+
+
+class EnvBatch:
+    """N environments of one robot, stepped together (see the module).
+
+    Args:
+        robot: the robot the simulator builds (as built, when its file says so); ``params``, its
+            drawing, is what a controller knows.
+        settings: one :class:`EnvSettings` per environment.
+        default_reference: the reference of an episode when its settings give none
+            ``(params, rng) -> Reference``.
+        rng: the random generator of environment i (``rng(i)``): reference draws,
+            randomisation, sensor noise.
+        sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin: as for the
+            environments (shared by all).
+        threads: worker threads for :meth:`step` (default: the machine's cores, at most N).
+    """
+
+    def __init__(self, robot: RobotParams, settings: Sequence[EnvSettings],
+                 default_reference: Callable[[RobotParams, np.random.Generator], Reference],
+                 rng: Callable[[int], np.random.Generator],
+                 sim_options: SimOptions | None = None, reward: RewardOptions | None = None,
+                 preview: tuple[int, ...] = (1, 2, 5, 10), velocity_cutoff_hz: float = 20.0,
+                 end_stop_margin: float = 1e-4, threads: int | None = None) -> None:
+        if not settings:
+            raise ValueError("an EnvBatch needs at least one environment")
+        self.robot = robot
+        self.params = robot.design()
+        self.settings = list(settings)
+        self.n = len(self.settings)
+        self.default_reference = default_reference
+        self.rng = rng
+        self.reward_options = reward if reward is not None else RewardOptions()
+        self.end_stop_margin = float(end_stop_margin)
+        self.dt = self.params.control_period
+        self.layout = ObsLayout(self.params, preview)
+        self.max_preview = max(self.layout.preview)
+        self.plants = [Plant(robot, sim_options) for _ in range(self.n)]
+        self.builders = [ObservationBuilder(self.params, self.layout, velocity_cutoff_hz)
+                         for _ in range(self.n)]
+        self.references: list[Reference | None] = [None] * self.n
+        self.samplers: list[ReferenceSampler | None] = [None] * self.n
+        self.failures = [""] * self.n
+        self.threads = max(1, min(threads or os.cpu_count() or 1, self.n))
+        self._noisy = [i for i, s in enumerate(self.settings) if s.sensor_noise]
+        self._pool: ThreadPoolExecutor | None = None
+        self._make_tables()
+
+    # --- the arrays ------------------------------------------------------------------------
+    def _make_tables(self) -> None:
+        n, p = self.n, self.params
+        opt = self.reward_options
+        self.consts = np.empty(kernel.STEP_CONSTANTS)
+        c = self.consts
+        c[kernel.ENCODER_RESOLUTION], c[kernel.DAC_LSB] = p.encoder_resolution, p.dac_lsb
+        c[kernel.DAC_ZERO_CODE], c[kernel.DAC_RANGE] = sensors.dac_zero_code(p), p.dac_range
+        c[kernel.END_STOP_LOW] = p.slider_min + self.end_stop_margin
+        c[kernel.END_STOP_HIGH] = p.slider_max - self.end_stop_margin
+        c[kernel.ROD_MIN], c[kernel.ROD_MAX] = p.rod_elevation_min, p.rod_elevation_max
+        c[kernel.TRACKING_SCALE] = opt.tracking_scale
+        c[kernel.EFFORT_WEIGHT] = opt.effort_weight
+        c[kernel.FAILURE_PENALTY] = opt.failure_penalty
+        self.ints = np.zeros((n, kernel.STEP_INTS), dtype=np.int64)
+        self.floats = np.zeros((n, kernel.STEP_FLOATS))
+        self.out = np.zeros((n, kernel.OUT))
+        self.true = np.zeros((n, TRUE_STATE))
+        self.obs = np.zeros((n, self.layout.size), dtype=np.float32)
+        self.addr = np.zeros((n, ADDRESSES), dtype=np.int64)
+        self.drive = np.zeros((n, DRIVE_CONSTANTS))
+        self.pstate = np.zeros((n, PLANT_STATE))
+        self.schedule = np.zeros((n, 4))
+        self.pending = np.zeros((n, max(1, max(s.action_latency for s in self.settings)), 3))
+        self.obs_state = np.zeros((n, OBS_STATE))
+        self.obs_const = self.builders[0].constants
+        self.ref_scaled = np.zeros((n, 0, self.builders[0].ref_scaled.shape[1]))
+        self.ref_raw = np.zeros((n, 0, REF_RAW))
+        self._grow_reference(1 + self.max_preview)
+        for i, (plant, builder, s) in enumerate(zip(self.plants, self.builders, self.settings,
+                                                    strict=True)):
+            plant.bind_state(self.pstate[i])
+            builder.bind(self.obs_state[i], self.ref_scaled[i], self.ref_raw[i])
+            self.addr[i] = plant.addresses
+            self.drive[i] = plant.drive.packed
+            self.schedule[i] = plant.schedule(s.compute_delay)
+            self.ints[i, kernel.LATENCY] = s.action_latency
+        self._rows_written = np.zeros(n, dtype=np.int64)
+
+    def _grow_reference(self, rows: int) -> None:
+        """Room for ``rows`` reference rows in every environment's tables."""
+        cap = self.ref_scaled.shape[1]
+        if rows <= cap:
+            return
+        cap = max(rows, 2 * cap)
+        scaled = np.zeros((self.n, cap, self.ref_scaled.shape[2]))
+        raw = np.zeros((self.n, cap, REF_RAW))
+        old = self.ref_scaled.shape[1]
+        scaled[:, :old], raw[:, :old] = self.ref_scaled, self.ref_raw
+        self.ref_scaled, self.ref_raw = scaled, raw
+        for i, builder in enumerate(self.builders):
+            builder.ref_scaled, builder.ref_raw = scaled[i], raw[i]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """``pickle`` and ``copy.deepcopy``: everything but the thread pool; the copy binds its
+        plants and builders to its own arrays and makes its own addresses."""
+        state = dict(self.__dict__)
+        state["_pool"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        for i, (plant, builder) in enumerate(zip(self.plants, self.builders, strict=True)):
+            plant.bind_state(self.pstate[i])
+            builder.bind(self.obs_state[i], self.ref_scaled[i], self.ref_raw[i])
+            self.addr[i] = plant.addresses
+
+    def close(self) -> None:
+        """Stop the worker threads."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    # --- reset -----------------------------------------------------------------------------
+    def reset(self, i: int, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Start environment i's episode; ``options``: ``reference``, ``initial_pose``,
+        ``perturbation``. Its observation is ``obs[i]``; returns its info.
+
+        Raises ``ValueError`` (naming the time and the coordinate) when the reference's first
+        block leaves the workspace, and :class:`~prs3_env.robot.kinematics.KinematicsError`
+        when the initial pose is outside it.
+        """
+        options = dict(options or {})
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; accepted: "
+                             f"{', '.join(RESET_OPTIONS)}")
+        setting, rng, plant = self.settings[i], self.rng(i), self.plants[i]
+        reference = self._draw_reference(options.get("reference", setting.reference), rng)
+        sampler = ReferenceSampler(self.params, reference, self.dt)
+        sampler.ensure(1 + self.max_preview)
+        if "initial_pose" in options:
+            initial = np.asarray(options["initial_pose"], dtype=float)
+            status = kinematics.workspace_check(self.params, initial)
+            if not status.inside:
+                raise kinematics.KinematicsError(
+                    f"initial_pose {initial.tolist()} is outside the workspace: "
+                    + "; ".join(status.violations))
+        else:  # the reference's first sample, which the sampler checked
+            initial = sampler.pose[0].copy()
+        perturbation = options.get("perturbation") or setting.randomization.draw(rng)
+        if perturbation != plant.perturbation:
+            plant.perturb(perturbation)
+            self.drive[i] = plant.drive.packed
+        plant.reset(initial)
+        self.references[i], self.samplers[i] = reference, sampler
+        ints, floats, row = self.ints[i], self.floats[i], self.out[i]
+        ints[kernel.K] = 0
+        ints[kernel.ROWS] = sampler.rows
+        ints[kernel.HEAD] = 0
+        ints[kernel.FAILURE] = kernel.NONE
+        self.failures[i] = ""
+        self.pending[i] = 0.0
+        floats[kernel.LAST_APPLIED:kernel.LAST_APPLIED + 3] = 0.0
+        floats[kernel.NOISE:kernel.NOISE + 3] = 0.0
+        # homing: the counters start at zero here, which the controller takes for the drawing's
+        # slider positions of the initial pose (a robot as built is not exactly there)
+        _read_true_state(self.addr[i], self.true[i])
+        floats[kernel.HOMED:kernel.HOMED + 3] = self.true[i, TRUE_Q:TRUE_Q + 3]
+        floats[kernel.ORIGIN:kernel.ORIGIN + 3] = kinematics.inverse(self.params, initial)
+        q_meas = self._measure_at_reset(i, rng)
+        self._grow_reference(sampler.rows)
+        builder = self.builders[i]
+        builder.start_reference(sampler.rows)
+        self._rows_written[i] = 0
+        self._write_reference(i)
+        builder.reset(q_meas, initial)
+        self.obs[i] = builder.observe(q_meas, 0, np.zeros(3), first=True)
+        row[kernel.DESIRED:kernel.DESIRED + 3] = 0.0
+        row[kernel.APPLIED:kernel.APPLIED + 3] = 0.0
+        row[kernel.GAP] = 0.0
+        row[kernel.REWARD] = row[kernel.TRACKING] = row[kernel.EFFORT] = 0.0
+        row[kernel.TERMINATED] = row[kernel.TRUNCATED] = 0.0
+        info = self.info(i)
+        del info["reward_tracking"], info["reward_effort"]
+        info["perturbation"] = plant.perturbation
+        return info
+
+    def _draw_reference(self, source: Any, rng: np.random.Generator) -> Reference:
+        if source is None:
+            return self.default_reference(self.params, rng)
+        if isinstance(source, Reference):
+            return source
+        if callable(source):
+            ref = source(self.params, rng)
+            if not isinstance(ref, Reference):
+                raise TypeError(f"the reference factory returned {type(ref).__name__}, "
+                                "not a prs3_env.references.Reference")
+            return ref
+        raise TypeError(f"reference must be a Reference or a callable (params, rng) -> "
+                        f"Reference, got {type(source).__name__}")
+
+    def _measure_at_reset(self, i: int, rng: np.random.Generator) -> NDArray[np.float64]:
+        """The encoders at homing (counts and positions, noise included), as the compiled
+        step measures them."""
+        floats, row = self.floats[i], self.out[i]
+        q = self.true[i, TRUE_Q:TRUE_Q + 3].copy()
+        noise = self.settings[i].sensor_noise
+        if noise:
+            q = q + rng.normal(0.0, noise, 3) * self.params.encoder_resolution
+        counts = sensors.position_to_counts(self.params, q, floats[kernel.HOMED:kernel.HOMED + 3])
+        row[kernel.COUNTS:kernel.COUNTS + 3] = counts
+        q_meas = sensors.counts_to_position(self.params, counts,
+                                            floats[kernel.ORIGIN:kernel.ORIGIN + 3])
+        row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3] = q_meas
+        return q_meas
+
+    def _write_reference(self, i: int) -> None:
+        """Scale the reference rows environment i's next step needs (sampling a block when
+        the sampler has not reached them)."""
+        sampler, builder = self.samplers[i], self.builders[i]
+        assert sampler is not None
+        start = int(self._rows_written[i])
+        sampler.ensure(start + 1 + self.max_preview)
+        stop = sampler.rows if sampler.ready == sampler.rows else sampler.ready - self.max_preview
+        builder.write_reference(start, stop, sampler.rows, sampler.q[start:], sampler.qd[start:],
+                                sampler.qdd[start:], sampler.pose[start:])
+        self._rows_written[i] = stop
+
+    def samples(self, i: int) -> ReferenceSamples | None:
+        """Environment i's whole reference, sampled (the rest of it sampled now)."""
+        sampler = self.samplers[i]
+        return None if sampler is None else sampler.samples()
+
+    # --- step ------------------------------------------------------------------------------
+    def step(self, desired: NDArray[np.float64], active: NDArray[np.bool_] | None = None) -> None:
+        """One control period of the environments ``active`` (default: all) for the desired
+        volts ``desired`` (N, 3) [V], finite; results in :attr:`obs`, :attr:`out`,
+        :attr:`true` and :attr:`failures`."""
+        ints = self.ints
+        if active is None:
+            ints[:, kernel.ACTIVE] = 1
+            rows = np.flatnonzero(ints[:, kernel.K] + 1 >= self._rows_written).tolist()
+        else:
+            ints[:, kernel.ACTIVE] = active
+            rows = np.flatnonzero(active & (ints[:, kernel.K] + 1 >= self._rows_written)
+                                  ).tolist()
+        for i in rows:  # the reference rows of this step, sampled when first needed
+            self._write_reference(i)
+        self.out[:, kernel.DESIRED:kernel.DESIRED + 3] = desired
+        if self._noisy:
+            self._run(kernel.physics_rows, self.consts, ints, self.floats, self.addr, self.drive,
+                      self.pstate, self.schedule, self.pending, self.true, self.out)
+            res = self.params.encoder_resolution
+            for i in self._noisy:  # the encoders are read only after a period that held
+                if ints[i, kernel.ACTIVE] and ints[i, kernel.FAILURE] == kernel.NONE:
+                    self.floats[i, kernel.NOISE:kernel.NOISE + 3] = self.rng(i).normal(
+                        0.0, self.settings[i].sensor_noise, 3) * res
+            self._run(kernel.measure_rows, self.consts, ints, self.floats, self.obs_const,
+                      self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs,
+                      self.out)
+        else:
+            self._run(kernel.step_rows, self.consts, ints, self.floats, self.addr, self.drive,
+                      self.pstate, self.schedule, self.pending, self.obs_const, self.obs_state,
+                      self.ref_scaled, self.ref_raw, self.true, self.obs, self.out)
+        failures = self.failures
+        for i in np.flatnonzero(ints[:, kernel.FAILURE] * ints[:, kernel.ACTIVE]).tolist():
+            failures[i] = self._failure_message(i)
+        self._clear_failures(active)
+
+    def _clear_failures(self, active: NDArray[np.bool_] | None) -> None:
+        """Forget the failure messages of the environments that stepped without one."""
+        ints, failures = self.ints, self.failures
+        for i, message in enumerate(failures):
+            if message and ints[i, kernel.FAILURE] == kernel.NONE and (
+                    active is None or active[i]):
+                failures[i] = ""
+
+    def step_one(self, desired: NDArray[np.float64]) -> None:
+        """:meth:`step` of a batch of one, for the volts ``desired`` (3,) [V] (the single
+        environment's path: the same compiled step, less bookkeeping)."""
+        ints, out = self.ints, self.out
+        ints[0, kernel.ACTIVE] = 1
+        if ints[0, kernel.K] + 1 >= self._rows_written[0]:
+            self._write_reference(0)
+        out[0, kernel.DESIRED:kernel.DESIRED + 3] = desired
+        if self._noisy:
+            self.step(out[:, kernel.DESIRED:kernel.DESIRED + 3].copy())
+            return
+        kernel.step_rows(0, 1, self.consts, ints, self.floats, self.addr, self.drive,
+                         self.pstate, self.schedule, self.pending, self.obs_const,
+                         self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs, out)
+        self.failures[0] = self._failure_message(0) if ints[0, kernel.FAILURE] else ""
+
+    def _run(self, function: Callable[..., None], *tables: Any) -> None:
+        """``function(lo, hi, *tables)`` over all rows, split over the worker threads."""
+        if self.threads == 1:
+            function(0, self.n, *tables)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="prs3-step")
+        bounds = np.linspace(0, self.n, self.threads + 1).astype(int).tolist()
+        futures = [self._pool.submit(function, lo, hi, *tables)
+                   for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo]
+        for future in futures:
+            future.result()
+
+    def _failure_message(self, i: int) -> str:
+        """Why environment i's last step failed, as the environments report it."""
+        code = int(self.ints[i, kernel.FAILURE])
+        index = int(self.ints[i, kernel.FAILURE_INDEX])
+        value = float(self.out[i, kernel.FAILURE_VALUE])
+        p, plant = self.params, self.plants[i]
+        if code == kernel.PHYSICS:
+            return (f"physics: simulation diverged at t={plant.time:.4f} s: "
+                    f"{plant.divergence() or 'MuJoCo warning(s)'}")
+        if code == kernel.KINEMATICS:
+            q = self.out[i, kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy()
+            return "kinematics: " + tracking_failure(index, q, self.builders[i].forward.max_iter,
+                                                     value)
+        if code == kernel.END_STOP:
+            return f"end_stop: slider {index} at {value:.5f} m reached its end stop"
+        if code == kernel.ROD_ANGLE:
+            return (f"rod_angle: rod {index} at {value:.4f} rad is past its joint limits "
+                    f"[{p.rod_elevation_min:.4f}, {p.rod_elevation_max:.4f}] rad")
+        # an encoder count beyond 64 bits: what the encoder model says of it
+        q = self.true[i, TRUE_Q:TRUE_Q + 3] + self.floats[i, kernel.NOISE:kernel.NOISE + 3]
+        sensors.position_to_counts(p, q, self.floats[i, kernel.HOMED:kernel.HOMED + 3])
+        raise AssertionError(f"encoder failure without an encoder error at slider {index}")
+
+    # --- what the environments report ------------------------------------------------------
+    def info(self, i: int) -> dict[str, Any]:
+        """Environment i's information after its last step or reset (SI units)."""
+        k = int(self.ints[i, kernel.K])
+        row, true = self.out[i].copy(), self.true[i].copy()  # the info's arrays view these
+        raw = self.ref_raw[i, k].copy()
+        return {
+            "time": k * self.dt,
+            "q": true[TRUE_Q:TRUE_Q + 3],
+            "q_measured": row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3],
+            "encoder_counts": row[kernel.COUNTS:kernel.COUNTS + 3].astype(np.int64),
+            "q_ref": raw[REF_Q:REF_Q + 3],
+            "pose": true[TRUE_POSE:TRUE_POSE + 3],
+            "pose_ref": raw[REF_POSE:REF_POSE + 3],
+            "voltage_desired": row[kernel.DESIRED:kernel.DESIRED + 3],
+            "voltage_applied": row[kernel.APPLIED:kernel.APPLIED + 3],
+            "current": true[TRUE_CURRENT:TRUE_CURRENT + 3],
+            "constraint_violation": float(row[kernel.GAP]),
+            "failure": self.failures[i],
+            "reward_tracking": float(row[kernel.TRACKING]),
+            "reward_effort": float(row[kernel.EFFORT]),
+        }
+
+    def infos(self) -> dict[str, Any]:
+        """Every environment's information after the last step, as arrays (first axis: the
+        environment)."""
+        k = self.ints[:, kernel.K]
+        out, true = self.out, self.true
+        raw = self.ref_raw[np.arange(self.n), k]
+        return {
+            "time": k * self.dt,
+            "q": true[:, TRUE_Q:TRUE_Q + 3].copy(),
+            "q_measured": out[:, kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy(),
+            "encoder_counts": out[:, kernel.COUNTS:kernel.COUNTS + 3].astype(np.int64),
+            "q_ref": raw[:, REF_Q:REF_Q + 3].copy(),
+            "pose": true[:, TRUE_POSE:TRUE_POSE + 3].copy(),
+            "pose_ref": raw[:, REF_POSE:REF_POSE + 3].copy(),
+            "voltage_desired": out[:, kernel.DESIRED:kernel.DESIRED + 3].copy(),
+            "voltage_applied": out[:, kernel.APPLIED:kernel.APPLIED + 3].copy(),
+            "current": true[:, TRUE_CURRENT:TRUE_CURRENT + 3].copy(),
+            "constraint_violation": out[:, kernel.GAP].copy(),
+            "failure": np.array(self.failures, dtype=object),
+            "reward_tracking": out[:, kernel.TRACKING].copy(),
+            "reward_effort": out[:, kernel.EFFORT].copy(),
+        }
+
+    def frame_skip(self, i: int) -> int:
+        """Physics steps per control period of environment i."""
+        return int(self.schedule[i, 1] + self.schedule[i, 3])
+
+
+def check_settings(params: RobotParams, sensor_noise: float, randomization: Any,
+                   action_latency: int, compute_delay: float,
+                   reference: ReferenceSource | None) -> EnvSettings:
+    """One environment's settings, checked (``ValueError`` naming the argument)."""
+    if not (isinstance(sensor_noise, int | float) and math.isfinite(sensor_noise)
+            and sensor_noise >= 0.0):
+        raise ValueError(f"sensor_noise must be a non-negative number of encoder counts, "
+                         f"got {sensor_noise}")
+    if int(action_latency) != action_latency or action_latency < 0:
+        raise ValueError(f"action_latency must be a whole number of control periods >= 0, "
+                         f"got {action_latency}")
+    if not (isinstance(compute_delay, int | float) and math.isfinite(compute_delay)
+            and 0.0 <= compute_delay < params.control_period):
+        raise ValueError(f"compute_delay must lie in [0, {params.control_period}) s "
+                         f"(the DAC is written within the period), got {compute_delay}")
+    return EnvSettings(reference, float(sensor_noise), RandomizationOptions.of(randomization),
+                       int(action_latency), float(compute_delay))
+
+
+def perturbation_of(value: Any) -> PlantPerturbation | None:
+    """A reset's ``perturbation`` option: a :class:`PlantPerturbation` or None."""
+    if value is None or isinstance(value, PlantPerturbation):
+        return value
+    raise TypeError(f"perturbation must be a PlantPerturbation, got {type(value).__name__}")

@@ -1,0 +1,202 @@
+"""The environments' step, compiled: one control period of one environment, for many at once.
+
+:class:`~prs3_env.envs.batch.EnvBatch` keeps N environments as rows of arrays; the functions here
+advance rows ``lo`` to ``hi - 1`` of them by one control period, holding no GIL, so that threads
+step a batch in parallel and the single environment (a batch of one) runs the very same code:
+
+1. the action through the DAC (:func:`~prs3_env.robot.sensors.dac_output_into`) and the
+   action latency's queue;
+2. the physics (:func:`~prs3_env.sim.period.advance_period`), the true state after it;
+3. the encoders (counts since homing, as positions from the drawing's values at homing), with
+   the sensor noise the caller drew;
+4. the observation (:func:`~prs3_env.observation.observe_into`: velocity estimate, forward
+   kinematics, fields);
+5. the failure checks (end stops, rod angles), the reward and its terms, the episode's end.
+
+:func:`physics_rows` does 1-2, :func:`measure_rows` 3-5 (the caller draws sensor noise between
+them, only for the environments whose physics held), :func:`step_rows` both at once. A failure
+is a code and its numbers (:data:`FAILURE`, :data:`FAILURE_INDEX`, :data:`FAILURE_VALUE`); the
+batch turns them into the message the environments report.
+
+The rows: ``ints`` and ``floats`` (the places named below), the plants' ``addr``, ``drive``,
+``pstate`` and ``schedule`` rows (:mod:`prs3_env.sim.period`), the observation builders'
+``obs_state`` and reference rows ``ref_scaled``, ``ref_raw`` (:mod:`prs3_env.observation`),
+the action queue ``pending`` (N, latency, 3), and the outputs ``true`` (N,
+:data:`~prs3_env.sim.period.TRUE_STATE`), ``obs`` (N, size) float32, ``out`` (N,
+:data:`OUT`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from prs3_env.observation import REF_Q, VEL, VEL_Q, observe_into
+from prs3_env.robot.compiled import jit
+from prs3_env.robot.kinematics.forward import SOLVED
+from prs3_env.robot.sensors import dac_output_into
+from prs3_env.sim.period import OK, TRUE_PSI, TRUE_Q, advance_period, read_true_state
+
+# Places in the shared constants (step_constants).
+(ENCODER_RESOLUTION, DAC_LSB, DAC_ZERO_CODE, DAC_RANGE, END_STOP_LOW, END_STOP_HIGH, ROD_MIN,
+ ROD_MAX, TRACKING_SCALE, EFFORT_WEIGHT, FAILURE_PENALTY) = range(11)
+STEP_CONSTANTS = 11
+
+# Places in an environment's integer row.
+K = 0            # control periods done in the episode
+ROWS = 1         # reference rows of the episode (its steps + 1)
+LATENCY = 2      # action latency [control periods]
+HEAD = 3         # the action queue's next place
+FAILURE = 4      # why the last step failed (NONE ...), or NONE
+FAILURE_INDEX = 5  # which slider or rod; for KINEMATICS the forward kinematics' status
+ACTIVE = 6       # 1: step this row; 0: leave it alone (an environment being reset)
+STEP_INTS = 7
+
+# Places in an environment's float row.
+HOMED = 0         # 3: true slider positions at homing [m] (the counters' zero)
+ORIGIN = 3        # 3: the drawing's slider positions of the homing pose [m]
+LAST_APPLIED = 6  # 3: what the DAC applied last period [V]
+NOISE = 9         # 3: this step's encoder noise [m], drawn by the caller
+STEP_FLOATS = 12
+
+# Places in an environment's output row.
+REWARD, TRACKING, EFFORT, GAP, TERMINATED, TRUNCATED = 0, 1, 2, 3, 4, 5
+FAILURE_VALUE = 6  # the failure's number: the slider position, rod elevation, or residual
+Q_MEASURED = 7     # 3: the encoders' positions [m]
+COUNTS = 10        # 3: the encoder counts since homing
+DESIRED = 13       # 3: the volts asked for [V]
+APPLIED = 16       # 3: the volts the DAC applied [V]
+OUT = 19
+
+# Failures.
+NONE, PHYSICS, KINEMATICS, END_STOP, ROD_ANGLE, ENCODER = 0, 1, 2, 3, 4, 5
+
+#: Largest encoder count the model takes (as :mod:`prs3_env.robot.sensors`).
+MAX_COUNT = 2.0**62
+COUNT_GUARD = 1e-9
+
+
+@jit
+def physics_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, true,
+                 out):  # pragma: no cover
+    """Steps 1-2 for rows lo to hi - 1: ``out[i, DESIRED:]`` holds the volts asked for."""
+    applied = np.empty(3)
+    for i in range(lo, hi):
+        if ints[i, ACTIVE]:
+            _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
+                     applied)
+
+
+@jit
+def measure_rows(lo, hi, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
+                 obs, out):  # pragma: no cover
+    """Steps 3-5 for rows lo to hi - 1, after :func:`physics_rows`."""
+    for i in range(lo, hi):
+        if ints[i, ACTIVE]:
+            _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
+                     obs, out)
+
+
+@jit
+def step_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, obs_const,
+              obs_state, ref_scaled, ref_raw, true, obs, out):  # pragma: no cover
+    """Steps 1-5 for rows lo to hi - 1 (no sensor noise, or noise drawn in advance)."""
+    applied = np.empty(3)
+    for i in range(lo, hi):
+        if ints[i, ACTIVE]:
+            _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
+                     applied)
+            _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
+                     obs, out)
+
+
+@jit
+def _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
+             applied):  # pragma: no cover
+    row = out[i]
+    dac_output_into(consts[DAC_LSB], consts[DAC_ZERO_CODE], row[DESIRED:DESIRED + 3], applied)
+    latency = ints[i, LATENCY]
+    if latency > 0:  # a queue of `latency` periods: apply the oldest, keep the newest
+        slot = ints[i, HEAD] % latency
+        for j in range(3):
+            oldest = pending[i, slot, j]
+            pending[i, slot, j] = applied[j]
+            applied[j] = oldest
+        ints[i, HEAD] += 1
+    for j in range(3):
+        row[APPLIED + j] = applied[j]
+    gap, status = advance_period(addr[i], drive[i], pstate[i], applied,
+                                 floats[i, LAST_APPLIED:LAST_APPLIED + 3], schedule[i, 0],
+                                 int(schedule[i, 1]), schedule[i, 2], int(schedule[i, 3]))
+    read_true_state(addr[i], true[i])
+    ints[i, K] += 1
+    if status != OK:
+        ints[i, FAILURE] = PHYSICS
+        row[GAP] = math.nan
+    else:
+        ints[i, FAILURE] = NONE
+        row[GAP] = gap
+    for j in range(3):
+        floats[i, LAST_APPLIED + j] = applied[j]
+
+
+@jit
+def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true, obs,
+             out):  # pragma: no cover
+    row = out[i]
+    k = ints[i, K]
+    failure = ints[i, FAILURE]
+    q_meas = row[Q_MEASURED:Q_MEASURED + 3]
+    if failure == PHYSICS:  # the encoders' last positions stand
+        for j in range(3):
+            q_meas[j] = obs_state[i, VEL + VEL_Q + j]
+    else:
+        res = consts[ENCODER_RESOLUTION]
+        for j in range(3):
+            x = (true[i, TRUE_Q + j] + floats[i, NOISE + j] - floats[i, HOMED + j]) / res
+            if not abs(x) < MAX_COUNT:
+                ints[i, FAILURE] = ENCODER
+                ints[i, FAILURE_INDEX] = j
+                return
+            n = math.floor(x + COUNT_GUARD)
+            row[COUNTS + j] = n
+            q_meas[j] = floats[i, ORIGIN + j] + (n + 0.5) * res
+    status, residual = observe_into(obs_const, obs_state[i], ref_scaled[i], ref_raw[i], k,
+                                    q_meas, row[APPLIED:APPLIED + 3], False, obs[i])
+    if status != SOLVED and failure == NONE:
+        failure = KINEMATICS
+        ints[i, FAILURE_INDEX] = status
+        row[FAILURE_VALUE] = residual
+    if failure == NONE:
+        for j in range(3):
+            q = true[i, TRUE_Q + j]
+            if not consts[END_STOP_LOW] < q < consts[END_STOP_HIGH]:
+                failure = END_STOP
+                ints[i, FAILURE_INDEX] = j
+                row[FAILURE_VALUE] = q
+                break
+    if failure == NONE:
+        for j in range(3):
+            psi = true[i, TRUE_PSI + j]
+            if not consts[ROD_MIN] < psi < consts[ROD_MAX]:
+                failure = ROD_ANGLE
+                ints[i, FAILURE_INDEX] = j
+                row[FAILURE_VALUE] = psi
+                break
+    ints[i, FAILURE] = failure
+    # reward: -(tracking + effort) - failure_penalty * failed
+    scale = consts[TRACKING_SCALE]
+    e0 = q_meas[0] - ref_raw[i, k, REF_Q]
+    e1 = q_meas[1] - ref_raw[i, k, REF_Q + 1]
+    e2 = q_meas[2] - ref_raw[i, k, REF_Q + 2]
+    tracking = (e0 * e0 + e1 * e1 + e2 * e2) / (3.0 * (scale * scale))
+    dac = consts[DAC_RANGE]
+    u0, u1, u2 = row[APPLIED] / dac, row[APPLIED + 1] / dac, row[APPLIED + 2] / dac
+    effort = consts[EFFORT_WEIGHT] * (u0 * u0 + u1 * u1 + u2 * u2) / 3.0
+    penalty = consts[FAILURE_PENALTY] if failure != NONE else 0.0
+    row[REWARD] = -(tracking + effort) - penalty
+    row[TRACKING] = -tracking
+    row[EFFORT] = -effort
+    row[TERMINATED] = 1.0 if failure != NONE else 0.0
+    row[TRUNCATED] = 1.0 if failure == NONE and k >= ints[i, ROWS] - 1 else 0.0
