@@ -37,6 +37,13 @@ ENVIRONMENTS = {
     "PRS3-Track-v0": "prs3_env.envs.track_v0:PRS3TrackEnv",
     "PRS3-PointToPoint-v0": "prs3_env.envs.point_to_point_v0:PRS3PointToPointEnv",
 }
+#: Gymnasium id -> entry point of its batched vector environment: what
+#: ``gymnasium.make_vec(id, num_envs)`` builds by default (``vectorization_mode=
+#: "vector_entry_point"``; ``"sync"`` and ``"async"`` still wrap single environments).
+VECTOR_ENTRY_POINTS = {
+    "PRS3-Track-v0": "prs3_env.envs.vector:PRS3TrackVectorEnv",
+    "PRS3-PointToPoint-v0": "prs3_env.envs.vector:PRS3PointToPointVectorEnv",
+}
 
 
 def register_environments() -> None:
@@ -45,7 +52,8 @@ def register_environments() -> None:
 
     for env_id, entry_point in ENVIRONMENTS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS)
+            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS,
+                         vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id))
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
@@ -79,4 +87,4 @@ if "gymnasium" in sys.modules:
 elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
     sys.meta_path.insert(0, _RegisterAfterGymnasium())
 
-__all__ = ["ENVIRONMENTS", "EPISODE_STEPS", "register_environments"]
+__all__ = ["ENVIRONMENTS", "EPISODE_STEPS", "VECTOR_ENTRY_POINTS", "register_environments"]

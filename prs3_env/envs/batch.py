@@ -110,6 +110,8 @@ class EnvBatch:
         self.failures = [""] * self.n
         self.threads = max(1, min(threads or os.cpu_count() or 1, self.n))
         self._noisy = [i for i, s in enumerate(self.settings) if s.sensor_noise]
+        #: the rows each thread steps: [bounds[j], bounds[j + 1])
+        self._bounds = np.linspace(0, self.n, self.threads + 1).astype(int).tolist()
         self._pool: ThreadPoolExecutor | None = None
         self._make_tables()
 
@@ -358,15 +360,17 @@ class EnvBatch:
         self.failures[0] = self._failure_message(0) if ints[0, kernel.FAILURE] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:
-        """``function(lo, hi, *tables)`` over all rows, split over the worker threads."""
+        """``function(lo, hi, *tables)`` over all rows, split over the worker threads (this
+        thread takes the first part)."""
         if self.threads == 1:
             function(0, self.n, *tables)
             return
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="prs3-step")
-        bounds = np.linspace(0, self.n, self.threads + 1).astype(int).tolist()
-        futures = [self._pool.submit(function, lo, hi, *tables)
-                   for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo]
+            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="prs3-step")
+        bounds = self._bounds
+        futures = [self._pool.submit(function, bounds[j], bounds[j + 1], *tables)
+                   for j in range(1, self.threads)]
+        function(bounds[0], bounds[1], *tables)
         for future in futures:
             future.result()
 
