@@ -75,7 +75,7 @@ def _randomization_like(value: Any) -> bool:
 
 
 class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32],
-                                         NDArray[np.float32]]):
+                                         NDArray[Any]]):
     """N environments of one task, batched (see the module).
 
     Args:
@@ -228,9 +228,8 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                 out[i][name] = values[i]
         return out
 
-    def step(self, actions: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float64],
-                                                NDArray[np.bool_], NDArray[np.bool_],
-                                                dict[str, Any]]:
+    def step(self, actions: ArrayLike) -> tuple[NDArray[np.float32], NDArray[Any], NDArray[Any],
+                                                NDArray[Any], dict[str, Any]]:
         """One control period of every environment (volts (N, 3)); see the module for the
         autoreset modes."""
         n = self.num_envs
