@@ -1,6 +1,9 @@
 """Training agents with stable-baselines3 on the prs3 environments (``prs3 train``).
 
-Vectorised environments (subprocesses for ``n_envs > 1``), observation normalisation
+Vectorised environments (by default the batched vector environment,
+:class:`agents.vec_env.BatchedVecEnv`: all ``n_envs`` plants in one process, stepped on worker
+threads; ``vectorization="subprocess"`` runs one environment per process instead), observation
+normalisation
 (``VecNormalize``, saved into the agent file), TensorBoard logs, periodic checkpoints (model and
 normaliser), evaluation on held-out references during training (episodes seeded apart from the
 training ones, so their random references are new), a progress bar, and resuming from a
@@ -88,33 +91,55 @@ class TrainingRecord:
     steps_per_s: float
 
 
+VECTORIZATIONS = ("batched", "subprocess")
+
+
 def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, seed: int = 0,
           config: str | Path | None = None, residual: str | None = None, bound: float = 0.5,
           n_envs: int = 2, out: str | Path = "runs/agent", resume: str | Path | None = None,
           eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
           progress_bar: bool = True, env_kwargs: dict | None = None,
-          command: str | None = None) -> TrainingRecord:
+          command: str | None = None, vectorization: str = "batched") -> TrainingRecord:
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
     otherwise the action is the voltage itself. ``resume``: a checkpoint ``.zip`` written by an
     earlier run (its ``*_vecnormalize_*_steps.pkl`` beside it); it is unpickled, so resume only
-    from your own runs.
+    from your own runs. ``vectorization``: ``"batched"`` (the batched vector environment, one
+    process) or ``"subprocess"`` (one environment per process for ``n_envs > 1``).
     """
+    if vectorization not in VECTORIZATIONS:
+        raise ValueError(f"vectorization must be one of {VECTORIZATIONS}, got "
+                         f"{vectorization!r}")
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import (
+        DummyVecEnv,
+        SubprocVecEnv,
+        VecEnv,
+        VecMonitor,
+        VecNormalize,
+    )
 
     cfg = load_config(algo, config)
     hyper = dict(cfg.get("hyperparameters", {}))
     policy_kwargs = dict(cfg.get("policy", {}))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fns = [make_env(env_id, residual, bound, seed + i, env_kwargs) for i in range(n_envs)]
-    raw_venv = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
-    raw_eval_env = DummyVecEnv([make_env(env_id, residual, bound, seed + EVAL_SEED_OFFSET,
-                                         env_kwargs)])
+    raw_venv: VecEnv
+    if vectorization == "batched":
+        from agents.vec_env import make_batched_vec_env
+
+        raw_venv = VecMonitor(make_batched_vec_env(env_id, n_envs, seed, residual, bound,
+                                                   env_kwargs))
+        raw_eval_env: VecEnv = VecMonitor(make_batched_vec_env(
+            env_id, 1, seed + EVAL_SEED_OFFSET, residual, bound, env_kwargs, threads=1))
+    else:
+        fns = [make_env(env_id, residual, bound, seed + i, env_kwargs) for i in range(n_envs)]
+        raw_venv = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
+        raw_eval_env = DummyVecEnv([make_env(env_id, residual, bound, seed + EVAL_SEED_OFFSET,
+                                             env_kwargs)])
     classes: dict[str, type[sb3.SAC] | type[sb3.TD3] | type[sb3.PPO]] = {
         "sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}
     cls = classes[algo]
@@ -149,7 +174,8 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
         "residual": residual, "action_scale": bound if residual else params.dac_range,
         "robot": params.to_toml_string(), "robot_hash": params.file_hash(),
         "obs_layout": unwrapped.obs_layout.to_dict(),
-        "config": cfg, "seed": seed, "n_envs": n_envs, "command": command,
+        "config": cfg, "seed": seed, "n_envs": n_envs, "vectorization": vectorization,
+        "command": command,
     }
     (out / RUN_FILE).write_text(json.dumps(run, indent=1, allow_nan=False) + "\n")
     start = time.perf_counter()

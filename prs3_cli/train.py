@@ -15,7 +15,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--residual", help="residual RL on top of this baseline (e.g. paden_panja)")
     tr.add_argument("--bound", type=float, default=0.5,
                     help="largest residual correction [V] (with --residual)")
-    tr.add_argument("--n-envs", type=int, default=2, help="environments in subprocesses")
+    tr.add_argument("--n-envs", type=int, default=2, help="environments stepped together")
+    tr.add_argument("--vectorization", choices=("batched", "subprocess"), default="batched",
+                    help="batched: one vector environment on worker threads (default); "
+                         "subprocess: one environment per process")
     tr.add_argument("--out", default="runs/agent", help="run folder (agent.zip, logs, "
                                                         "checkpoints)")
     tr.add_argument("--resume", help="checkpoint .zip to continue from")
@@ -32,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
                    config=args.config, residual=args.residual, bound=args.bound,
                    n_envs=args.n_envs, out=args.out, resume=args.resume,
                    eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
-                   progress_bar=not args.no_progress,
+                   progress_bar=not args.no_progress, vectorization=args.vectorization,
                    command="prs3 train " + " ".join(args.argv))
     print(f"trained {record.timesteps} steps in {record.wall_time_s:.0f} s "
           f"({record.steps_per_s:.0f} environment steps/s); agent: {record.agent_path}")
