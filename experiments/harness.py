@@ -6,9 +6,12 @@ anything :func:`agents.make_policy` resolves (a baseline's name, an agent file,
 runs one episode, building the observation the policy carries, and returns its
 :class:`EpisodeResult` with the paper's metrics (Tables 5-6: per actuator mean and RMS error in
 metres) and more: task-space RMS (mm, deg), maximum error, settling time and steady-state error
-for set points, time in voltage saturation, control effort, failures. :func:`run_comparison`
-runs many episodes in parallel processes (or on Ray); :mod:`experiments.outputs` writes CSV,
-JSON, markdown tables and PNG figures.
+for set points, time in voltage saturation, control effort, failures.
+:func:`evaluate_many` runs many episodes of one policy in one process, all plants stepped
+together by the batched vector environment (:mod:`prs3_env.envs.vector`) on worker threads;
+:func:`run_comparison` runs every policy on every task that way by default (or one episode per
+process, or on Ray); :mod:`experiments.outputs` writes CSV, JSON, markdown tables and PNG
+figures.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from numpy.typing import NDArray
 
 import prs3_env  # noqa: F401  (registers the environments)
 from agents.resolve import PolicySpec, make_policy
-from prs3_env.envs.base import PRS3BaseEnv, load_robot
+from prs3_env.envs.base import PRS3BaseEnv, checked_volts, load_robot
 from prs3_env.references import PointToPoint, Reference
 from prs3_env.sim.plant import PlantPerturbation
 
@@ -117,6 +120,80 @@ def evaluate(policy: PolicySpec, task: Task, keep_trace: bool = True) -> Episode
                          trace if keep_trace else None, time.perf_counter() - start)
 
 
+def evaluate_many(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool = True,
+                  threads: int | None = None) -> list[EpisodeResult]:
+    """:func:`evaluate` of ``policy`` on every task, in one process: the episodes' plants are
+    stepped together (one batched vector environment per group of tasks of the same
+    environment and arguments, each episode with its own policy instance, reference, seed and
+    perturbation), so the results are those of :func:`evaluate`, episode by episode."""
+    results: dict[int, EpisodeResult] = {}
+    groups: dict[tuple[str, str], list[int]] = {}
+    for index, task in enumerate(tasks):
+        groups.setdefault((task.env_id, repr(sorted(task.env_kwargs.items()))), []).append(index)
+    for members in groups.values():
+        for index, result in zip(members, _evaluate_group(policy, [tasks[i] for i in members],
+                                                          keep_trace, threads), strict=True):
+            results[index] = result
+    return [results[i] for i in range(len(tasks))]
+
+
+def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
+                    threads: int | None) -> list[EpisodeResult]:
+    """The episodes of tasks that share an environment and its arguments, stepped together."""
+    from prs3_env.envs import kernel
+    from prs3_env.envs.vector import PRS3VectorEnv
+
+    start = time.perf_counter()
+    first = tasks[0]
+    params = load_robot(first.env_kwargs.get("robot")).design()  # what the policy may know
+    policies = [make_policy(policy, params) for _ in tasks]
+    layout = policies[0].obs_layout
+    venv = gym.make_vec(first.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point",
+                        reference=[t.reference for t in tasks], threads=threads,
+                        **{**first.env_kwargs, "preview": layout.preview})
+    vector = cast(PRS3VectorEnv, venv.unwrapped)
+    if vector.obs_layout != layout:
+        raise ValueError(f"{policy_name(policy)} reads another observation layout than "
+                         f"{first.env_id} builds")
+    batch = vector.batch
+    n = len(tasks)
+    obs, _ = venv.reset(seed=[t.seed for t in tasks],
+                        options={"perturbation": [t.perturbation for t in tasks]})
+    rows: list[list[tuple]] = []
+    for i, pol in enumerate(policies):
+        if hasattr(pol, "reset"):
+            pol.reset()
+        info = batch.info(i)
+        rows.append([(info["time"], info["q_measured"], info["q_ref"], info["pose"],
+                      info["pose_ref"], np.zeros(3), info["q"])])
+    running = np.ones(n, dtype=bool)
+    failures = [""] * n
+    desired = np.zeros((n, 3))
+    while running.any():
+        for i in np.flatnonzero(running).tolist():
+            action, _ = policies[i].predict(batch.obs[i].copy(), deterministic=True)
+            desired[i] = checked_volts(params, action)
+        batch.step(desired, running)
+        for i in np.flatnonzero(running).tolist():
+            info = batch.info(i)
+            rows[i].append((info["time"], info["q_measured"], info["q_ref"], info["pose"],
+                            info["pose_ref"], info["voltage_applied"], info["q"]))
+            out = batch.out[i]
+            if out[kernel.TERMINATED]:
+                failures[i] = info["failure"]
+            if out[kernel.TERMINATED] or out[kernel.TRUNCATED]:
+                running[i] = False
+    venv.close()
+    wall = (time.perf_counter() - start) / n
+    results = []
+    for task, episode, failure in zip(tasks, rows, failures, strict=True):
+        trace = Trace(*(np.array([r[k] for r in episode]) for k in range(7)))
+        results.append(EpisodeResult(policy_name(policy), task.name, task.seed,
+                                     metrics(trace, task, failure, params),
+                                     trace if keep_trace else None, wall))
+    return results
+
+
 def metrics(trace: Trace, task: Task, failure: str, params) -> dict[str, Any]:
     """The paper's per-actuator mean and RMS errors, and the rest (see the module doc).
 
@@ -163,25 +240,36 @@ def _worker(args) -> EpisodeResult:
     return evaluate(policy, task, keep)
 
 
+EXECUTORS = ("vector", "process", "ray")
+
+
 def run_comparison(policies: Sequence[PolicySpec], tasks: Sequence[Task],
                    workers: int | None = None,
                    keep_traces: bool = True, progress: bool = True,
-                   executor: str = "process", ray_address: str | None = None
+                   executor: str = "vector", ray_address: str | None = None
                    ) -> list[EpisodeResult]:
     """Every policy on every task, in parallel; results in (policy, task) order.
 
-    ``executor="process"``: local processes (``workers``, default: the cores).
-    ``executor="ray"``: Ray tasks on the cluster at ``ray_address`` (``None``: start a local
-    Ray instance with ``workers`` CPUs), for sweeps larger than one machine. Policies are names
-    (or picklable factories), so that workers can build them.
+    ``executor="vector"`` (default): in this process, each policy's episodes stepped together
+    by the batched vector environment on ``workers`` threads (default: the cores)
+    (:func:`evaluate_many`). ``executor="process"``: one episode per local process
+    (``workers``, default: the cores). ``executor="ray"``: Ray tasks on the cluster at
+    ``ray_address`` (``None``: start a local Ray instance with ``workers`` CPUs), for sweeps
+    larger than one machine. Policies are names (or picklable factories), so that workers can
+    build them. Every executor gives the same results.
     """
-    if executor not in ("process", "ray"):
-        raise ValueError(f"executor must be 'process' or 'ray', got {executor!r}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     jobs = [(p, t, keep_traces) for p in policies for t in tasks]
     workers = workers or os.cpu_count() or 1
     results: dict[int, EpisodeResult] = {}
     start = time.perf_counter()
-    if executor == "ray":
+    if executor == "vector":
+        for j, policy in enumerate(policies):
+            for k, result in enumerate(evaluate_many(policy, tasks, keep_traces, workers)):
+                results[j * len(tasks) + k] = result
+            _progress(progress, len(results), len(jobs), start)
+    elif executor == "ray":
         results = _run_on_ray(jobs, workers, ray_address, progress, start)
     elif workers == 1:
         for i, job in enumerate(jobs):

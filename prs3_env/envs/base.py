@@ -36,7 +36,7 @@ from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
 
 __all__ = ["DEFAULT_COMPUTE_DELAY", "RESET_OPTIONS", "PRS3BaseEnv", "ReferenceSource",
-           "display_available", "load_robot"]
+           "checked_volts", "display_available", "load_robot"]
 #: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
 #: mean execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3);
 #: with the cycles above the mean and the card accesses, the default takes half the period, which
@@ -57,6 +57,16 @@ def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
     if isinstance(robot, RobotParams):
         return robot
     return RobotParams.from_toml(robot)
+
+
+def checked_volts(params: RobotParams, action: ArrayLike) -> NDArray[np.float64]:
+    """An action as three finite volts [V]; ``ValueError`` naming the component otherwise."""
+    desired = np.asarray(action, dtype=float)
+    if desired.shape != (3,):
+        raise ValueError(f"action must be three voltages, shape (3,), got {desired.shape}")
+    if not math.isfinite(desired[0] + desired[1] + desired[2]):
+        sensors.dac_output(params, desired)  # raises, naming the component
+    return desired
 
 
 class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -208,13 +218,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                 bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED]), info)
 
     def _checked_action(self, action: ArrayLike) -> NDArray[np.float64]:
-        """The action as three finite volts; ``ValueError`` naming the component otherwise."""
-        desired = np.asarray(action, dtype=float)
-        if desired.shape != (3,):
-            raise ValueError(f"action must be three voltages, shape (3,), got {desired.shape}")
-        if not math.isfinite(desired[0] + desired[1] + desired[2]):
-            sensors.dac_output(self.params, desired)  # raises, naming the component
-        return desired
+        return checked_volts(self.params, action)
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
