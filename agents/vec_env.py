@@ -60,7 +60,8 @@ class BatchedVecEnv(VecEnv):
                                            layout=venv.obs_layout, model=model)
         super().__init__(venv.num_envs, venv.single_observation_space, UNIT_BOX)
         self._actions: NDArray[np.float64] = np.zeros((venv.num_envs, 3))
-        self._obs: NDArray[np.float32] = np.zeros(venv.observation_space.shape, np.float32)
+        self._obs: NDArray[np.float32] = np.zeros((venv.num_envs, venv.obs_layout.size),
+                                                  np.float32)
 
     # --- stable-baselines3's API -----------------------------------------------------------
     def reset(self) -> VecEnvObs:

@@ -157,8 +157,8 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
                          f"{first.env_id} builds")
     batch = vector.batch
     n = len(tasks)
-    obs, _ = venv.reset(seed=[t.seed for t in tasks],
-                        options={"perturbation": [t.perturbation for t in tasks]})
+    vector.reset(seed=[t.seed for t in tasks],
+                 options={"perturbation": [t.perturbation for t in tasks]})
     rows: list[list[tuple]] = []
     for i, pol in enumerate(policies):
         if hasattr(pol, "reset"):
