@@ -1,7 +1,9 @@
 """Benchmarks of the kit: ``prs3 bench`` (``make bench``) prints and saves the figures.
 
-Kinematics, dynamics, the controllers' ``predict``, the plant, the environments against the raw
-physics of the same model, and the import times of the packages the robot's PC loads. Each
+Kinematics, dynamics, the controllers' ``predict``, the plant, the environments' throughput
+(:mod:`experiments.speed`: the single and the vector environment against the raw physics of the
+same model, MuJoCo's threaded rollout and Hopper-v5; resets), and the import times of the
+packages the robot's PC loads. Each
 figure is the median over repeats of the mean time per call, on random poses inside the
 workspace (drawn in advance, so drawing is not timed). Results go to a JSON file with the
 machine's description, so that figures from different machines can be told apart.
@@ -19,18 +21,15 @@ import time
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 import baselines
+from experiments.speed import format_speed, run_speed_benchmark
 from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim import Plant, SimOptions
-
-if TYPE_CHECKING:
-    from prs3_env.envs.base import PRS3BaseEnv
 
 TARGETS_US = {"inverse": 20.0, "forward": 100.0}
 
@@ -60,8 +59,11 @@ def random_workspace_poses(params: RobotParams, n: int, seed: int = 0) -> np.nda
 
 
 def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: int = 5,
-                   plant_steps: int = 2000, env_steps: int = 5000) -> dict:
-    """Time the kinematics and the plant; returns a JSON-ready dictionary (times in us)."""
+                   plant_steps: int = 2000, env_steps: int = 3000,
+                   threads: int | None = None) -> dict:
+    """Time the kinematics, the plant and the environments (:mod:`experiments.speed`: single
+    and vector environments against the raw physics, MuJoCo's threaded rollout and
+    Hopper-v5, resets); returns a JSON-ready dictionary (times in us)."""
     params = params or RobotParams.default()
     poses = random_workspace_poses(params, n)
     qs = kinematics.inverse(params, poses)
@@ -124,8 +126,8 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         "kinematics": res,
         "targets_us": TARGETS_US,
         "plant": plant_figures,
-        "env": [run_env_benchmark(env_id, steps=env_steps)
-                for env_id in ("PRS3-Track-v0", "PRS3-PointToPoint-v0")] if env_steps else [],
+        "speed": run_speed_benchmark(steps=env_steps, rounds=repeats, threads=threads)
+        if env_steps else None,
         "imports": import_benchmark(repeats=max(repeats // 2, 1)),
     }
 
@@ -148,69 +150,6 @@ def import_benchmark(repeats: int = 3) -> dict[str, dict]:
         out[module] = {"seconds": statistics.median(times), "loads_mujoco": flags[0] == "True",
                        "loads_gymnasium": flags[1] == "True"}
     return out
-
-
-def run_env_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 5000, rounds: int = 5,
-                      seed: int = 0) -> dict:
-    """Environment steps per second on one core against the raw physics of the same model.
-
-    Actions are drawn in advance (the gravity-balancing voltages plus +-0.1 V of noise, so that
-    episodes last); resets are excluded from the step timing and reported apart. The raw rate
-    is ``mj_step`` over the period's physics steps on the environment's own model and data. The
-    ``steps`` are split into ``rounds``, each timing the environment and then the raw physics,
-    so both see the same machine load; the figures are the medians over rounds (the best round
-    is reported too: a shared machine's neighbours slow some rounds down).
-    """
-    import gymnasium as gym
-    import mujoco
-
-    env = gym.make(env_id)
-    u = cast("PRS3BaseEnv", env.unwrapped)  # env_id is a prs3 environment
-    env.reset(seed=seed)
-    hold = u.plant.gravity_voltage()
-    per_round = max(steps // rounds, 1)
-    actions = (hold + np.random.default_rng(seed).uniform(-0.1, 0.1, size=(per_round, 3))
-               ).astype(np.float32)
-    clock = time.perf_counter
-    env_rates, raw_rates, reset_times, worst_gap = [], [], [], 0.0
-    model, data = u.model, u.data
-    for _ in range(rounds):
-        env.reset()
-        step_time = 0.0
-        for a in actions:
-            t0 = clock()
-            _, _, terminated, truncated, info = env.step(a)
-            step_time += clock() - t0
-            worst_gap = max(worst_gap, info["constraint_violation"])
-            if terminated or truncated:
-                t0 = clock()
-                env.reset()
-                reset_times.append(clock() - t0)
-        env_rates.append(per_round / step_time)
-        u.plant.reset()
-        data.ctrl[:] = hold * u.robot.amplifier_gain  # the currents the hold takes
-        lengths = u.plant.step_lengths(u.compute_delay)
-        t0 = clock()
-        for _ in range(per_round):
-            for h in lengths:
-                model.opt.timestep = h
-                mujoco.mj_step(model, data)
-        raw_rates.append(per_round / (clock() - t0))
-    t0 = clock()
-    env.reset()
-    reset_times.append(clock() - t0)
-    env.close()
-    ratios = [r / e for r, e in zip(raw_rates, env_rates, strict=True)]
-    return {
-        "env_id": env_id, "steps": per_round * rounds, "rounds": rounds,
-        "env_steps_per_s": statistics.median(env_rates),
-        "env_steps_per_s_best": max(env_rates),
-        "raw_mj_step_control_periods_per_s": statistics.median(raw_rates),
-        "overhead_ratio": statistics.median(ratios),
-        "reset_ms": 1e3 * statistics.median(reset_times),
-        "worst_constraint_violation_m": worst_gap,
-        "physics_steps_per_env_step": u.frame_skip,
-    }
 
 
 def _median_time(fn: Callable[[], object], samples: int) -> float:
@@ -276,15 +215,8 @@ def format_report(report: dict) -> str:
         lines.append(f"  {label:17s} {fig['control_steps_per_s']:8.0f} steps/s  "
                      f"({fig['real_time_factor']:.0f}x real time, "
                      f"{fig['physics_steps_per_control_step']} physics steps each)")
-    for env in report.get("env", []):
-        lines.append(
-            f"{env['env_id']} (one core, actions drawn in advance, {env['steps']} steps):")
-        lines.append(f"  {env['env_steps_per_s']:8.0f} env steps/s (best round "
-                     f"{env['env_steps_per_s_best']:.0f}); raw mj_step "
-                     f"{env['raw_mj_step_control_periods_per_s']:.0f} control periods/s; "
-                     f"overhead {env['overhead_ratio']:.2f}x")
-        lines.append(f"  reset {env['reset_ms']:.1f} ms; worst loop gap "
-                     f"{env['worst_constraint_violation_m'] * 1e6:.3f} um")
+    if report.get("speed"):
+        lines.extend(format_speed(report["speed"]))
     if report.get("imports"):
         lines.append("imports in a fresh interpreter, seconds (median):")
         for module, fig in report["imports"].items():

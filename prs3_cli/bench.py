@@ -12,8 +12,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--robot", help="robot file (TOML)")
     bench.add_argument("--poses", type=int, default=2000)
     bench.add_argument("--repeats", type=int, default=5)
-    bench.add_argument("--env-steps", type=int, default=5000,
-                       help="environment steps per environment (0: skip the environments)")
+    bench.add_argument("--env-steps", type=int, default=3000,
+                       help="environment steps per round and configuration (0: skip the "
+                            "environments)")
+    bench.add_argument("--threads", type=int, default=None,
+                       help="threads of the vector environment and of the rollout bound "
+                            "(default: the cores)")
     bench.add_argument("--out", default="results/bench.json", help="JSON output file")
     bench.set_defaults(func=run)
 
@@ -22,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     from experiments.benchmarks import format_report, run_benchmarks, save_report
 
     report = run_benchmarks(load_robot(args.robot), n=args.poses, repeats=args.repeats,
-                            env_steps=args.env_steps)
+                            env_steps=args.env_steps, threads=args.threads)
     print(format_report(report))
     print(f"saved to {save_report(report, args.out)}")
     return 0

@@ -496,7 +496,7 @@ def test_the_lazy_sampler_gives_the_eager_samples_block_by_block() -> None:
     lazy.ensure(1)
     assert lazy.ready == ReferenceSampler.FIRST_BLOCK
     lazy.ensure(300)
-    assert lazy.ready == 32 + 64 + 128 + 256
+    assert lazy.ready == 16 + 32 + 64 + 128 + 256
     samples = lazy.samples()
     for name in ("t", "pose", "pose_d", "pose_dd", "q", "qd", "qdd"):
         np.testing.assert_array_equal(getattr(samples, name), getattr(eager, name), name)
@@ -506,7 +506,7 @@ def test_the_lazy_sampler_gives_the_eager_samples_block_by_block() -> None:
     with pytest.raises(ValueError) as eager_error:
         sample_reference(PARAMS, too_high, np.arange(601) * 0.01)
     sampler = ReferenceSampler(PARAMS, too_high, 0.01)
-    sampler.ensure(32)  # the first 0.32 s are inside
+    sampler.ensure(16)  # the first 0.16 s are inside
     with pytest.raises(ValueError) as lazy_error:
         sampler.ensure(601)
     assert str(lazy_error.value) == str(eager_error.value)

@@ -196,7 +196,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         Raises ``ValueError`` (naming the time and the coordinate) when the reference leaves
         the workspace, and :class:`~prs3_env.robot.kinematics.KinematicsError` when the initial
         pose is outside it. The reference is sampled as the episode reaches it: one that leaves
-        the workspace later than its first 0.2 s raises from the :meth:`step` that reaches it.
+        the workspace after its first 0.15 s raises from the :meth:`step` that reaches it.
         """
         super().reset(seed=seed)
         self._running = False

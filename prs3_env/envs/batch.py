@@ -234,7 +234,9 @@ class EnvBatch:
         # slider positions of the initial pose (a robot as built is not exactly there)
         _read_true_state(self.addr[i], self.true[i])
         floats[kernel.HOMED:kernel.HOMED + 3] = self.true[i, TRUE_Q:TRUE_Q + 3]
-        floats[kernel.ORIGIN:kernel.ORIGIN + 3] = kinematics.inverse(self.params, initial)
+        floats[kernel.ORIGIN:kernel.ORIGIN + 3] = (
+            kinematics.inverse(self.params, initial) if "initial_pose" in options
+            else sampler.q[0])  # the reference's first sample: the same inverse kinematics
         q_meas = self._measure_at_reset(i, rng)
         self._grow_reference(sampler.rows)
         builder = self.builders[i]
@@ -275,12 +277,13 @@ class EnvBatch:
         noise = self.settings[i].sensor_noise
         if noise:
             q = q + rng.normal(0.0, noise, 3) * self.params.encoder_resolution
-        counts = sensors.position_to_counts(self.params, q, floats[kernel.HOMED:kernel.HOMED + 3])
-        row[kernel.COUNTS:kernel.COUNTS + 3] = counts
-        q_meas = sensors.counts_to_position(self.params, counts,
-                                            floats[kernel.ORIGIN:kernel.ORIGIN + 3])
-        row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3] = q_meas
-        return q_meas
+        homed = floats[kernel.HOMED:kernel.HOMED + 3]
+        if sensors.encoder_counts_into(self.params.encoder_resolution, q, homed,
+                                       floats[kernel.ORIGIN:kernel.ORIGIN + 3],
+                                       row[kernel.COUNTS:kernel.COUNTS + 3],
+                                       row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3]) >= 0:
+            sensors.position_to_counts(self.params, q, homed)  # raises, naming the channel
+        return row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy()
 
     def _write_reference(self, i: int) -> None:
         """Scale the reference rows environment i's next step needs (sampling a block when

@@ -7,8 +7,8 @@ step a batch in parallel and the single environment (a batch of one) runs the ve
 1. the action through the DAC (:func:`~prs3_env.robot.sensors.dac_output_into`) and the
    action latency's queue;
 2. the physics (:func:`~prs3_env.sim.period.advance_period`), the true state after it;
-3. the encoders (counts since homing, as positions from the drawing's values at homing), with
-   the sensor noise the caller drew;
+3. the encoders (:func:`~prs3_env.robot.sensors.encoder_counts_into`: counts since homing, as
+   positions from the drawing's values at homing), with the sensor noise the caller drew;
 4. the observation (:func:`~prs3_env.observation.observe_into`: velocity estimate, forward
    kinematics, fields);
 5. the failure checks (end stops, rod angles), the reward and its terms, the episode's end.
@@ -35,7 +35,7 @@ import numpy as np
 from prs3_env.observation import REF_Q, VEL, VEL_Q, observe_into
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.kinematics.forward import SOLVED
-from prs3_env.robot.sensors import dac_output_into
+from prs3_env.robot.sensors import dac_output_into, encoder_counts_into
 from prs3_env.sim.period import OK, TRUE_PSI, TRUE_Q, advance_period, read_true_state
 
 # Places in the shared constants (step_constants).
@@ -72,9 +72,6 @@ OUT = 19
 # Failures.
 NONE, PHYSICS, KINEMATICS, END_STOP, ROD_ANGLE, ENCODER = 0, 1, 2, 3, 4, 5
 
-#: Largest encoder count the model takes (as :mod:`prs3_env.robot.sensors`).
-MAX_COUNT = 2.0**62
-COUNT_GUARD = 1e-9
 
 
 @jit
@@ -152,16 +149,15 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
         for j in range(3):
             q_meas[j] = obs_state[i, VEL + VEL_Q + j]
     else:
-        res = consts[ENCODER_RESOLUTION]
+        q = np.empty(3)
         for j in range(3):
-            x = (true[i, TRUE_Q + j] + floats[i, NOISE + j] - floats[i, HOMED + j]) / res
-            if not abs(x) < MAX_COUNT:
-                ints[i, FAILURE] = ENCODER
-                ints[i, FAILURE_INDEX] = j
-                return
-            n = math.floor(x + COUNT_GUARD)
-            row[COUNTS + j] = n
-            q_meas[j] = floats[i, ORIGIN + j] + (n + 0.5) * res
+            q[j] = true[i, TRUE_Q + j] + floats[i, NOISE + j]
+        bad = encoder_counts_into(consts[ENCODER_RESOLUTION], q, floats[i, HOMED:HOMED + 3],
+                                  floats[i, ORIGIN:ORIGIN + 3], row[COUNTS:COUNTS + 3], q_meas)
+        if bad >= 0:
+            ints[i, FAILURE] = ENCODER
+            ints[i, FAILURE_INDEX] = bad
+            return
     status, residual = observe_into(obs_const, obs_state[i], ref_scaled[i], ref_raw[i], k,
                                     q_meas, row[APPLIED:APPLIED + 3], False, obs[i])
     if status != SOLVED and failure == NONE:

@@ -18,6 +18,7 @@ from prs3_env.references.base import (
     quintic,
     triple,
 )
+from prs3_env.robot.compiled import jit
 from prs3_env.robot.params import RobotParams
 
 #: Lowest frequency of the components of :class:`RandomSmooth` [Hz].
@@ -108,19 +109,12 @@ class RandomSmooth(Reference):
         grid = np.linspace(0.0, self.duration, n)
         dt = self.duration / (n - 1)
         peak = np.zeros(3)
-        for start in range(0, n, 20000):
-            dev = self._position_deviation(grid[start:start + 20000])
-            peak = np.maximum(peak, np.max(np.abs(dev), axis=0))
+        _largest_deviation(grid, quintic(grid / self.fade_in)[0], self._omega, self._phase,
+                           self._weight, peak)
         w, om = np.abs(self._weight), self._omega
         s0, s1, s2 = w.sum(axis=1), (w * om).sum(axis=1), (w * om**2).sum(axis=1)
         e1, e2 = 1.875 / self.fade_in, (10.0 / math.sqrt(3.0)) / self.fade_in**2
         return peak + (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0
-
-    def _position_deviation(self, ts: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The first of :meth:`_deviation`'s results alone (the same arithmetic)."""
-        sin = np.sin(ts[:, None, None] * self._omega + self._phase)
-        g0 = np.sum(self._weight * sin, axis=-1)
-        return quintic(ts / self.fade_in)[0][:, None] * g0
 
     def _deviation(self, ts: NDArray[np.float64]) -> Evaluation:
         arg = ts[:, None, None] * self._omega + self._phase          # (N, 3, K)
@@ -143,3 +137,20 @@ class RandomSmooth(Reference):
         dev, vel, acc = self._deviation(ts)
         return self._shaped(scalar, np.asarray(self.center) + dev, vel, acc)
 
+
+
+@jit
+def _largest_deviation(ts, envelope, omega, phase, weight, peak):  # pragma: no cover
+    """``max_t |e(t) g_j(t)|`` over the times ``ts`` into ``peak`` (3,), compiled: the first
+    result of :meth:`RandomSmooth._deviation` at each time (envelope ``e``, the sum of the
+    weighted sines in order) without the derivatives, and no (N, 3, K) temporaries."""
+    for j in range(3):
+        largest = 0.0
+        for t in range(ts.shape[0]):
+            g = 0.0
+            for k in range(omega.shape[1]):
+                g += weight[j, k] * math.sin(ts[t] * omega[j, k] + phase[j, k])
+            value = abs(envelope[t] * g)
+            if value > largest:
+                largest = value
+        peak[j] = largest

@@ -109,7 +109,7 @@ class ReferenceSampler:
     reaches it.
     """
 
-    FIRST_BLOCK = 32
+    FIRST_BLOCK = 16
     LARGEST_BLOCK = 512
 
     def __init__(self, params: RobotParams, reference: Reference, period: float, *,

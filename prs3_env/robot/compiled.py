@@ -33,6 +33,7 @@ KERNEL_MODULES = (
     "robot/kinematics/trajectory.py",
     "robot/sensors.py",
     "observation.py",
+    "references/random_smooth.py",
     "sim/native.py",
     "sim/drive.py",
     "sim/period.py",

@@ -48,6 +48,7 @@ __all__ = [
     "dac_output_into",
     "dac_zero_code",
     "encoder_reading",
+    "encoder_counts_into",
     "encoder_reading_into",
     "encoder_resolution",
     "position_to_counts",
@@ -452,6 +453,24 @@ def encoder_reading_into(resolution, q, q_offset, out):  # pragma: no cover
     out[1] = q_offset[1] + (math.floor(x1 + _COUNT_GUARD) + 0.5) * resolution
     out[2] = q_offset[2] + (math.floor(x2 + _COUNT_GUARD) + 0.5) * resolution
     return True
+
+
+@jit
+def encoder_counts_into(resolution, q, homed, origin, counts, out):  # pragma: no cover
+    """The encoders of three finite positions ``q`` [m], compiled: the counts since homing at
+    ``homed`` [m] (:func:`position_to_counts`) into ``counts``, and their positions from
+    ``origin`` [m], what the controller takes count 0 for (:func:`counts_to_position`), into
+    ``out``; the same arithmetic. Returns -1, or the first channel whose count would be
+    non-finite or beyond +-2**62 (``counts``, ``out`` then unfinished; the caller reports it
+    with :func:`position_to_counts`'s message)."""
+    for j in range(3):
+        x = (q[j] - homed[j]) / resolution
+        if not abs(x) < _MAX_COUNT:
+            return j
+        n = math.floor(x + _COUNT_GUARD)
+        counts[j] = n
+        out[j] = origin[j] + (n + 0.5) * resolution
+    return -1
 
 
 @jit
