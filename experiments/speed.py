@@ -50,7 +50,7 @@ class _Loop:
         self.rates: list[float] = []
 
 
-def _single_env(env_id: str, seed: int, resets: list[float]) -> _Loop:
+def _single_env(env_id: str, seed: int, resets: list[float], gaps: list[float]) -> _Loop:
     env = gym.make(env_id)
     env.reset(seed=seed)
     u = cast(PRS3BaseEnv, env.unwrapped)
@@ -62,14 +62,17 @@ def _single_env(env_id: str, seed: int, resets: list[float]) -> _Loop:
         actions = (hold + rng.uniform(-ACTION_NOISE, ACTION_NOISE, (steps, 3))).astype(
             np.float32)
         spent = 0.0
+        worst = 0.0
         for a in actions:
             t0 = clock()
-            _, _, terminated, truncated, _ = env.step(a)
+            _, _, terminated, truncated, info = env.step(a)
             spent += clock() - t0
+            worst = max(worst, info["constraint_violation"])
             if terminated or truncated:
                 t0 = clock()
                 env.reset()
                 resets.append(clock() - t0)
+        gaps.append(worst)
         t0 = clock()
         env.reset()  # each round ends with a reset after an episode's worth of steps
         resets.append(clock() - t0)
@@ -248,9 +251,10 @@ def run_speed_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 3000, rounds
     """The figures of the module's docstring; ``steps`` per round and configuration."""
     threads = threads or os.cpu_count() or 1
     resets: list[float] = []
+    gaps: list[float] = []
     raw = _raw_physics(env_id, seed, steps)
     loops: dict[str, _Loop | None] = {
-        "single_env": _single_env(env_id, seed, resets),
+        "single_env": _single_env(env_id, seed, resets, gaps),
         "raw_physics": raw,
         "raw_physics_at_rest": _raw_physics_at_rest(env_id, seed),
         "hopper_v5": _hopper(seed),
@@ -281,6 +285,7 @@ def run_speed_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 3000, rounds
             "overhead_vs_raw_physics_at_rest": rate["raw_physics_at_rest"] / single,
             "hopper_v5_steps_per_s": rate.get("hopper_v5"),
             "ratio_to_hopper_v5": single / rate["hopper_v5"] if "hopper_v5" in rate else None,
+            "worst_constraint_violation_m": max(gaps),
         },
         "vector_env": [{
             "num_envs": n, "steps_per_s": rate[f"vector_{n}"],

@@ -68,9 +68,13 @@ def test_bench_prints_and_saves_figures(tmp_path, capsys):
     assert all(math.isfinite(v) and v > 0 for k, v in kin.items() if k.endswith("_us"))
     assert report["plant"]["default_rk4_5ms"]["physics_steps_per_control_step"] == 2
     assert report["plant"]["rk4_2ms"]["physics_steps_per_control_step"] == 5
-    env = report["env"][0]
-    assert env["env_id"] == "PRS3-Track-v0" and env["worst_constraint_violation_m"] < 10e-6
-    assert math.isfinite(env["overhead_ratio"]) and env["overhead_ratio"] > 0
+    speed = report["speed"]
+    env = speed["single_env"]
+    assert speed["env_id"] == "PRS3-Track-v0" and env["worst_constraint_violation_m"] < 10e-6
+    assert math.isfinite(env["overhead_vs_raw_physics"]) and env["overhead_vs_raw_physics"] > 0
+    assert [v["num_envs"] for v in speed["vector_env"]] == [1, 8, 32]
+    assert all(v["ratio_to_rollout"] > 0 for v in speed["vector_env"])
+    assert speed["reset_ms"]["count"] >= 1
     imports = report["imports"]
     assert not imports["hw_bridge.loop"]["loads_mujoco"]
     assert not imports["baselines"]["loads_gymnasium"]

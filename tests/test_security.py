@@ -30,7 +30,7 @@ CODE_ON_LOAD = ("pickle", "cPickle", "_pickle", "cloudpickle", "dill", "marshal"
                 "joblib")
 CODE_CALLS = ("eval", "exec", "compile", "__import__")
 IMPORT_BY_NAME = {"agents/__init__.py", "agents/resolve.py"}
-TRAINING_SIDE = {"agents/training.py", "agents/export.py"}
+TRAINING_SIDE = {"agents/training.py", "agents/export.py", "agents/vec_env.py"}
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".pt", ".pth", ".ckpt", ".joblib")
 
 
