@@ -13,7 +13,11 @@ figures are medians over the rounds):
   threaded ``mujoco.rollout`` of N copies of the same model on the same number of threads, one
   control period (the period's physics steps) per call, with those currents: the physics bound
   of a vector environment;
-* the time of a reset (median over the rounds' resets, each after an episode of steps).
+* the time of a reset (median over the rounds' resets, each after an episode of steps);
+* how well the machine runs ``threads`` threads at once now: a compiled loop that holds no GIL,
+  on one thread and then the same work on each of ``threads`` threads (1.0: no gain, ``threads``:
+  every core free). A shared machine whose other cores are busy cannot give a vector
+  environment, nor MuJoCo's rollout, more than that factor over one core.
 
 Actions are drawn in advance: the gravity hold of the home pose plus uniform noise of +-0.2 V
 (Hopper: uniform +-0.2 on its own action scale), so that episodes last.
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +36,7 @@ from typing import Any, cast
 import gymnasium as gym
 import mujoco
 import mujoco.rollout
+import numba
 import numpy as np
 
 import prs3_env  # noqa: F401  (registers the environments)
@@ -245,6 +251,33 @@ def _rollout(env_id: str, n: int, threads: int, seed: int, rec: _Recording) -> _
     return _Loop(run)
 
 
+@numba.njit(nogil=True)
+def _busy(n: int) -> float:  # pragma: no cover
+    total = 0.0
+    for i in range(n):
+        total += (i % 7) * 1e-9
+    return total
+
+
+def thread_scaling(threads: int, seconds: float = 0.3) -> float:
+    """How many times one thread's work ``threads`` threads did in the same time."""
+    _busy(10)
+    n = 1_000_000
+    t0 = time.perf_counter()
+    _busy(n)
+    n = max(int(n * seconds / max(time.perf_counter() - t0, 1e-9)), n)
+    t0 = time.perf_counter()
+    _busy(n)
+    one = time.perf_counter() - t0
+    workers = [threading.Thread(target=_busy, args=(n,)) for _ in range(threads)]
+    t0 = time.perf_counter()
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    return threads * one / (time.perf_counter() - t0)
+
+
 def run_speed_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 3000, rounds: int = 5,
                         threads: int | None = None, sizes: tuple[int, ...] = VECTOR_SIZES,
                         seed: int = 0) -> dict[str, Any]:
@@ -273,9 +306,11 @@ def run_speed_benchmark(env_id: str = "PRS3-Track-v0", steps: int = 3000, rounds
                 loop.rates.append(loop.run(steps))
     rate = {name: statistics.median(loop.rates) for name, loop in loops.items()
             if loop is not None}
+    scaling = thread_scaling(threads)
     single = rate["single_env"]
     out: dict[str, Any] = {
         "env_id": env_id, "steps_per_round": steps, "rounds": rounds, "threads": threads,
+        "thread_scaling": scaling,
         "rates_per_s": rate,
         "single_env": {
             "steps_per_s": single,
@@ -303,7 +338,8 @@ def format_speed(report: dict[str, Any]) -> list[str]:
     """The speed figures as the lines ``prs3 bench`` prints."""
     s = report["single_env"]
     lines = [f"{report['env_id']}: throughput ({report['rounds']} rounds of "
-             f"{report['steps_per_round']} steps, interleaved; {report['threads']} threads):",
+             f"{report['steps_per_round']} steps, interleaved; {report['threads']} threads, "
+             f"which run {report['thread_scaling']:.2f}x one thread's compute now):",
              f"  single environment   {s['steps_per_s']:8.0f} steps/s",
              f"  raw mj_step          {s['raw_physics_periods_per_s']:8.0f} control periods/s"
              f"   (single environment overhead {s['overhead_vs_raw_physics']:.2f}x)",
