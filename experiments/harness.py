@@ -31,11 +31,15 @@ from numpy.typing import NDArray
 
 import prs3_env  # noqa: F401  (registers the environments)
 from agents.resolve import PolicySpec, make_policy
-from prs3_env.envs.base import PRS3BaseEnv, checked_volts, load_robot
+from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, PRS3BaseEnv, checked_volts, load_robot
 from prs3_env.references import PointToPoint, Reference
 from prs3_env.sim.plant import PlantPerturbation
 
 SETTLE_BAND = 1e-3  # m: a set point is reached when every slider stays within 1 mm of it
+#: Environment arguments that may differ between the episodes :func:`evaluate_many` steps
+#: together (the vector environment's per-environment settings), with their defaults.
+PER_ENV_KWARGS: dict[str, Any] = {"compute_delay": DEFAULT_COMPUTE_DELAY, "sensor_noise": 0.0,
+                                  "action_latency": 0, "randomization": None}
 
 
 @dataclass(frozen=True)
@@ -124,12 +128,14 @@ def evaluate_many(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool = 
                   threads: int | None = None) -> list[EpisodeResult]:
     """:func:`evaluate` of ``policy`` on every task, in one process: the episodes' plants are
     stepped together (one batched vector environment per group of tasks of the same
-    environment and arguments, each episode with its own policy instance, reference, seed and
-    perturbation), so the results are those of :func:`evaluate`, episode by episode."""
+    environment and shared arguments, each episode with its own policy instance, reference,
+    seed, perturbation and :data:`PER_ENV_KWARGS`), so the results are those of
+    :func:`evaluate`, episode by episode."""
     results: dict[int, EpisodeResult] = {}
     groups: dict[tuple[str, str], list[int]] = {}
     for index, task in enumerate(tasks):
-        groups.setdefault((task.env_id, repr(sorted(task.env_kwargs.items()))), []).append(index)
+        shared = sorted((k, v) for k, v in task.env_kwargs.items() if k not in PER_ENV_KWARGS)
+        groups.setdefault((task.env_id, repr(shared)), []).append(index)
     for members in groups.values():
         for index, result in zip(members, _evaluate_group(policy, [tasks[i] for i in members],
                                                           keep_trace, threads), strict=True):
@@ -148,9 +154,13 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
     params = load_robot(first.env_kwargs.get("robot")).design()  # what the policy may know
     policies = [make_policy(policy, params) for _ in tasks]
     layout = policies[0].obs_layout
+    shared = {k: v for k, v in first.env_kwargs.items() if k not in PER_ENV_KWARGS}
+    per_env = {k: [t.env_kwargs[k] if k in t.env_kwargs else default
+                   for t in tasks] for k, default in PER_ENV_KWARGS.items()
+               if any(k in t.env_kwargs for t in tasks)}
     venv = gym.make_vec(first.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point",
                         reference=[t.reference for t in tasks], threads=threads,
-                        **{**first.env_kwargs, "preview": layout.preview})
+                        **{**shared, **per_env, "preview": layout.preview})
     vector = cast(PRS3VectorEnv, venv.unwrapped)
     if vector.obs_layout != layout:
         raise ValueError(f"{policy_name(policy)} reads another observation layout than "

@@ -86,3 +86,24 @@ def test_ray_executor_on_a_local_ray_instance_gives_the_same_results():
     assert [r.metrics for r in remote] == [r.metrics for r in local]
     with pytest.raises(ValueError, match="executor"):
         run_comparison(["pid"], tasks, executor="dask")
+
+
+def test_many_episodes_in_one_process_are_the_episodes_one_by_one():
+    """evaluate_many steps the episodes of a policy together on the batched vector environment
+    (different references, seeds, perturbations, computation delays and sensor noise, episodes
+    of different lengths): each result is evaluate's, to the last bit of every metric."""
+    from experiments.harness import evaluate_many
+    from prs3_env.sim.plant import PlantPerturbation
+
+    track = dataclasses.replace(tracking_reference(ROBOT), duration=1.5)
+    tasks = [Task(f"t{i}", "PRS3-Track-v0", track, seed=i,
+                  perturbation=PlantPerturbation(1.0 + 0.1 * i),
+                  env_kwargs={"compute_delay": (0.005, 0.004, 0.0)[i % 3],
+                              "sensor_noise": 0.5 * (i % 2)}) for i in range(4)]
+    tasks.append(Task("p2p", "PRS3-PointToPoint-v0", point_to_point_reference(ROBOT), seed=3))
+    together = evaluate_many("paden_panja", tasks)
+    for task, result in zip(tasks, together, strict=True):
+        alone = evaluate("paden_panja", task)
+        assert result.metrics == alone.metrics, task.name
+        assert np.array_equal(result.trace.volts, alone.trace.volts)
+    assert len(together[-1].trace.t) > len(together[0].trace.t)  # lengths differ
