@@ -110,8 +110,9 @@ class EnvBatch:
         self.failures = [""] * self.n
         self.threads = max(1, min(threads or os.cpu_count() or 1, self.n))
         self._noisy = [i for i, s in enumerate(self.settings) if s.sensor_noise]
-        #: the rows each thread steps: [bounds[j], bounds[j + 1])
-        self._bounds = np.linspace(0, self.n, self.threads + 1).astype(int).tolist()
+        #: the row ranges the threads take in turn: about four per thread
+        size = max(1, -(-self.n // (4 * self.threads)))
+        self._chunks = [(lo, min(lo + size, self.n)) for lo in range(0, self.n, size)]
         self._pool: ThreadPoolExecutor | None = None
         self._make_tables()
 
@@ -363,19 +364,25 @@ class EnvBatch:
         self.failures[0] = self._failure_message(0) if ints[0, kernel.FAILURE] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:
-        """``function(lo, hi, *tables)`` over all rows, split over the worker threads (this
-        thread takes the first part)."""
+        """``function(lo, hi, *tables)`` over all rows, in chunks that this thread and the
+        worker threads take in turn (a worker the machine does not schedule soon leaves its
+        share to the others instead of holding the step up)."""
         if self.threads == 1:
             function(0, self.n, *tables)
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="prs3-step")
-        bounds = self._bounds
-        futures = [self._pool.submit(function, bounds[j], bounds[j + 1], *tables)
-                   for j in range(1, self.threads)]
-        function(bounds[0], bounds[1], *tables)
+        chunks = iter(self._chunks)  # next() on it is atomic under the GIL
+
+        def take() -> None:
+            for lo, hi in chunks:
+                function(lo, hi, *tables)
+
+        futures = [self._pool.submit(take) for _ in range(self.threads - 1)]
+        take()
         for future in futures:
-            future.result()
+            if not future.cancel():  # started: let it finish its chunk
+                future.result()
 
     def _failure_message(self, i: int) -> str:
         """Why environment i's last step failed, as the environments report it."""
