@@ -38,6 +38,7 @@ from prs3_env.observation import (
 from prs3_env.references import Reference, ReferenceSampler, ReferenceSamples
 from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.kinematics.forward import tracking_failure
+from prs3_env.robot.kinematics.trajectory import trajectory_geometry
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.drive import DRIVE_CONSTANTS
 from prs3_env.sim.mjcf import SimOptions
@@ -102,6 +103,7 @@ class EnvBatch:
         self.dt = self.params.control_period
         self.layout = ObsLayout(self.params, preview)
         self.max_preview = max(self.layout.preview)
+        self._geometry = trajectory_geometry(self.params, kinematics.DEFAULT_MIN_CONDITIONING)
         self.plants = [Plant(robot, sim_options) for _ in range(self.n)]
         self.builders = [ObservationBuilder(self.params, self.layout, velocity_cutoff_hz)
                          for _ in range(self.n)]
@@ -205,7 +207,7 @@ class EnvBatch:
                              f"{', '.join(RESET_OPTIONS)}")
         setting, rng, plant = self.settings[i], self.rng(i), self.plants[i]
         reference = self._draw_reference(options.get("reference", setting.reference), rng)
-        sampler = ReferenceSampler(self.params, reference, self.dt)
+        sampler = ReferenceSampler(self.params, reference, self.dt, geometry=self._geometry)
         sampler.ensure(1 + self.max_preview)
         if "initial_pose" in options:
             initial = np.asarray(options["initial_pose"], dtype=float)

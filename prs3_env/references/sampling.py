@@ -64,7 +64,8 @@ def sample_reference(params: RobotParams, reference: Reference, times: ArrayLike
 
 
 def _sample(params: RobotParams, reference: Reference, t: NDArray[np.float64],
-            min_conditioning: float) -> tuple[NDArray[np.float64], ...]:
+            min_conditioning: float, geometry: NDArray[np.float64] | None = None
+            ) -> tuple[NDArray[np.float64], ...]:
     """pose, pose_d, pose_dd, q, qd, qdd at times t, checked (see :func:`sample_reference`).
 
     The slider motion comes from the compiled pass of
@@ -77,7 +78,8 @@ def _sample(params: RobotParams, reference: Reference, t: NDArray[np.float64],
                              for a in reference.evaluate(t))
     q, qd, qdd = (np.empty_like(pose) for _ in range(3))
     inside = np.empty(len(pose), dtype=bool)
-    geometry = trajectory_geometry(params, min_conditioning)
+    if geometry is None:
+        geometry = trajectory_geometry(params, min_conditioning)
     if trajectory_rows(geometry, pose, pose_d, pose_dd, q, qd, qdd, inside) == 0:
         return pose, pose_d, pose_dd, q, qd, qdd
     _check_finite(t, pose, pose_d, pose_dd)
@@ -113,10 +115,15 @@ class ReferenceSampler:
     LARGEST_BLOCK = 512
 
     def __init__(self, params: RobotParams, reference: Reference, period: float, *,
-                 min_conditioning: float = kinematics.DEFAULT_MIN_CONDITIONING) -> None:
+                 min_conditioning: float = kinematics.DEFAULT_MIN_CONDITIONING,
+                 geometry: NDArray[np.float64] | None = None) -> None:
         self.params = params
         self.reference = reference
         self.min_conditioning = min_conditioning
+        #: what the compiled pass needs of the robot (made here unless a caller that samples
+        #: many references of the robot passes its own)
+        self.geometry = (trajectory_geometry(params, min_conditioning) if geometry is None
+                         else geometry)
         n = int(math.floor(reference.duration / period + 1e-9))
         self.times: NDArray[np.float64] = np.arange(n + 1, dtype=np.float64) * period
         self.rows = n + 1
@@ -131,7 +138,7 @@ class ReferenceSampler:
             start, stop = self.ready, min(self.ready + self._block, self.rows)
             self._block = min(2 * self._block, self.LARGEST_BLOCK)
             values = _sample(self.params, self.reference, self.times[start:stop],
-                             self.min_conditioning)
+                             self.min_conditioning, self.geometry)
             for store, value in zip((self.pose, self.pose_d, self.pose_dd, self.q, self.qd,
                                      self.qdd), values, strict=True):
                 store[start:stop] = value
