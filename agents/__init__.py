@@ -30,7 +30,7 @@ _EXPORTS = {
     "export_model": "agents.export",
     "TrainingRecord": "agents.training", "load_config": "agents.training",
     "train": "agents.training",
-    "ResidualAction": "agents.wrappers", "VoltageAction": "agents.wrappers",
+    "ResidualAction": "agents.wrappers",
     "make_policy": "agents.resolve", "PolicySpec": "agents.resolve",
 }
 

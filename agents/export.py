@@ -181,10 +181,11 @@ def _versions() -> dict[str, str]:
 
 
 def export_model(model: Any, path: str | Path, meta: dict[str, Any], mean: NDArray,
-                 var: NDArray, clip_obs: float, epsilon: float,
+                 var: NDArray, clip_obs: float | None, epsilon: float,
                  exported: dict[str, Any] | None = None) -> Path:
     """Write the data-only agent file of a stable-baselines3 model and its observation
-    normaliser (``mean``, ``var``, ``clip_obs``, ``epsilon`` of ``VecNormalize``).
+    normaliser (``mean``, ``var``, ``clip_obs``, ``epsilon`` of ``VecNormalize``; an agent
+    trained without it passes the identity: zeros, ones, None, 0).
 
     ``meta``: the rest of the metadata (name, action mapping, robot, layout, training record;
     see :mod:`agents.agent_file`); ``exported``: where the model came from (recorded)."""
@@ -198,7 +199,8 @@ def export_model(model: Any, path: str | Path, meta: dict[str, Any], mean: NDArr
                           f"{spec.obs_dim}")
     doc = {**{k: v for k, v in meta.items() if k not in ("schema", "weights_sha256")},
            "algo": spec.algo, "network": spec.to_dict(),
-           "obs_normalizer": {"kind": NORMALIZER_KIND, "clip_obs": float(clip_obs),
+           "obs_normalizer": {"kind": NORMALIZER_KIND if clip_obs is not None else "identity",
+                              "clip_obs": None if clip_obs is None else float(clip_obs),
                               "epsilon": float(epsilon)},
            "exported": {**(exported or {"from": "the model at the end of training"}),
                         **_versions()}}

@@ -2,7 +2,9 @@
 
 ``normalised = clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)``, computed in
 float64 and handed to the network as float32, exactly as ``VecNormalize`` then ``predict`` do.
-``mean`` and ``var`` are in the observation's own (scaled, dimensionless) units.
+``mean`` and ``var`` are in the observation's own (scaled, dimensionless) units. An agent
+trained without ``VecNormalize`` has the identity: mean 0, variance 1, ``epsilon`` 0 and no
+clipping (``clip_obs`` None).
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from numpy.typing import NDArray
 
 @dataclass(frozen=True)
 class ObsNormalizer:
-    """Running mean ``mean`` and variance ``var`` (obs_dim,), ``clip_obs`` > 0, ``epsilon`` > 0."""
+    """Running mean ``mean`` and variance ``var`` (obs_dim,), ``clip_obs`` > 0 (None: no
+    clipping), ``epsilon`` >= 0 with ``var + epsilon`` > 0."""
 
     mean: NDArray[np.float64]
     var: NDArray[np.float64]
-    clip_obs: float
+    clip_obs: float | None
     epsilon: float
 
     def __post_init__(self) -> None:
@@ -31,10 +34,15 @@ class ObsNormalizer:
         if np.any(self.var < 0.0):
             raise ValueError(f"normaliser variance is negative at index "
                              f"{int(np.argmax(self.var < 0.0))}")
-        for name in ("clip_obs", "epsilon"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0.0):
-                raise ValueError(f"normaliser {name} must be a positive number, got {value}")
+        if self.clip_obs is not None and not (np.isfinite(self.clip_obs) and self.clip_obs > 0.0):
+            raise ValueError(f"normaliser clip_obs must be a positive number or None, got "
+                             f"{self.clip_obs}")
+        if not (np.isfinite(self.epsilon) and self.epsilon >= 0.0):
+            raise ValueError(f"normaliser epsilon must be a non-negative number, got "
+                             f"{self.epsilon}")
+        if np.any(self.var + self.epsilon <= 0.0):
+            raise ValueError("normaliser variance plus epsilon must be positive, at index "
+                             f"{int(np.argmax(self.var + self.epsilon <= 0.0))}")
 
     @property
     def size(self) -> int:
@@ -43,6 +51,7 @@ class ObsNormalizer:
     def __call__(self, obs: NDArray) -> NDArray[np.float32]:
         """Normalised observation(s), float32, same shape as ``obs``."""
         std = np.sqrt(self.var + self.epsilon)
-        norm = np.clip((np.asarray(obs, dtype=np.float64) - self.mean) / std,
-                       -self.clip_obs, self.clip_obs)
+        norm = (np.asarray(obs, dtype=np.float64) - self.mean) / std
+        if self.clip_obs is not None:
+            norm = np.clip(norm, -self.clip_obs, self.clip_obs)
         return norm.astype(np.float32)

@@ -3,11 +3,11 @@
 Vectorised environments (by default the batched vector environment,
 :class:`agents.vec_env.BatchedVecEnv`: all ``n_envs`` plants in one process, stepped on worker
 threads; ``vectorization="subprocess"`` runs one environment per process instead), observation
-normalisation
-(``VecNormalize``, saved into the agent file), TensorBoard logs, periodic checkpoints (model and
-normaliser), evaluation on held-out references during training (episodes seeded apart from the
-training ones, so their random references are new), a progress bar, and resuming from a
-checkpoint. Hyperparameters come from ``agents/configs/<algo>.toml`` or a user's file.
+normalisation for residual RL (``VecNormalize``, saved into the agent file), TensorBoard logs,
+periodic checkpoints (model and normaliser), evaluation on held-out references during training
+(episodes seeded apart from the training ones, so their random references are new), a progress
+bar, and resuming from a checkpoint. Hyperparameters come from ``agents/configs/<algo>.toml``
+or a user's file.
 
 A run's folder holds ``run.json`` (what the run is: written at its start, so that any checkpoint
 can be exported), ``checkpoints/`` and ``tensorboard/`` in stable-baselines3's own formats
@@ -32,7 +32,8 @@ import numpy as np
 import prs3_env  # noqa: F401  (registers the environments, here and in subprocesses)
 from agents.export import RUN_FILE, checkpoint_normalizer, export_model
 from agents.network import ALGORITHMS
-from agents.wrappers import ResidualAction, VoltageAction
+from agents.wrappers import ResidualAction
+from prs3_env.action import NORMALIZED_SPAN
 
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -52,14 +53,30 @@ def load_config(algo: str, path: str | Path | None = None) -> dict[str, Any]:
     return config
 
 
+def action_interface(residual: str | None, env_kwargs: dict | None = None) -> dict[str, str]:
+    """The environment arguments of a training run's action: residual RL acts in volts (through
+    :class:`~agents.wrappers.ResidualAction`), plain RL on the normalised action about the
+    gravity hold (``prs3_env.action``), which keeps its exploration gentle."""
+    chosen = (env_kwargs or {}).get("action_scale")
+    wanted = "volts" if residual else "normalized"
+    if chosen not in (None, wanted):
+        raise ValueError(f"action_scale={chosen!r} cannot train here: "
+                         + ("residual RL adds its correction to volts" if residual else
+                            "plain RL learns the normalized action (give --residual NAME "
+                            "to learn a correction of a baseline's volts)"))
+    return {"action_scale": wanted}
+
+
 def make_env(env_id: str, residual: str | None, bound: float, seed: int,
              env_kwargs: dict | None = None):
     """A factory of one training environment (for the vectorised environments)."""
     def build() -> gym.Env:
         from stable_baselines3.common.monitor import Monitor
 
-        env = gym.make(env_id, **(env_kwargs or {}))
-        env = ResidualAction(env, residual, bound) if residual else VoltageAction(env)
+        kwargs = {**(env_kwargs or {}), **action_interface(residual, env_kwargs)}
+        env = gym.make(env_id, **kwargs)
+        if residual:
+            env = ResidualAction(env, residual, bound)
         env = Monitor(env)
         env.reset(seed=seed)
         return env
@@ -99,14 +116,20 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
           n_envs: int = 2, out: str | Path = "runs/agent", resume: str | Path | None = None,
           eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
           progress_bar: bool = True, env_kwargs: dict | None = None,
-          command: str | None = None, vectorization: str = "batched") -> TrainingRecord:
+          command: str | None = None, normalize_obs: bool | None = None,
+          vectorization: str = "batched") -> TrainingRecord:
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
-    otherwise the action is the voltage itself. ``resume``: a checkpoint ``.zip`` written by an
-    earlier run (its ``*_vecnormalize_*_steps.pkl`` beside it); it is unpickled, so resume only
-    from your own runs. ``vectorization``: ``"batched"`` (the batched vector environment, one
-    process) or ``"subprocess"`` (one environment per process for ``n_envs > 1``).
+    otherwise the agent learns the normalised action, ``volts = gravity hold + 1.5 V x a``
+    (``action_scale="normalized"``, :mod:`prs3_env.action`). ``resume``: a checkpoint ``.zip``
+    written by an earlier run (its ``*_vecnormalize_*_steps.pkl`` beside it); it is unpickled,
+    so resume only from your own runs. ``normalize_obs``: stable-baselines3's running
+    observation normalisation (``VecNormalize``); default: on for residual RL (the shipped
+    agent's recipe), off for plain RL, whose observation the layout already scales (PPO with it
+    reached 18 mm in 30,000 steps, without it 0.84 mm). ``vectorization``: ``"batched"`` (the
+    batched vector environment, one process) or ``"subprocess"`` (one environment per process
+    for ``n_envs > 1``).
     """
     if vectorization not in VECTORIZATIONS:
         raise ValueError(f"vectorization must be one of {VECTORIZATIONS}, got "
@@ -122,6 +145,8 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
         VecNormalize,
     )
 
+    action_interface(residual, env_kwargs)  # raises before anything is made
+    normalize = bool(residual) if normalize_obs is None else bool(normalize_obs)
     cfg = load_config(algo, config)
     hyper = dict(cfg.get("hyperparameters", {}))
     policy_kwargs = dict(cfg.get("policy", {}))
@@ -131,10 +156,11 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     if vectorization == "batched":
         from agents.vec_env import make_batched_vec_env
 
+        kwargs = {**(env_kwargs or {}), **action_interface(residual, env_kwargs)}
         raw_venv = VecMonitor(make_batched_vec_env(env_id, n_envs, seed, residual, bound,
-                                                   env_kwargs))
+                                                   kwargs))
         raw_eval_env: VecEnv = VecMonitor(make_batched_vec_env(
-            env_id, 1, seed + EVAL_SEED_OFFSET, residual, bound, env_kwargs, threads=1))
+            env_id, 1, seed + EVAL_SEED_OFFSET, residual, bound, kwargs, threads=1))
     else:
         fns = [make_env(env_id, residual, bound, seed + i, env_kwargs) for i in range(n_envs)]
         raw_venv = SubprocVecEnv(fns) if n_envs > 1 else DummyVecEnv(fns)
@@ -150,15 +176,15 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
         model = cls.load(str(resume), env=venv, device="cpu",
                          tensorboard_log=str(out / "tensorboard"))
     else:
-        venv = VecNormalize(raw_venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+        venv = VecNormalize(raw_venv, norm_obs=normalize, norm_reward=False, clip_obs=10.0)
         if algo == "td3":
             std = float(hyper.pop("action_noise_std", 0.1))
             hyper["action_noise"] = NormalActionNoise(np.zeros(3), std * np.ones(3))
         model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0,
                     tensorboard_log=str(out / "tensorboard"), policy_kwargs=policy_kwargs,
                     **hyper)
-    eval_env = VecNormalize(raw_eval_env, training=False, norm_obs=True, norm_reward=False,
-                            clip_obs=10.0)
+    eval_env = VecNormalize(raw_eval_env, training=False, norm_obs=venv.norm_obs,
+                            norm_reward=False, clip_obs=10.0)
     callbacks = [
         CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1),
                            save_path=str(out / "checkpoints"), name_prefix=algo,
@@ -171,11 +197,12 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     params = unwrapped.params
     run = {
         "name": f"{algo}{'+' + residual if residual else ''}", "algo": algo, "env_id": env_id,
-        "residual": residual, "action_scale": bound if residual else params.dac_range,
+        "residual": residual, "action_interface": "residual" if residual else "normalized",
+        "action_scale": bound if residual else NORMALIZED_SPAN,
         "robot": params.to_toml_string(), "robot_hash": params.file_hash(),
         "obs_layout": unwrapped.obs_layout.to_dict(),
         "config": cfg, "seed": seed, "n_envs": n_envs, "vectorization": vectorization,
-        "command": command,
+        "command": command, "normalize_obs": bool(venv.norm_obs),
     }
     (out / RUN_FILE).write_text(json.dumps(run, indent=1, allow_nan=False) + "\n")
     start = time.perf_counter()
@@ -184,11 +211,16 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     wall = time.perf_counter() - start
     meta = {**run, "timesteps": int(model.num_timesteps), "wall_time_s": wall,
             "steps_per_s": timesteps / wall, "evaluations": evaluations(out / "eval")}
-    # one RunningMeanStd for the Box observations; stable-baselines3 declares obs_rms by its
-    # first assignment, the dict of a Dict observation space
-    rms = cast("RunningMeanStd", venv.obs_rms)
-    path = export_model(model, out / "agent.zip", meta, rms.mean, rms.var, venv.clip_obs,
-                        venv.epsilon)
+    if venv.norm_obs:
+        # one RunningMeanStd for the Box observations; stable-baselines3 declares obs_rms by
+        # its first assignment, the dict of a Dict observation space
+        rms = cast("RunningMeanStd", venv.obs_rms)
+        path = export_model(model, out / "agent.zip", meta, rms.mean, rms.var, venv.clip_obs,
+                            venv.epsilon)
+    else:  # the network saw the observation itself: the identity normaliser, no clipping
+        size = unwrapped.obs_layout.size
+        path = export_model(model, out / "agent.zip", meta, np.zeros(size), np.ones(size),
+                            None, 0.0)
     (out / "training.json").write_text(json.dumps(
         {k: v for k, v in meta.items() if k != "robot"}, indent=1, default=str) + "\n")
     venv.close()

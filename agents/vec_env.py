@@ -3,10 +3,13 @@
 :class:`BatchedVecEnv` runs a :class:`~prs3_env.envs.vector.PRS3VectorEnv` in
 ``SAME_STEP`` autoreset mode (stable-baselines3's own: an ended episode restarts within the
 step, its last observation in ``infos[i]["terminal_observation"]``, a time limit's end marked
-``infos[i]["TimeLimit.truncated"]``) with the training action interfaces of
-:mod:`agents.wrappers` applied to the whole batch at once: the learner's actions in [-1, 1] are
-volts ``dac_range * a``, or, for residual RL, ``baseline(obs) + bound * a`` with one batched
-baseline controller. :func:`make_batched_vec_env` builds it from an environment id.
+``infos[i]["TimeLimit.truncated"]``) with the training action interfaces applied to the whole
+batch at once: the learner's actions in [-1, 1] are the environments' normalised action
+(``action_scale="normalized"``: the environment maps them onto volts about the gravity hold,
+as :func:`agents.training.action_interface` asks for plain RL), or, for residual RL
+(:class:`~agents.wrappers.ResidualAction`'s interface), ``baseline(obs) + bound * a`` volts with
+one batched baseline controller. :func:`make_batched_vec_env` builds it from an environment
+id.
 """
 
 from __future__ import annotations
@@ -35,8 +38,9 @@ class BatchedVecEnv(VecEnv):
     """stable-baselines3's ``VecEnv`` over a batched vector environment (see the module).
 
     Args:
-        venv: the vector environment, in ``SAME_STEP`` autoreset mode.
-        residual: a baseline controller's name for residual RL, or None (plain volts).
+        venv: the vector environment, in ``SAME_STEP`` autoreset mode (volts for residual RL;
+            for plain RL normalised actions, or volts that the learner's [-1, 1] spans).
+        residual: a baseline controller's name for residual RL, or None.
         bound: the largest residual correction [V] (with ``residual``).
         model: the dynamic model of the baseline (default: the bundled identified one).
     """
@@ -48,6 +52,9 @@ class BatchedVecEnv(VecEnv):
                              f"autoreset mode, got {venv.metadata.get('autoreset_mode')}")
         if not (np.isfinite(bound) and bound > 0.0):
             raise ValueError(f"BatchedVecEnv.bound must be positive volts, got {bound}")
+        if residual is not None and venv.action_scale != "volts":
+            raise ValueError("residual RL adds its correction to volts: the vector environment "
+                             f"must take volts, not action_scale={venv.action_scale!r}")
         self.venv = venv
         self.residual = residual
         self.bound = float(bound)
@@ -101,8 +108,10 @@ class BatchedVecEnv(VecEnv):
         return obs, rewards.astype(np.float32), dones, infos
 
     def _volts(self, actions: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The learner's actions in [-1, 1] as volts (:mod:`agents.wrappers`' interfaces)."""
+        """The learner's actions in [-1, 1] as the vector environment's actions."""
         if self.baseline is None:
+            if self.venv.action_scale == "normalized":
+                return actions  # the environment maps them (and clips them to the box)
             return to_volts(actions, self.scale)
         start = getattr(self, "_episode_start", None)
         base, _ = self.baseline.predict(self._obs, episode_start=start)
@@ -149,7 +158,8 @@ def make_batched_vec_env(env_id: str, n_envs: int, seed: int | None = None,
                          env_kwargs: dict[str, Any] | None = None,
                          threads: int | None = None) -> BatchedVecEnv:
     """``n_envs`` environments ``env_id`` batched for stable-baselines3, seeded ``seed + i``
-    at their first reset (see :class:`BatchedVecEnv`)."""
+    at their first reset (see :class:`BatchedVecEnv`); ``env_kwargs`` are the environment's
+    (``action_scale`` included)."""
     venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
                         autoreset_mode=AutoresetMode.SAME_STEP, threads=threads,
                         **(env_kwargs or {}))

@@ -58,11 +58,16 @@ def record_plant(params, options, delay: float, perturbation, seed: int) -> dict
     return out
 
 
-def env_actions(hold: np.ndarray, steps: int, seed: int) -> np.ndarray:
+def env_actions(hold: np.ndarray, steps: int, seed: int, normalized: bool = False) -> np.ndarray:
     """Gravity hold, small noise and a sinusoid, with a stretch of +-6 V pushes that ends an
-    episode at an end stop (so that the recording crosses a reset)."""
+    episode at an end stop (so that the recording crosses a reset); on the normalised action
+    scale (1.5 V per unit about the hold), the same in its units."""
     rng = np.random.default_rng(seed)
     t = np.arange(steps) * 0.01
+    if normalized:
+        a = rng.uniform(-0.15, 0.15, (steps, 3)) + 0.2 * np.sin(2 * np.pi * t)[:, None]
+        a[150:200] = np.array([1.0, -1.0, 1.0])
+        return a.astype(np.float32)
     a = hold + rng.uniform(-0.2, 0.2, (steps, 3)) + 0.3 * np.sin(2 * np.pi * t)[:, None]
     a[150:200] = hold + np.array([6.0, -6.0, 6.0])
     return a.astype(np.float32)
@@ -76,9 +81,10 @@ def record_env(env_id: str, kwargs: dict, seed: int) -> dict:
     env = gym.make(env_id, **kwargs)
     obs, _ = env.reset(seed=seed)
     hold = env.unwrapped.plant.gravity_voltage()
-    actions = env_actions(hold, ENV_STEPS, seed)
+    actions = env_actions(hold, ENV_STEPS, seed, "Normalized" in env_id)
     rows: dict[str, list] = {k: [] for k in ("obs", "reward", "terminated", "truncated", "q",
-                                             "current", "gap", "reset_obs")}
+                                             "current", "gap", "reset_obs", "q_measured",
+                                             "voltage_desired")}
     rows["reset_obs"].append(obs)
     for a in actions:
         obs, reward, terminated, truncated, info = env.step(a)
@@ -89,6 +95,8 @@ def record_env(env_id: str, kwargs: dict, seed: int) -> dict:
         rows["q"].append(info["q"])
         rows["current"].append(info["current"])
         rows["gap"].append(info["constraint_violation"])
+        rows["q_measured"].append(info["q_measured"])
+        rows["voltage_desired"].append(info["voltage_desired"])
         if terminated or truncated:
             obs, _ = env.reset()
             rows["reset_obs"].append(obs)
@@ -105,6 +113,10 @@ ENV_CASES = {
     "point_to_point_randomized": ("PRS3-PointToPoint-v0",
                                   {"randomization": {"mass": 0.2, "friction": 0.3,
                                                      "gain": 0.1}}),
+    "track_normalized_reset_noise": ("PRS3-TrackNormalized-v0",
+                                     {"reset_noise_scale": (0.002, 0.01)}),
+    "point_to_point_steps_normalized": ("PRS3-PointToPointNormalized-v0",
+                                        {"set_point_transition": 0.0, "compute_delay": 0.0}),
 }
 
 

@@ -87,7 +87,7 @@ def env_meta(env: gym.Env, name: str, residual: str | None = None, scale: float 
 
 
 def sb3_model(algo: str, use_sde: bool = False, **policy_kwargs):
-    env = agents.VoltageAction(gym.make("PRS3-Track-v0"))
+    env = gym.make("PRS3-TrackNormalized-v0")  # a Box(-1, 1) action, as agents learn
     cls = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}[algo]
     extra = {"n_steps": 8, "batch_size": 8} if algo == "ppo" else {"buffer_size": 10}
     if use_sde:

@@ -16,6 +16,7 @@ import prs3_env  # noqa: F401
 from agents.policy import PRETRAINED
 from experiments.harness import Task, evaluate
 from experiments.standard import tracking_reference
+from prs3_env.action import NORMALIZED_SPAN
 from prs3_env.observation import ObsLayout
 from prs3_env.policy import Policy
 from prs3_env.robot.params import RobotParams
@@ -102,6 +103,35 @@ def test_a_checkpoint_exports_to_an_agent_file_that_acts_as_it(trained, tmp_path
                                                              for _ in range(20)])
     action, _ = model.predict(norm.normalize_obs(obs).astype(np.float32), deterministic=True)
     assert np.abs(policy.learned_volts(obs) - 0.5 * np.clip(action, -1, 1)).max() < 1e-6
+
+
+@pytest.mark.slow
+def test_a_plain_agent_commands_the_volts_its_normalized_training_env_applied(trained):
+    """Plain RL learns the normalised action; its agent file turns the network's action into
+    volts by the environment's own map, so the harness and the bridge (volts) run it exactly
+    as it was trained."""
+    record, _ = trained["ppo"]
+    policy = agents.load(record.agent_path)
+    assert policy.meta["action_interface"] == "normalized"
+    assert policy.meta["action_scale"] == NORMALIZED_SPAN
+    # plain RL sees the layout's own scaling: the file's normaliser is the identity
+    assert policy.meta["normalize_obs"] is False and policy.normalizer.clip_obs is None
+    assert policy.meta["obs_normalizer"]["kind"] == "identity"
+    assert np.all(policy.normalizer.mean == 0.0) and np.all(policy.normalizer.var == 1.0)
+    assert agents.load(trained["sac"][0].agent_path).meta["normalize_obs"] is True  # residual
+    env = gym.make("PRS3-TrackNormalized-v0")
+    obs, _ = env.reset(seed=4)
+    for _ in range(20):
+        volts, _ = policy.predict(obs)
+        # the network's action, as stable-baselines3's predict gives it
+        action = policy.actor(policy.normalizer(obs)).astype(np.float32)
+        obs, _, terminated, _, info = env.step(action)
+        assert info["voltage_desired"] == pytest.approx(volts, abs=1e-5)
+        if terminated:
+            break
+    with pytest.raises(ValueError, match="normalized action"):
+        agents.train("ppo", timesteps=64, n_envs=1, env_kwargs={"action_scale": "volts"},
+                     progress_bar=False)
 
 
 @pytest.mark.slow

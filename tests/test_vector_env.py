@@ -26,9 +26,15 @@ REFERENCE = Path(__file__).parent / "data" / "env_reference.npz"
 EQUAL = 1e-12
 
 
-def actions(hold: np.ndarray, n: int, steps: int, seed: int = 0) -> np.ndarray:
-    """Hold +-0.3 V, with a +6 V push from step 300 to 340 that ends episodes at an end stop."""
+def actions(hold: np.ndarray, n: int, steps: int, seed: int = 0,
+            normalized: bool = False) -> np.ndarray:
+    """Hold +-0.3 V, with a +6 V push from step 300 to 340 that ends episodes at an end stop
+    (on the normalised scale: +-0.2 about the hold, pushes of +1)."""
     rng = np.random.default_rng(seed)
+    if normalized:
+        a = rng.uniform(-0.2, 0.2, (steps, n, 3))
+        a[300:340] = 1.0
+        return a.astype(np.float32)
     a = hold + rng.uniform(-0.3, 0.3, (steps, n, 3))
     a[300:340] += 6.0
     return a.astype(np.float32)
@@ -42,19 +48,22 @@ def single_envs(env_id: str, kwargs_per_env: list[dict]) -> gym.vector.SyncVecto
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env_id", ["PRS3-Track-v0", "PRS3-PointToPoint-v0"])
-def test_the_batch_gives_the_observations_and_rewards_of_single_environments(env_id):
+@pytest.mark.parametrize(("env_id", "shared"), [
+    ("PRS3-Track-v0", {}), ("PRS3-PointToPoint-v0", {}),
+    ("PRS3-TrackNormalized-v0", {"reset_noise_scale": (0.002, 0.01)})])
+def test_the_batch_gives_the_observations_and_rewards_of_single_environments(env_id, shared):
     """Four environments with their own computation delays, randomisation, sensor noise and
-    action latency, over 1,250 steps that cross time limits, end-stop failures and the
-    autoresets after them: the batch equals four single environments to the last bit."""
+    action latency (volts, or normalised actions with reset noise), over 1,250 steps that cross
+    time limits, end-stop failures and the autoresets after them: the batch equals four single
+    environments to the last bit."""
     per_env = {"compute_delay": [0.005, 0.004, 0.0, 0.005],
                "randomization": [None, {"mass": 0.2, "friction": 0.3}, None, {"gain": 0.1}],
                "sensor_noise": [0.0, 0.0, 0.7, 0.0],
                "action_latency": [0, 1, 0, 2]}
     n = 4
-    kwargs = [{k: v[i] for k, v in per_env.items()} for i in range(n)]
+    kwargs = [{**{k: v[i] for k, v in per_env.items()}, **shared} for i in range(n)]
     batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
-                           **per_env)
+                           **per_env, **shared)
     assert isinstance(batched.unwrapped, PRS3VectorEnv)
     reference = single_envs(env_id, kwargs)
     obs_b, info_b = batched.reset(seed=11)
@@ -62,7 +71,7 @@ def test_the_batch_gives_the_observations_and_rewards_of_single_environments(env
     np.testing.assert_allclose(obs_b, obs_s, rtol=0, atol=EQUAL)
     hold = batched.unwrapped.plants[0].gravity_voltage()
     ends = 0
-    for a in actions(hold, n, 1250):
+    for a in actions(hold, n, 1250, normalized="Normalized" in env_id):
         obs_b, rew_b, term_b, trunc_b, info_b = batched.step(a)
         obs_s, rew_s, term_s, trunc_s, info_s = reference.step(a)
         np.testing.assert_allclose(obs_b, obs_s, rtol=0, atol=EQUAL)
@@ -180,9 +189,9 @@ def test_a_copy_of_the_single_environment_continues_exactly():
     env.reset(seed=5)
     hold = env.unwrapped.plant.gravity_voltage()
     for _ in range(40):
-        env.step((hold + 0.2).astype(np.float32))
+        env.step((hold + 0.05).astype(np.float32))
     twins = [copy.deepcopy(env.unwrapped), pickle.loads(pickle.dumps(env.unwrapped))]
-    drive = (hold - 0.1).astype(np.float32)
+    drive = (hold - 0.03).astype(np.float32)
     runs = [[other.step(drive)[0] for _ in range(60)] for other in (env.unwrapped, *twins)]
     for other in runs[1:]:
         np.testing.assert_array_equal(np.array(other), np.array(runs[0]))

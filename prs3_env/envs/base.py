@@ -1,14 +1,16 @@
 """Machinery shared by the prs3 Gymnasium environments (one class per environment lives beside).
 
 :class:`PRS3BaseEnv` turns the MuJoCo :class:`~prs3_env.sim.Plant` into a Gymnasium environment
-with the real robot's interface: the action is the three amplifier voltages, applied through the
-12-bit DAC and held for one 10 ms control period; the observation is built by the
-:class:`~prs3_env.observation.ObservationBuilder` from encoder positions, exactly as the hardware
-bridge builds it. The subclasses only choose the default reference. As in Gymnasium's MuJoCo
-environments, :meth:`PRS3BaseEnv.step` is composed of small methods: the action through the
-DAC, the physics, the observation, the failure check, the reward with its terms, the info.
+with the real robot's interface: the action is the three amplifier voltages (or, with
+``action_scale="normalized"``, a deviation from the gravity hold in [-1, 1], see
+:mod:`prs3_env.action`), applied through the 12-bit DAC and held for one 10 ms control period;
+the observation is built by the :class:`~prs3_env.observation.ObservationBuilder` from encoder
+positions, exactly as the hardware bridge builds it. The subclasses only choose the default
+reference. As in Gymnasium's MuJoCo environments, :meth:`PRS3BaseEnv.step` is composed of small
+methods: the action through the DAC, the physics and its divergence checks, the observation,
+the failure check, the reward with its terms, the info.
 
-Those pieces run compiled, as one batch of one environment (:class:`~prs3_env.envs.batch.EnvBatch`,
+Those pieces run compiled, as a batch of one environment (:class:`~prs3_env.envs.batch.EnvBatch`,
 :mod:`prs3_env.envs.kernel`): the very code the vector environment
 (:class:`~prs3_env.envs.vector.PRS3VectorEnv`) runs for many, so the two give the same numbers.
 """
@@ -26,17 +28,21 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.batch import RESET_OPTIONS, EnvBatch, EnvSettings, ReferenceSource
-from prs3_env.envs.options import RandomizationOptions, RewardOptions
+from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference, ReferenceSamples
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
+from prs3_env.sim.rendering import free_camera_config
 
-__all__ = ["DEFAULT_COMPUTE_DELAY", "RESET_OPTIONS", "PRS3BaseEnv", "ReferenceSource",
-           "checked_volts", "display_available", "load_robot"]
+__all__ = ["DEFAULT_COMPUTE_DELAY", "RENDER_MODES", "RESET_OPTIONS", "PRS3BaseEnv",
+           "ReferenceSource", "checked_volts", "display_available", "load_robot",
+           "reset_noise_halfwidths"]
+RENDER_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
 #: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
 #: mean execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3);
 #: with the cycles above the mean and the card accesses, the default takes half the period, which
@@ -59,11 +65,23 @@ def load_robot(robot: RobotParams | str | Path | None) -> RobotParams:
     return RobotParams.from_toml(robot)
 
 
+def reset_noise_halfwidths(scale: float | tuple[float, float]) -> tuple[float, float]:
+    """``reset_noise_scale`` as (slider position [m], slider velocity [m/s]) half-widths; one
+    number gives both, as in Gymnasium's MuJoCo environments. Raises ``ValueError``."""
+    values = (scale, scale) if isinstance(scale, int | float) else tuple(scale)
+    if len(values) != 2 or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0.0
+                                   for v in values):
+        raise ValueError("reset_noise_scale must be a non-negative number, or a pair "
+                         "(slider position [m], slider velocity [m/s]) of them, got "
+                         f"{scale!r}")
+    return float(values[0]), float(values[1])
+
+
 def checked_volts(params: RobotParams, action: ArrayLike) -> NDArray[np.float64]:
     """An action as three finite volts [V]; ``ValueError`` naming the component otherwise."""
     desired = np.asarray(action, dtype=float)
     if desired.shape != (3,):
-        raise ValueError(f"action must be three voltages, shape (3,), got {desired.shape}")
+        raise ValueError(f"action must have shape (3,) (one per slider), got {desired.shape}")
     if not math.isfinite(desired[0] + desired[1] + desired[2]):
         sensors.dac_output(params, desired)  # raises, naming the component
     return desired
@@ -72,7 +90,9 @@ def checked_volts(params: RobotParams, action: ArrayLike) -> NDArray[np.float64]
 class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """Common base of ``PRS3-Track-v0`` and ``PRS3-PointToPoint-v0`` (see their docstrings)."""
 
-    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
+    # The same for every instance. "human" opens MuJoCo's viewer, which needs a display:
+    # asking for it on a headless machine raises at construction, naming the problem.
+    metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 100}
 
     def __init__(
         self,
@@ -90,7 +110,14 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         end_stop_margin: float = 1e-4,
         width: int = 480,
         height: int = 480,
-        camera_name: str = "front",
+        camera_name: str | None = "front",
+        action_scale: str = "volts",
+        reset_noise_scale: float | tuple[float, float] = 0.0,
+        physics_limits: PhysicsLimits | None = None,
+        camera_id: int | None = None,
+        default_camera_config: Mapping[str, Any] | None = None,
+        max_geom: int = 1000,
+        visual_options: Mapping[int, bool] | None = None,
     ) -> None:
         #: the robot the simulator builds (as built, when its file says how it differs from its
         #: drawing); ``params`` is its drawing: what a controller knows
@@ -103,9 +130,6 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise RuntimeError("render_mode='human' opens MuJoCo's viewer and needs a display, "
                                "but neither DISPLAY nor WAYLAND_DISPLAY is set; use "
                                "render_mode='rgb_array' on a headless machine")
-        # What this instance can render here (Gymnasium's checker renders every listed mode).
-        self.metadata = {**type(self).metadata, "render_modes": (
-            ["rgb_array", "human"] if display_available() else ["rgb_array"])}
         self.render_mode = render_mode
         if not (math.isfinite(sensor_noise) and sensor_noise >= 0.0):
             raise ValueError(f"sensor_noise must be a non-negative number of encoder counts, "
@@ -123,6 +147,12 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.reward_options = reward if reward is not None else RewardOptions()
         if not isinstance(self.reward_options, RewardOptions):
             raise TypeError(f"reward must be RewardOptions, got {type(reward).__name__}")
+        self.physics_limits = physics_limits if physics_limits is not None else PhysicsLimits()
+        if not isinstance(self.physics_limits, PhysicsLimits):
+            raise TypeError(f"physics_limits must be PhysicsLimits, got "
+                            f"{type(physics_limits).__name__}")
+        self.action_scale = check_action_scale(action_scale)
+        self.reset_noise_scale = reset_noise_halfwidths(reset_noise_scale)
         self.sensor_noise = float(sensor_noise)
         self.action_latency = int(action_latency)
         self.compute_delay = float(compute_delay)
@@ -134,21 +164,44 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         #: the pipeline: this environment as a batch of one (its row 0)
         self.batch = EnvBatch(self.robot, [settings], self._default_reference, self._rng,
                               sim_options, self.reward_options, preview, velocity_cutoff_hz,
-                              self.end_stop_margin, threads=1)
+                              self.end_stop_margin, threads=1,
+                              physics_limits=self.physics_limits,
+                              reset_noise=self.reset_noise_scale)
         self.plant = self.batch.plants[0]
         self.frame_skip = self.plant.steps_per_period(self.compute_delay)
         self.dt = self.params.control_period
         self.obs_layout = self.batch.layout
         self._builder = self.batch.builders[0]
+        self._max_speed = self.physics_limits.max_speed(self.params)
+        self._max_acceleration = self.physics_limits.max_acceleration(self.params)
 
-        v = np.float32(self.params.dac_range)
-        self.action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
+        self.normalized_action: NormalizedAction | None = None
+        if self.action_scale == "normalized":
+            self.normalized_action = NormalizedAction(self.params, self.obs_layout,
+                                                      NORMALIZED_SPAN)
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        else:
+            v = np.float32(self.params.dac_range)
+            self.action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,),
                                             dtype=np.float32)
 
-        self._width, self._height, self._camera_name = width, height, camera_name
+        if camera_id is not None and camera_name is not None:
+            raise ValueError("give camera_name or camera_id, not both (camera_name defaults to "
+                             "'front': pass camera_name=None with a camera_id)")
+        self.width, self.height = int(width), int(height)
+        self.camera_name, self.camera_id = camera_name, camera_id
+        self.default_camera_config = dict(
+            free_camera_config(self.plant.model, "front") if default_camera_config is None
+            else default_camera_config)
+        self._max_geom = int(max_geom)
+        self._visual_options = dict(visual_options or {})
+        vis = self.model.vis.global_  # the offscreen buffer must hold the frames asked for
+        vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight,
+                                                                          self.height)
         self._renderer: Any = None
-        self._running = False
+        self._started = False
+        self._ended = ""
 
     @property
     def model(self) -> Any:
@@ -177,11 +230,27 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         reads as."""
         return self.batch.floats[0, kernel.ORIGIN:kernel.ORIGIN + 3].copy()
 
+    @property
+    def _obs(self) -> NDArray[np.float32]:
+        """The observation last returned (what a normalised action is taken on)."""
+        return self.batch.obs[0]
+
+    @property
+    def _k(self) -> int:
+        return int(self.batch.ints[0, kernel.K])
+
     def _rng(self, i: int) -> np.random.Generator:
         return self.np_random
 
     def _default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
         return self.default_reference(rng)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """``pickle`` and ``copy.deepcopy`` copy everything but the renderer (an OpenGL
+        context); the copy continues the episode exactly and opens its own renderer."""
+        state = dict(self.__dict__)
+        state["_renderer"] = None
+        return state
 
     # --- references ------------------------------------------------------------------------
     def default_reference(self, rng: np.random.Generator) -> Reference:
@@ -195,32 +264,36 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         Raises ``ValueError`` (naming the time and the coordinate) when the reference leaves
         the workspace, and :class:`~prs3_env.robot.kinematics.KinematicsError` when the initial
-        pose is outside it. The reference is sampled as the episode reaches it: one that leaves
-        the workspace after its first 0.15 s raises from the :meth:`step` that reaches it.
+        pose (noise included) is outside it. The reference is sampled as the episode reaches
+        it: one that leaves the workspace after its first 0.15 s raises from the :meth:`step`
+        that reaches it.
         """
         super().reset(seed=seed)
-        self._running = False
+        self._started = False
         info = self.batch.reset(0, options)
-        self._running = True
+        self._started, self._ended = True, ""
         if self.render_mode == "human":
             self.render()
         return self.batch.obs[0].copy(), info
 
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
-        if not self._running:
-            raise RuntimeError("call reset() before step()")
-        self.batch.step_one(self._checked_action(action))
-        out = self.batch.out[0]
-        info = self.batch.info(0)
+        self._check_running()
+        batch = self.batch
+        batch.step_one(self._desired(action))
+        out = batch.out[0]
+        terminated, truncated = bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED])
+        info = batch.info(0)
+        if terminated or truncated:
+            self._ended = (f"terminated by a failure ({info['failure']})" if terminated else
+                           "truncated at the end of its reference")
         if self.render_mode == "human":
             self.render()
-        return (self.batch.obs[0].copy(), float(out[kernel.REWARD]),
-                bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED]), info)
+        return batch.obs[0].copy(), float(out[kernel.REWARD]), terminated, truncated, info
 
-    def _checked_action(self, action: ArrayLike) -> NDArray[np.float64]:
-        return checked_volts(self.params, action)
-
-    def render(self) -> NDArray[np.uint8] | None:
+    def render(self) -> Any:
+        """A frame in the ``render_mode`` the environment was made with: ``"rgb_array"``
+        (height, width, 3) uint8, ``"depth_array"`` (height, width) float32 (OpenGL depth
+        buffer in [0, 1]), ``"rgbd_tuple"`` both, ``"human"`` MuJoCo's viewer (None)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode="
                             "'rgb_array' to gymnasium.make")
@@ -228,11 +301,33 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._renderer is None:
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
-            self._renderer = MujocoRenderer(self.model, self.data, width=self._width,
-                                            height=self._height, camera_name=self._camera_name)
+            self._renderer = MujocoRenderer(
+                self.model, self.data, self.default_camera_config, width=self.width,
+                height=self.height, max_geom=self._max_geom, camera_id=self.camera_id,
+                camera_name=self.camera_name, visual_options=self._visual_options)
         return self._renderer.render(self.render_mode)
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    # --- the pieces of a step --------------------------------------------------------------
+    def _check_running(self) -> None:
+        """Raise ``RuntimeError`` before the first reset and after the episode ended."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError(f"step() after the episode ended: it was {self._ended} at "
+                               f"t = {self._k * self.dt:.2f} s; call reset() to start another")
+
+    def _desired(self, action: ArrayLike) -> NDArray[np.float64]:
+        """The volts an action asks for (before the DAC and the latency queue): the action
+        itself, or a normalised one mapped onto volts at the observation just returned. NaN or
+        inf raises ``ValueError`` naming it."""
+        if self.normalized_action is None:
+            return checked_volts(self.params, action)
+        a = np.asarray(action, dtype=float)
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,) (one per slider), got {a.shape}")
+        return self.normalized_action.to_volts(a, self.batch.obs[0])

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prs3_env.envs import kernel
-from prs3_env.envs.options import RandomizationOptions, RewardOptions
+from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
 from prs3_env.observation import (
     OBS_STATE,
     REF_POSE,
@@ -79,9 +79,11 @@ class EnvBatch:
             ``(params, rng) -> Reference``.
         rng: the random generator of environment i (``rng(i)``): reference draws,
             randomisation, sensor noise.
-        sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin: as for the
-            environments (shared by all).
+        sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin, physics_limits: as
+            for the environments (shared by all).
         threads: worker threads for :meth:`step` (default: the machine's cores, at most N).
+        reset_noise: the half-widths of the start's uniform noise on the slider positions [m]
+            and velocities [m/s] (the environments' ``reset_noise_scale``).
     """
 
     def __init__(self, robot: RobotParams, settings: Sequence[EnvSettings],
@@ -89,7 +91,9 @@ class EnvBatch:
                  rng: Callable[[int], np.random.Generator],
                  sim_options: SimOptions | None = None, reward: RewardOptions | None = None,
                  preview: tuple[int, ...] = (1, 2, 5, 10), velocity_cutoff_hz: float = 20.0,
-                 end_stop_margin: float = 1e-4, threads: int | None = None) -> None:
+                 end_stop_margin: float = 1e-4, threads: int | None = None,
+                 physics_limits: PhysicsLimits | None = None,
+                 reset_noise: tuple[float, float] = (0.0, 0.0)) -> None:
         if not settings:
             raise ValueError("an EnvBatch needs at least one environment")
         self.robot = robot
@@ -99,6 +103,8 @@ class EnvBatch:
         self.default_reference = default_reference
         self.rng = rng
         self.reward_options = reward if reward is not None else RewardOptions()
+        self.physics_limits = physics_limits if physics_limits is not None else PhysicsLimits()
+        self.reset_noise = reset_noise
         self.end_stop_margin = float(end_stop_margin)
         self.dt = self.params.control_period
         self.layout = ObsLayout(self.params, preview)
@@ -130,8 +136,13 @@ class EnvBatch:
         c[kernel.END_STOP_HIGH] = p.slider_max - self.end_stop_margin
         c[kernel.ROD_MIN], c[kernel.ROD_MAX] = p.rod_elevation_min, p.rod_elevation_max
         c[kernel.TRACKING_SCALE] = opt.tracking_scale
+        c[kernel.TRACKING_WEIGHT] = opt.tracking_weight
         c[kernel.EFFORT_WEIGHT] = opt.effort_weight
-        c[kernel.FAILURE_PENALTY] = opt.failure_penalty
+        c[kernel.STEP_COST_BOUND] = opt.step_cost_bound
+        limits = self.physics_limits
+        c[kernel.MAX_GAP] = limits.max_gap
+        c[kernel.MAX_SPEED] = limits.max_speed(p)
+        c[kernel.MAX_ACCELERATION] = limits.max_acceleration(p)
         self.ints = np.zeros((n, kernel.STEP_INTS), dtype=np.int64)
         self.floats = np.zeros((n, kernel.STEP_FLOATS))
         self.out = np.zeros((n, kernel.OUT))
@@ -209,20 +220,15 @@ class EnvBatch:
         reference = self._draw_reference(options.get("reference", setting.reference), rng)
         sampler = ReferenceSampler(self.params, reference, self.dt, geometry=self._geometry)
         sampler.ensure(1 + self.max_preview)
-        if "initial_pose" in options:
-            initial = np.asarray(options["initial_pose"], dtype=float)
-            status = kinematics.workspace_check(self.params, initial)
-            if not status.inside:
-                raise kinematics.KinematicsError(
-                    f"initial_pose {initial.tolist()} is outside the workspace: "
-                    + "; ".join(status.violations))
-        else:  # the reference's first sample, which the sampler checked
-            initial = sampler.pose[0].copy()
+        given = "initial_pose" in options
+        initial = (np.asarray(options["initial_pose"], dtype=float) if given
+                   else sampler.pose[0].copy())
         perturbation = options.get("perturbation") or setting.randomization.draw(rng)
+        pose, pose_d, qd = self._start_state(initial, rng, check=given)
         if perturbation != plant.perturbation:
             plant.perturb(perturbation)
             self.drive[i] = plant.drive.packed
-        plant.reset(initial)
+        plant.reset(pose, pose_d)
         self.references[i], self.samplers[i] = reference, sampler
         ints, floats, row = self.ints[i], self.floats[i], self.out[i]
         ints[kernel.K] = 0
@@ -235,28 +241,62 @@ class EnvBatch:
         floats[kernel.NOISE:kernel.NOISE + 3] = 0.0
         # homing: the counters start at zero here, which the controller takes for the drawing's
         # slider positions of the initial pose (a robot as built is not exactly there)
-        _read_true_state(self.addr[i], self.true[i])
-        floats[kernel.HOMED:kernel.HOMED + 3] = self.true[i, TRUE_Q:TRUE_Q + 3]
+        now = self._true_now(i)
+        floats[kernel.HOMED:kernel.HOMED + 3] = now[TRUE_Q:TRUE_Q + 3]
+        self.true[i] = now
         floats[kernel.ORIGIN:kernel.ORIGIN + 3] = (
-            kinematics.inverse(self.params, initial) if "initial_pose" in options
-            else sampler.q[0])  # the reference's first sample: the same inverse kinematics
+            sampler.q[0] if pose is initial and not given  # the first sample's, the same IK
+            else kinematics.inverse(self.params, pose))
         q_meas = self._measure_at_reset(i, rng)
         self._grow_reference(sampler.rows)
         builder = self.builders[i]
         builder.start_reference(sampler.rows)
         self._rows_written[i] = 0
         self._write_reference(i)
-        builder.reset(q_meas, initial)
+        builder.reset(q_meas, pose, qd)
         self.obs[i] = builder.observe(q_meas, 0, np.zeros(3), first=True)
         row[kernel.DESIRED:kernel.DESIRED + 3] = 0.0
         row[kernel.APPLIED:kernel.APPLIED + 3] = 0.0
         row[kernel.GAP] = 0.0
         row[kernel.REWARD] = row[kernel.TRACKING] = row[kernel.EFFORT] = 0.0
         row[kernel.TERMINATED] = row[kernel.TRUNCATED] = 0.0
+        row[kernel.FAILED] = 0.0
         info = self.info(i)
-        del info["reward_tracking"], info["reward_effort"]
+        del info["reward_tracking"], info["reward_effort"], info["reward_failure"]
         info["perturbation"] = plant.perturbation
         return info
+
+    def _true_now(self, i: int) -> NDArray[np.float64]:
+        """Environment i's true state now (:func:`~prs3_env.sim.period.read_true_state`)."""
+        now = np.empty(TRUE_STATE)
+        _read_true_state(self.addr[i], now)
+        return now
+
+    def _start_state(self, pose: NDArray[np.float64], rng: np.random.Generator,
+                     check: bool) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                           NDArray[np.float64]]:
+        """The start pose, its rate and the slider velocities [m/s]: ``pose`` at rest (checked
+        against the workspace when ``check``: a reference's first sample was), with the reset
+        noise's uniform offsets of the slider positions and velocities."""
+        if check:
+            status = kinematics.workspace_check(self.params, pose)
+            if not status.inside:
+                raise kinematics.KinematicsError(
+                    f"initial_pose {pose.tolist()} is outside the workspace: "
+                    + "; ".join(status.violations))
+        dq, dqd = self.reset_noise
+        if dq == 0.0 and dqd == 0.0:
+            return pose, np.zeros(3), np.zeros(3)
+        q = kinematics.inverse(self.params, pose) + rng.uniform(-dq, dq, 3)
+        noisy = kinematics.forward(self.params, q, guess=pose)
+        status = kinematics.workspace_check(self.params, noisy)
+        if not status.inside:
+            raise kinematics.KinematicsError(
+                f"the initial pose with reset noise, {noisy.tolist()}, is outside the "
+                "workspace: " + "; ".join(status.violations) + "; reduce reset_noise_scale")
+        qd = rng.uniform(-dqd, dqd, 3)
+        pose_d, _ = kinematics.task_rates(self.params, noisy, qd)
+        return noisy, pose_d, qd
 
     def _draw_reference(self, source: Any, rng: np.random.Generator) -> Reference:
         if source is None:
@@ -391,10 +431,25 @@ class EnvBatch:
         code = int(self.ints[i, kernel.FAILURE])
         index = int(self.ints[i, kernel.FAILURE_INDEX])
         value = float(self.out[i, kernel.FAILURE_VALUE])
-        p, plant = self.params, self.plants[i]
-        if code == kernel.PHYSICS:
-            return (f"physics: simulation diverged at t={plant.time:.4f} s: "
+        p, plant, limits = self.params, self.plants[i], self.physics_limits
+        t = plant.time
+        if code == kernel.DIVERGED:
+            return (f"physics: simulation diverged at t={t:.4f} s: "
                     f"{plant.divergence() or 'MuJoCo warning(s)'}")
+        if code == kernel.NON_FINITE:
+            name = ("position", "velocity", "acceleration")[index // 3]
+            return f"physics: slider {index % 3} {name} is {value} at t = {t:.3f} s"
+        if code == kernel.GAP_LIMIT:
+            return (f"physics: loop-closure gap {value * 1e3:.3f} mm at t = {t:.3f} s, over the "
+                    f"{limits.max_gap * 1e3:g} mm limit (the closed chain came apart)")
+        if code in (kernel.SPEED_LIMIT, kernel.ACCELERATION_LIMIT):
+            speed = code == kernel.SPEED_LIMIT
+            name, unit = ("velocity", "m/s") if speed else ("acceleration", "m/s^2")
+            limit = float(self.consts[kernel.MAX_SPEED if speed else kernel.MAX_ACCELERATION])
+            why = (f"{limits.speed_factor:g} x what the peak force gives over the stroke" if speed
+                   else f"{limits.acceleration_factor:g} x the peak force on the rotor inertia")
+            return (f"physics: slider {index} {name} {value:+.3f} {unit} at t = {t:.3f} s, "
+                    f"beyond the {limit:.3f} {unit} the drive can reach ({why})")
         if code == kernel.KINEMATICS:
             q = self.out[i, kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy()
             return "kinematics: " + tracking_failure(index, q, self.builders[i].forward.max_iter,
@@ -430,6 +485,7 @@ class EnvBatch:
             "failure": self.failures[i],
             "reward_tracking": float(row[kernel.TRACKING]),
             "reward_effort": float(row[kernel.EFFORT]),
+            "reward_failure": float(row[kernel.FAILED]),
         }
 
     def infos(self) -> dict[str, Any]:
@@ -453,6 +509,7 @@ class EnvBatch:
             "failure": np.array(self.failures, dtype=object),
             "reward_tracking": out[:, kernel.TRACKING].copy(),
             "reward_effort": out[:, kernel.EFFORT].copy(),
+            "reward_failure": out[:, kernel.FAILED].copy(),
         }
 
     def frame_skip(self, i: int) -> int:

@@ -6,12 +6,17 @@ step a batch in parallel and the single environment (a batch of one) runs the ve
 
 1. the action through the DAC (:func:`~prs3_env.robot.sensors.dac_output_into`) and the
    action latency's queue;
-2. the physics (:func:`~prs3_env.sim.period.advance_period`), the true state after it;
+2. the physics (:func:`~prs3_env.sim.period.advance_period`) and its divergence checks (MuJoCo's
+   warnings; non-finite slider positions, speeds, accelerations; the loop-closure gap, speeds
+   and accelerations beyond :class:`~prs3_env.envs.options.PhysicsLimits`): the true state
+   after a valid period, the last valid one otherwise;
 3. the encoders (:func:`~prs3_env.robot.sensors.encoder_counts_into`: counts since homing, as
    positions from the drawing's values at homing), with the sensor noise the caller drew;
 4. the observation (:func:`~prs3_env.observation.observe_into`: velocity estimate, forward
    kinematics, fields);
-5. the failure checks (end stops, rod angles), the reward and its terms, the episode's end.
+5. the failure checks (end stops, rod angles), the reward and its terms
+   (:class:`~prs3_env.envs.options.RewardOptions`: bounded tracking and effort terms, the
+   failure penalty), the episode's end.
 
 :func:`physics_rows` does 1-2, :func:`measure_rows` 3-5 (the caller draws sensor noise between
 them, only for the environments whose physics held), :func:`step_rows` both at once. A failure
@@ -36,12 +41,22 @@ from prs3_env.observation import REF_Q, VEL, VEL_Q, observe_into
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.kinematics.forward import SOLVED
 from prs3_env.robot.sensors import dac_output_into, encoder_counts_into
-from prs3_env.sim.period import OK, TRUE_PSI, TRUE_Q, advance_period, read_true_state
+from prs3_env.sim.period import (
+    OK,
+    TRUE_PSI,
+    TRUE_Q,
+    TRUE_QD,
+    TRUE_QDD,
+    TRUE_STATE,
+    advance_period,
+    read_true_state,
+)
 
-# Places in the shared constants (step_constants).
+# Places in the shared constants (EnvBatch fills them).
 (ENCODER_RESOLUTION, DAC_LSB, DAC_ZERO_CODE, DAC_RANGE, END_STOP_LOW, END_STOP_HIGH, ROD_MIN,
- ROD_MAX, TRACKING_SCALE, EFFORT_WEIGHT, FAILURE_PENALTY) = range(11)
-STEP_CONSTANTS = 11
+ ROD_MAX, TRACKING_SCALE, TRACKING_WEIGHT, EFFORT_WEIGHT, STEP_COST_BOUND, MAX_GAP, MAX_SPEED,
+ MAX_ACCELERATION) = range(15)
+STEP_CONSTANTS = 15
 
 # Places in an environment's integer row.
 K = 0            # control periods done in the episode
@@ -49,7 +64,8 @@ ROWS = 1         # reference rows of the episode (its steps + 1)
 LATENCY = 2      # action latency [control periods]
 HEAD = 3         # the action queue's next place
 FAILURE = 4      # why the last step failed (NONE ...), or NONE
-FAILURE_INDEX = 5  # which slider or rod; for KINEMATICS the forward kinematics' status
+FAILURE_INDEX = 5  # which slider or rod (NON_FINITE: slider + 3 x quantity); for KINEMATICS
+#                    the forward kinematics' status
 ACTIVE = 6       # 1: step this row; 0: leave it alone (an environment being reset)
 STEP_INTS = 7
 
@@ -61,16 +77,21 @@ NOISE = 9         # 3: this step's encoder noise [m], drawn by the caller
 STEP_FLOATS = 12
 
 # Places in an environment's output row.
-REWARD, TRACKING, EFFORT, GAP, TERMINATED, TRUNCATED = 0, 1, 2, 3, 4, 5
-FAILURE_VALUE = 6  # the failure's number: the slider position, rod elevation, or residual
-Q_MEASURED = 7     # 3: the encoders' positions [m]
-COUNTS = 10        # 3: the encoder counts since homing
-DESIRED = 13       # 3: the volts asked for [V]
-APPLIED = 16       # 3: the volts the DAC applied [V]
-OUT = 19
+REWARD, TRACKING, EFFORT, FAILED, GAP, TERMINATED, TRUNCATED = 0, 1, 2, 3, 4, 5, 6
+FAILURE_VALUE = 7  # the failure's number: the quantity beyond its limit, or the residual
+Q_MEASURED = 8     # 3: the encoders' positions [m]
+COUNTS = 11        # 3: the encoder counts since homing
+DESIRED = 14       # 3: the volts asked for [V]
+APPLIED = 17       # 3: the volts the DAC applied [V]
+OUT = 20
 
-# Failures.
-NONE, PHYSICS, KINEMATICS, END_STOP, ROD_ANGLE, ENCODER = 0, 1, 2, 3, 4, 5
+# Failures: the physics' (MuJoCo's warnings, a non-finite slider position, speed or
+# acceleration, the loop-closure gap, a speed, an acceleration beyond its limit), then the
+# forward kinematics', the end stops', the rod joints', an encoder count beyond 64 bits.
+(NONE, DIVERGED, NON_FINITE, GAP_LIMIT, SPEED_LIMIT, ACCELERATION_LIMIT, KINEMATICS, END_STOP,
+ ROD_ANGLE, ENCODER) = range(10)
+#: The last of the physics' failures: a step with one of these keeps the last valid state.
+LAST_PHYSICS = ACCELERATION_LIMIT
 
 
 
@@ -126,16 +147,47 @@ def _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, tr
     gap, status = advance_period(addr[i], drive[i], pstate[i], applied,
                                  floats[i, LAST_APPLIED:LAST_APPLIED + 3], schedule[i, 0],
                                  int(schedule[i, 1]), schedule[i, 2], int(schedule[i, 3]))
-    read_true_state(addr[i], true[i])
     ints[i, K] += 1
-    if status != OK:
-        ints[i, FAILURE] = PHYSICS
-        row[GAP] = math.nan
-    else:
-        ints[i, FAILURE] = NONE
-        row[GAP] = gap
     for j in range(3):
         floats[i, LAST_APPLIED + j] = applied[j]
+    if status != OK:
+        ints[i, FAILURE] = DIVERGED
+        row[GAP] = math.nan
+        return
+    row[GAP] = gap
+    now = np.empty(TRUE_STATE)
+    read_true_state(addr[i], now)
+    failure = _divergence(consts, ints, i, row, now, gap)
+    ints[i, FAILURE] = failure
+    if failure == NONE:  # a valid period: the true state moves on
+        for j in range(TRUE_STATE):
+            true[i, j] = now[j]
+
+
+@jit
+def _divergence(consts, ints, i, row, now, gap):  # pragma: no cover
+    """Why the state after a period is not to be trusted (NON_FINITE ... ACCELERATION_LIMIT),
+    in the order of the checks, or NONE; the slider and the value into the rows."""
+    for quantity, place in enumerate((TRUE_Q, TRUE_QD, TRUE_QDD)):
+        for j in range(3):
+            if not math.isfinite(now[place + j]):
+                ints[i, FAILURE_INDEX] = j + 3 * quantity
+                row[FAILURE_VALUE] = now[place + j]
+                return NON_FINITE
+    if gap > consts[MAX_GAP]:
+        row[FAILURE_VALUE] = gap
+        return GAP_LIMIT
+    for code, place, limit in ((SPEED_LIMIT, TRUE_QD, consts[MAX_SPEED]),
+                               (ACCELERATION_LIMIT, TRUE_QDD, consts[MAX_ACCELERATION])):
+        worst = 0
+        for j in range(1, 3):  # the first of the largest magnitudes, as numpy's argmax
+            if abs(now[place + j]) > abs(now[place + worst]):
+                worst = j
+        if abs(now[place + worst]) > limit:
+            ints[i, FAILURE_INDEX] = worst
+            row[FAILURE_VALUE] = now[place + worst]
+            return code
+    return NONE
 
 
 @jit
@@ -145,7 +197,7 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
     k = ints[i, K]
     failure = ints[i, FAILURE]
     q_meas = row[Q_MEASURED:Q_MEASURED + 3]
-    if failure == PHYSICS:  # the encoders' last positions stand
+    if failure != NONE:  # diverged: the encoders' last positions stand
         for j in range(3):
             q_meas[j] = obs_state[i, VEL + VEL_Q + j]
     else:
@@ -181,18 +233,25 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
                 row[FAILURE_VALUE] = psi
                 break
     ints[i, FAILURE] = failure
-    # reward: -(tracking + effort) - failure_penalty * failed
+    # the reward (RewardOptions): bounded tracking and effort terms, the failure's penalty
     scale = consts[TRACKING_SCALE]
-    e0 = q_meas[0] - ref_raw[i, k, REF_Q]
-    e1 = q_meas[1] - ref_raw[i, k, REF_Q + 1]
-    e2 = q_meas[2] - ref_raw[i, k, REF_Q + 2]
-    tracking = (e0 * e0 + e1 * e1 + e2 * e2) / (3.0 * (scale * scale))
+    kernel_sum = 0.0
+    for j in range(3):
+        x = (q_meas[j] - ref_raw[i, k, REF_Q + j]) / scale
+        x = x * x
+        kernel_sum += x / (1.0 + x)
+    tracking = -(consts[TRACKING_WEIGHT] * kernel_sum / 3.0)
     dac = consts[DAC_RANGE]
-    u0, u1, u2 = row[APPLIED] / dac, row[APPLIED + 1] / dac, row[APPLIED + 2] / dac
-    effort = consts[EFFORT_WEIGHT] * (u0 * u0 + u1 * u1 + u2 * u2) / 3.0
-    penalty = consts[FAILURE_PENALTY] if failure != NONE else 0.0
-    row[REWARD] = -(tracking + effort) - penalty
-    row[TRACKING] = -tracking
-    row[EFFORT] = -effort
+    square_sum = 0.0
+    for j in range(3):
+        u = row[APPLIED + j] / dac
+        square_sum += u * u
+    effort = -(consts[EFFORT_WEIGHT] * square_sum / 3.0)
+    episode = ints[i, ROWS] - 1
+    failed = -(consts[STEP_COST_BOUND] * (2 * episode - k)) if failure != NONE else 0.0
+    row[REWARD] = tracking + effort + failed
+    row[TRACKING] = tracking
+    row[EFFORT] = effort
+    row[FAILED] = failed
     row[TERMINATED] = 1.0 if failure != NONE else 0.0
-    row[TRUNCATED] = 1.0 if failure == NONE and k >= ints[i, ROWS] - 1 else 0.0
+    row[TRUNCATED] = 1.0 if failure == NONE and k >= episode else 0.0

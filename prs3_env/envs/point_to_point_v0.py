@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from prs3_env.envs.base import PRS3BaseEnv
@@ -11,15 +13,21 @@ from prs3_env.robot.params import RobotParams
 SET_POINT_SPAN = (0.04, 0.12, 0.12)  # m, rad, rad about the home pose
 N_SET_POINTS = 4
 HOLD = 2.0                           # s per set point
+SET_POINT_TRANSITION = 1.0           # s: minimum-jerk move to each set point
 
 
-def random_set_points(params: RobotParams, rng: np.random.Generator) -> Reference:
+def random_set_points(params: RobotParams, rng: np.random.Generator,
+                      transition: float = SET_POINT_TRANSITION) -> Reference:
     """The default reference of PRS3-PointToPoint-v0: home for 2 s, then four random set points,
-    each commanded as a step and held 2 s (10 s in all)."""
+    each reached by a minimum-jerk move of ``transition`` seconds [0, 2) and held for the rest
+    of its 2 s (10 s in all); ``transition = 0`` commands each set point as a step."""
+    if not 0.0 <= transition < HOLD:
+        raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got {transition!r}")
     home = np.array(params.home_pose)
     points = [tuple(home)] + [tuple(home + rng.uniform(-1.0, 1.0, 3) * np.array(SET_POINT_SPAN))
                               for _ in range(N_SET_POINTS)]
-    return PointToPoint(poses=points, hold=HOLD, transition=0.0)
+    return PointToPoint(poses=points, hold=HOLD - transition, transition=transition,
+                        start=tuple(home))
 
 
 class PRS3PointToPointEnv(PRS3BaseEnv):
@@ -27,20 +35,42 @@ class PRS3PointToPointEnv(PRS3BaseEnv):
 
     Everything (actions, observations, rewards, episode end, information, arguments) is as in
     :class:`~prs3_env.envs.track_v0.PRS3TrackEnv`; only the task differs. The reference is a
-    sequence of set-point poses, each commanded as a step (the reference velocity and
+    sequence of set-point poses, each reached by a minimum-jerk (quintic) move and held; with
+    ``set_point_transition=0`` each is commanded as a step instead (the reference velocity and
     acceleration are zero, as for the paper's point-to-point controllers PD+G, PD+G0, PID and
-    inverse dynamics with ``v = -Kd qd - Kp e``) and held for some seconds.
+    inverse dynamics with ``v = -Kd qd - Kp e``; the paper's Table 5 task,
+    ``prs3_env.references.presets.table5_set_points``, is such a sequence of steps).
 
     ## Default reference
     The home pose for 2 s, then four set points drawn uniformly within +-40 mm of heave and
-    +-0.12 rad of roll and pitch about home, each commanded as a step and held 2 s: 10 s, 1000
-    steps. Pass
-    ``reference=PointToPoint(...)`` (or ``reset(options={"reference": ...})``) for your own
-    sequence; ``transition > 0`` gives quintic (minimum-jerk) moves instead of steps.
+    +-0.12 rad of roll and pitch about home, each reached by a 1 s minimum-jerk move and held
+    for 1 s: 10 s, 1000 steps. Steps would cost even the best controllers several millimetres
+    for a few hundred milliseconds after each switch (Paden-Panja: -52 per episode against -6
+    with the moves). Pass ``reference=PointToPoint(...)`` (or
+    ``reset(options={"reference": ...})``) for your own sequence.
+
+    ## Arguments
+    Those of :class:`~prs3_env.envs.track_v0.PRS3TrackEnv`, and:
+
+    | argument | default | meaning |
+    | --- | --- | --- |
+    | `set_point_transition` | 1.0 | duration [s] of the minimum-jerk move to each default set point, in [0, 2); 0: steps |
+
+    ``PRS3-PointToPointNormalized-v0`` is this environment with ``action_scale="normalized"``.
 
     ## Version history
-    * v0: first release.
+    * v0: first release; default set points reached by minimum-jerk moves (steps with
+      ``set_point_transition=0``) before any published result.
     """
 
+    def __init__(self, *args: Any, set_point_transition: float = SET_POINT_TRANSITION,
+                 **kwargs: Any) -> None:
+        if not (isinstance(set_point_transition, int | float)
+                and 0.0 <= set_point_transition < HOLD):
+            raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got "
+                             f"{set_point_transition!r}")
+        self.set_point_transition = float(set_point_transition)
+        super().__init__(*args, **kwargs)
+
     def default_reference(self, rng: np.random.Generator) -> Reference:
-        return random_set_points(self.params, rng)
+        return random_set_points(self.params, rng, self.set_point_transition)

@@ -16,7 +16,8 @@ hold no GIL, and observations and rewards equal those of N single environments (
 * **Per-environment settings**: ``reference``, ``sensor_noise``, ``randomization``,
   ``action_latency`` and ``compute_delay`` take one value for all or a list of ``num_envs``
   values; so do a reset's ``options`` (``reference``, ``initial_pose`` (N, 3),
-  ``perturbation``).
+  ``perturbation``). The other arguments are the single environment's, shared (``action_scale=
+  "normalized"``: the ``...Normalized-v0`` ids).
 * **Information**: the single environment's keys as arrays over the environments, each with its
   ``"_key"`` mask (False where an environment was reset instead of stepped).
 * ``max_episode_steps`` (``make_vec`` passes the registered 1000): the time limit
@@ -37,11 +38,12 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
+from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
-from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot
+from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
 from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
-from prs3_env.envs.options import RandomizationOptions, RewardOptions
-from prs3_env.envs.point_to_point_v0 import random_set_points
+from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
+from prs3_env.envs.point_to_point_v0 import HOLD, SET_POINT_TRANSITION, random_set_points
 from prs3_env.envs.track_v0 import random_training_reference
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference
@@ -80,8 +82,9 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
 
     Args:
         num_envs: N.
-        robot, sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin: as for the
-            single environment (shared).
+        robot, sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin,
+            action_scale, reset_noise_scale, physics_limits: as for the single environment
+            (shared).
         reference, sensor_noise, randomization, action_latency, compute_delay: as for the
             single environment; one value or a list of N.
         max_episode_steps: the time limit [steps] (None: the reference's end alone).
@@ -102,7 +105,10 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                  preview: tuple[int, ...] = DEFAULT_PREVIEW, velocity_cutoff_hz: float = 20.0,
                  end_stop_margin: float = 1e-4, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 threads: int | None = None, render_mode: str | None = None) -> None:
+                 threads: int | None = None, render_mode: str | None = None,
+                 action_scale: str = "volts",
+                 reset_noise_scale: float | tuple[float, float] = 0.0,
+                 physics_limits: PhysicsLimits | None = None) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if render_mode is not None:
@@ -132,14 +138,27 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                         per_env("action_latency", action_latency, n, _scalar),
                         per_env("compute_delay", compute_delay, n, _scalar), strict=True)]
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        if physics_limits is not None and not isinstance(physics_limits, PhysicsLimits):
+            raise TypeError(f"physics_limits must be PhysicsLimits, got "
+                            f"{type(physics_limits).__name__}")
+        if reward is not None and not isinstance(reward, RewardOptions):
+            raise TypeError(f"reward must be RewardOptions, got {type(reward).__name__}")
+        self.action_scale = check_action_scale(action_scale)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self.batch = EnvBatch(self.robot, settings, self._default_reference, self._rng,
                               sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin,
-                              threads)
+                              threads, physics_limits=physics_limits,
+                              reset_noise=reset_noise_halfwidths(reset_noise_scale))
         self.obs_layout = self.batch.layout
         self.dt = self.params.control_period
-        v = np.float32(self.params.dac_range)
-        self.single_action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
+        self.normalized_action: NormalizedAction | None = None
+        if self.action_scale == "normalized":
+            self.normalized_action = NormalizedAction(self.params, self.obs_layout,
+                                                      NORMALIZED_SPAN)
+            self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        else:
+            v = np.float32(self.params.dac_range)
+            self.single_action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         self.single_observation_space = spaces.Box(-np.inf, np.inf,
                                                    shape=(self.obs_layout.size,),
@@ -281,14 +300,19 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
         return batch.obs.copy(), rewards, terminated, truncated, info
 
     def _checked(self, actions: ArrayLike) -> NDArray[np.float64]:
+        """The volts the actions ask for (N, 3): the actions themselves, or normalised ones
+        mapped onto volts at the observations just returned; ``ValueError`` naming the
+        environment and the component for a non-finite one."""
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must be three voltages per environment, shape "
-                             f"({self.num_envs}, 3), got {a.shape}")
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one per slider of "
+                             f"each environment), got {a.shape}")
         if not np.isfinite(a).all():
             i, j = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"actions[{i}, {j}] is {a[i, j]}: environment {i}'s "
-                             f"voltage[{j}] must be finite volts")
+                             f"action[{j}] must be finite")
+        if self.normalized_action is not None:
+            return self.normalized_action.to_volts(a, self.batch.obs)
         return a
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -350,7 +374,17 @@ class PRS3TrackVectorEnv(PRS3VectorEnv):
 
 
 class PRS3PointToPointVectorEnv(PRS3VectorEnv):
-    """N ``PRS3-PointToPoint-v0`` environments, batched."""
+    """N ``PRS3-PointToPoint-v0`` environments, batched (``set_point_transition`` as for the
+    single environment)."""
+
+    def __init__(self, *args: Any, set_point_transition: float = SET_POINT_TRANSITION,
+                 **kwargs: Any) -> None:
+        if not (isinstance(set_point_transition, int | float)
+                and 0.0 <= set_point_transition < HOLD):
+            raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got "
+                             f"{set_point_transition!r}")
+        self.set_point_transition = float(set_point_transition)
+        super().__init__(*args, **kwargs)
 
     def default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
-        return random_set_points(params, rng)
+        return random_set_points(params, rng, self.set_point_transition)

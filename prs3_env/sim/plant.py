@@ -461,6 +461,13 @@ class Plant:
                                 m.dof_frictionloss[dofs]])
         return np.concatenate([*phi, drive])
 
+    # --- accelerations ----------------------------------------------------------------------
+    @property
+    def qdd(self) -> NDArray:
+        """True slider accelerations [m/s^2] of the last physics step (a copy): MuJoCo's
+        ``qacc``, which after an RK4 step is the stages' weighted combination."""
+        return self.data.qacc[self._slide_dof].copy()
+
 
 def _inertial_of_body(model: mujoco.MjModel, name: str,
                       frame: NDArray | None = None) -> NDArray[np.float64]:

@@ -3,8 +3,10 @@
 The plant's control period and the environments' step pipeline were rewritten for speed
 (compiled period kernels, batched plants, the vector environment). ``tests/test_period_kernel.py``
 and ``tests/test_vector_env.py`` check that the rewritten code reproduces what the code before
-the rewrite did, to 1e-9 or better: this script ran that code once and saved what it produced.
-Rerun it only to record a deliberate change of the simulation's semantics::
+the rewrite did, to 1e-9 or better: this script ran that code once and saved what it produced
+(the plant's cases on main at f24a555, the environments' on main at 9f3218a, where the
+environments of issue 13 joined the plant of issue 11). Rerun it only to record a deliberate
+change of the simulation's semantics::
 
     python tests/data/make_period_reference.py plant tests/data/plant_reference.npz
     python tests/data/make_period_reference.py env tests/data/env_reference.npz
