@@ -161,7 +161,9 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
                if any(k in t.env_kwargs for t in tasks)}
     venv = gym.make_vec(first.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point",
                         reference=[t.reference for t in tasks], threads=threads,
-                        **{**shared, **per_env, "preview": layout.preview})
+                        # a policy commands volts, whatever the task's id (as evaluate)
+                        **{**shared, **per_env, "preview": layout.preview,
+                           "action_scale": "volts"})
     vector = cast(PRS3VectorEnv, venv.unwrapped)
     if vector.obs_layout != layout:
         raise ValueError(f"{policy_name(policy)} reads another observation layout than "

@@ -107,3 +107,11 @@ def test_many_episodes_in_one_process_are_the_episodes_one_by_one():
         assert result.metrics == alone.metrics, task.name
         assert np.array_equal(result.trace.volts, alone.trace.volts)
     assert len(together[-1].trace.t) > len(together[0].trace.t)  # lengths differ
+
+
+def test_many_episodes_of_a_normalized_task_id_run_their_policy_in_volts():
+    from experiments.harness import evaluate_many
+
+    track = dataclasses.replace(tracking_reference(ROBOT), duration=1.0)
+    tasks = [Task("n", "PRS3-TrackNormalized-v0", track, seed=2)]
+    assert evaluate_many("pd_g", tasks)[0].metrics == evaluate("pd_g", tasks[0]).metrics
