@@ -12,7 +12,8 @@
 the observation they just returned, agent files trained on it apply it to the observation they
 are given (:mod:`agents.policy`), so both compute the very same volts. The gravity force comes
 from the robot file's own dynamic model (what an environment may know about its robot), not from
-the simulator.
+the simulator. Its arithmetic is one compiled function, :func:`normalized_volts_into` (the
+dynamic model's compiled kernel for G), which the environments' compiled step calls too.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from prs3_env.observation import ObsLayout
+from prs3_env.robot.compiled import jit
 from prs3_env.robot.dynamics import DynamicModel
+from prs3_env.robot.dynamics.kernel import KernelConstants, terms_kernel
 from prs3_env.robot.params import RobotParams
 
 ACTION_SCALES = ("volts", "normalized")
@@ -63,13 +66,22 @@ class NormalizedAction:
         self.layout = layout
         self.span = float(span)
         self.model = DynamicModel.from_params(params)
+        pose = layout.field("pose")
+        #: what :func:`normalized_volts_into` reads: the constants (:data:`MAP_CONSTANTS`
+        #: values) and the dynamic model's kernel constants
+        self.constants = np.empty(MAP_CONSTANTS)
+        self.constants[POSE_START] = pose.start
+        self.constants[POSE_SCALE:POSE_SCALE + 3] = pose.scale
+        self.constants[POSE_OFFSET:POSE_OFFSET + 3] = pose.offset
+        self.constants[FORCE_PER_VOLT] = params.force_per_volt
+        self.constants[SPAN] = self.span
+        self.dynamics: KernelConstants = self.model._constants()
 
     def hold(self, observation: ArrayLike) -> NDArray[np.float64]:
         """The gravity-hold voltages [V] at the measured state of one observation (shape (3,))
         or a batch ((n, 3))."""
         obs = np.asarray(observation, dtype=np.float64)
-        q, pose = self.layout.get(obs, "q"), self.layout.get(obs, "pose")
-        return self.model.force_to_volts(self.model.gravity(q, pose))
+        return self.to_volts(np.zeros(obs.shape[:-1] + (3,)), obs)
 
     def to_volts(self, action: ArrayLike, observation: ArrayLike) -> NDArray[np.float64]:
         """Command volts [V] for normalised action(s) ``a`` (shape (3,) or (n, 3)) taken on
@@ -81,4 +93,38 @@ class NormalizedAction:
             where = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"action[{int(where[-1])}] is {a[tuple(where)]}: a normalised "
                              "action must be finite")
-        return self.hold(observation) + self.span * np.clip(a, -1.0, 1.0)
+        obs = np.asarray(observation, dtype=np.float64)
+        rows_a, rows_obs = a.reshape(-1, 3), obs.reshape(-1, obs.shape[-1])
+        if len(rows_a) != len(rows_obs) or obs.shape[-1] != self.layout.size:
+            raise ValueError(f"actions of shape {a.shape} need observations of shape "
+                             f"{a.shape[:-1] + (self.layout.size,)}, got {obs.shape}")
+        out = np.empty((len(rows_a), 3))
+        for k in range(len(rows_a)):
+            normalized_volts_into(self.constants, *self.dynamics, rows_a[k], rows_obs[k],
+                                  out[k])
+        return out.reshape(a.shape)
+
+
+# --- the compiled map ----------------------------------------------------------------------------
+# Places in NormalizedAction.constants: where the pose field starts in an observation, its scale
+# and offset, the robot's force per volt [N/V], the span [V].
+POSE_START, POSE_SCALE, POSE_OFFSET, FORCE_PER_VOLT, SPAN = 0, 1, 4, 7, 8
+MAP_CONSTANTS = 9
+
+
+@jit
+def normalized_volts_into(constants, geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h,
+                          platform_i, action, observation, out):  # pragma: no cover
+    """``G(pose) / force_per_volt + span * clip(a, -1, 1)`` [V] into ``out`` for one action and
+    the observation it is taken on (its pose decoded as :meth:`ObsLayout.get` decodes it; G
+    by the dynamic model's compiled kernel, as :meth:`DynamicModel.gravity` computes it)."""
+    start = int(constants[POSE_START])
+    pose = np.empty(3)
+    for j in range(3):
+        pose[j] = (np.float64(observation[start + j]) * constants[POSE_SCALE + j]
+                   + constants[POSE_OFFSET + j])
+    _, _, g, _ = terms_kernel(geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h,
+                              platform_i, pose, np.zeros(3), np.empty((0, 3)), False)
+    for j in range(3):
+        a = min(max(action[j], -1.0), 1.0)
+        out[j] = g[j] / constants[FORCE_PER_VOLT] + constants[SPAN] * a

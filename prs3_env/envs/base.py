@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
+from prs3_env.action import NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.batch import RESET_OPTIONS, EnvBatch, EnvSettings, ReferenceSource
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
@@ -166,7 +166,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                               sim_options, self.reward_options, preview, velocity_cutoff_hz,
                               self.end_stop_margin, threads=1,
                               physics_limits=self.physics_limits,
-                              reset_noise=self.reset_noise_scale)
+                              reset_noise=self.reset_noise_scale,
+                              action_scale=self.action_scale)
         self.plant = self.batch.plants[0]
         self.frame_skip = self.plant.steps_per_period(self.compute_delay)
         self.dt = self.params.control_period
@@ -175,10 +176,9 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._max_speed = self.physics_limits.max_speed(self.params)
         self._max_acceleration = self.physics_limits.max_acceleration(self.params)
 
-        self.normalized_action: NormalizedAction | None = None
-        if self.action_scale == "normalized":
-            self.normalized_action = NormalizedAction(self.params, self.obs_layout,
-                                                      NORMALIZED_SPAN)
+        #: the normalised action's map onto volts (None with ``action_scale="volts"``)
+        self.normalized_action: NormalizedAction | None = self.batch.normalized_action
+        if self.normalized_action is not None:
             self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         else:
             v = np.float32(self.params.dac_range)
@@ -279,7 +279,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         self._check_running()
         batch = self.batch
-        batch.step_one(self._desired(action))
+        batch.step_one(self._checked_action(action))
         out = batch.out[0]
         terminated, truncated = bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED])
         info = batch.info(0)
@@ -321,13 +321,16 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise RuntimeError(f"step() after the episode ended: it was {self._ended} at "
                                f"t = {self._k * self.dt:.2f} s; call reset() to start another")
 
-    def _desired(self, action: ArrayLike) -> NDArray[np.float64]:
-        """The volts an action asks for (before the DAC and the latency queue): the action
-        itself, or a normalised one mapped onto volts at the observation just returned. NaN or
-        inf raises ``ValueError`` naming it."""
+    def _checked_action(self, action: ArrayLike) -> NDArray[np.float64]:
+        """The action as three finite numbers (volts, or the normalised action, which the step
+        maps onto volts at the observation just returned); ``ValueError`` naming the component
+        otherwise."""
         if self.normalized_action is None:
             return checked_volts(self.params, action)
         a = np.asarray(action, dtype=float)
         if a.shape != (3,):
             raise ValueError(f"action must have shape (3,) (one per slider), got {a.shape}")
-        return self.normalized_action.to_volts(a, self.batch.obs[0])
+        if not math.isfinite(a[0] + a[1] + a[2]):
+            i = int(np.flatnonzero(~np.isfinite(a))[0])
+            raise ValueError(f"action[{i}] is {a[i]}: a normalised action must be finite")
+        return a

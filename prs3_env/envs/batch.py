@@ -25,6 +25,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from prs3_env.action import (
+    MAP_CONSTANTS,
+    NORMALIZED_SPAN,
+    NormalizedAction,
+    check_action_scale,
+)
 from prs3_env.envs import kernel
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
 from prs3_env.observation import (
@@ -84,6 +90,8 @@ class EnvBatch:
         threads: worker threads for :meth:`step` (default: the machine's cores, at most N).
         reset_noise: the half-widths of the start's uniform noise on the slider positions [m]
             and velocities [m/s] (the environments' ``reset_noise_scale``).
+        action_scale: ``"volts"`` or ``"normalized"`` (:mod:`prs3_env.action`): what
+            :meth:`step`'s actions are.
     """
 
     def __init__(self, robot: RobotParams, settings: Sequence[EnvSettings],
@@ -93,7 +101,8 @@ class EnvBatch:
                  preview: tuple[int, ...] = (1, 2, 5, 10), velocity_cutoff_hz: float = 20.0,
                  end_stop_margin: float = 1e-4, threads: int | None = None,
                  physics_limits: PhysicsLimits | None = None,
-                 reset_noise: tuple[float, float] = (0.0, 0.0)) -> None:
+                 reset_noise: tuple[float, float] = (0.0, 0.0),
+                 action_scale: str = "volts") -> None:
         if not settings:
             raise ValueError("an EnvBatch needs at least one environment")
         self.robot = robot
@@ -109,6 +118,10 @@ class EnvBatch:
         self.dt = self.params.control_period
         self.layout = ObsLayout(self.params, preview)
         self.max_preview = max(self.layout.preview)
+        self.action_scale = check_action_scale(action_scale)
+        #: the normalised action's map (None for volts)
+        self.normalized_action = (NormalizedAction(self.params, self.layout, NORMALIZED_SPAN)
+                                  if self.action_scale == "normalized" else None)
         self._geometry = trajectory_geometry(self.params, kinematics.DEFAULT_MIN_CONDITIONING)
         self.plants = [Plant(robot, sim_options) for _ in range(self.n)]
         self.builders = [ObservationBuilder(self.params, self.layout, velocity_cutoff_hz)
@@ -139,6 +152,7 @@ class EnvBatch:
         c[kernel.TRACKING_WEIGHT] = opt.tracking_weight
         c[kernel.EFFORT_WEIGHT] = opt.effort_weight
         c[kernel.STEP_COST_BOUND] = opt.step_cost_bound
+        c[kernel.NORMALIZED] = 1.0 if self.normalized_action is not None else 0.0
         limits = self.physics_limits
         c[kernel.MAX_GAP] = limits.max_gap
         c[kernel.MAX_SPEED] = limits.max_speed(p)
@@ -167,6 +181,13 @@ class EnvBatch:
             self.schedule[i] = plant.schedule(s.compute_delay)
             self.ints[i, kernel.LATENCY] = s.action_latency
         self._rows_written = np.zeros(n, dtype=np.int64)
+        na = self.normalized_action
+        # the normalised action's constants, or placeholders of their shapes (never read)
+        self._action_map: tuple[Any, ...] = (
+            (na.constants, *na.dynamics) if na is not None else
+            (np.zeros(MAP_CONSTANTS), np.zeros(8), np.zeros((3, 2)), np.zeros((3, 3)),
+             np.zeros((3, 3, 3)), np.zeros((3, 3)), np.zeros((3, 4)), np.zeros(3),
+             np.zeros((3, 3))))
 
     def _grow_reference(self, rows: int) -> None:
         """Room for ``rows`` reference rows in every environment's tables."""
@@ -346,10 +367,10 @@ class EnvBatch:
         return None if sampler is None else sampler.samples()
 
     # --- step ------------------------------------------------------------------------------
-    def step(self, desired: NDArray[np.float64], active: NDArray[np.bool_] | None = None) -> None:
-        """One control period of the environments ``active`` (default: all) for the desired
-        volts ``desired`` (N, 3) [V], finite; results in :attr:`obs`, :attr:`out`,
-        :attr:`true` and :attr:`failures`."""
+    def step(self, actions: NDArray[np.float64], active: NDArray[np.bool_] | None = None) -> None:
+        """One control period of the environments ``active`` (default: all) for the actions
+        ``actions`` (N, 3), finite (volts [V], or normalised); results in :attr:`obs`,
+        :attr:`out`, :attr:`true` and :attr:`failures`."""
         ints = self.ints
         if active is None:
             ints[:, kernel.ACTIVE] = 1
@@ -360,10 +381,11 @@ class EnvBatch:
                                   ).tolist()
         for i in rows:  # the reference rows of this step, sampled when first needed
             self._write_reference(i)
-        self.out[:, kernel.DESIRED:kernel.DESIRED + 3] = desired
+        self.out[:, kernel.ACTION:kernel.ACTION + 3] = actions
         if self._noisy:
             self._run(kernel.physics_rows, self.consts, ints, self.floats, self.addr, self.drive,
-                      self.pstate, self.schedule, self.pending, self.true, self.out)
+                      self.pstate, self.schedule, self.pending, self.true, self.obs, self.out,
+                      *self._action_map)
             res = self.params.encoder_resolution
             for i in self._noisy:  # the encoders are read only after a period that held
                 if ints[i, kernel.ACTIVE] and ints[i, kernel.FAILURE] == kernel.NONE:
@@ -375,7 +397,8 @@ class EnvBatch:
         else:
             self._run(kernel.step_rows, self.consts, ints, self.floats, self.addr, self.drive,
                       self.pstate, self.schedule, self.pending, self.obs_const, self.obs_state,
-                      self.ref_scaled, self.ref_raw, self.true, self.obs, self.out)
+                      self.ref_scaled, self.ref_raw, self.true, self.obs, self.out,
+                      *self._action_map)
         failures = self.failures
         for i in np.flatnonzero(ints[:, kernel.FAILURE] * ints[:, kernel.ACTIVE]).tolist():
             failures[i] = self._failure_message(i)
@@ -389,20 +412,21 @@ class EnvBatch:
                     active is None or active[i]):
                 failures[i] = ""
 
-    def step_one(self, desired: NDArray[np.float64]) -> None:
-        """:meth:`step` of a batch of one, for the volts ``desired`` (3,) [V] (the single
+    def step_one(self, action: NDArray[np.float64]) -> None:
+        """:meth:`step` of a batch of one, for the action ``action`` (3,) (the single
         environment's path: the same compiled step, less bookkeeping)."""
         ints, out = self.ints, self.out
         ints[0, kernel.ACTIVE] = 1
         if ints[0, kernel.K] + 1 >= self._rows_written[0]:
             self._write_reference(0)
-        out[0, kernel.DESIRED:kernel.DESIRED + 3] = desired
+        out[0, kernel.ACTION:kernel.ACTION + 3] = action
         if self._noisy:
-            self.step(out[:, kernel.DESIRED:kernel.DESIRED + 3].copy())
+            self.step(out[:, kernel.ACTION:kernel.ACTION + 3].copy())
             return
         kernel.step_rows(0, 1, self.consts, ints, self.floats, self.addr, self.drive,
                          self.pstate, self.schedule, self.pending, self.obs_const,
-                         self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs, out)
+                         self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs, out,
+                         *self._action_map)
         self.failures[0] = self._failure_message(0) if ints[0, kernel.FAILURE] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:

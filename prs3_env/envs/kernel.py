@@ -4,8 +4,9 @@
 advance rows ``lo`` to ``hi - 1`` of them by one control period, holding no GIL, so that threads
 step a batch in parallel and the single environment (a batch of one) runs the very same code:
 
-1. the action through the DAC (:func:`~prs3_env.robot.sensors.dac_output_into`) and the
-   action latency's queue;
+1. a normalised action onto volts at the observation last returned
+   (:func:`~prs3_env.action.normalized_volts_into`), the volts through the DAC
+   (:func:`~prs3_env.robot.sensors.dac_output_into`) and the action latency's queue;
 2. the physics (:func:`~prs3_env.sim.period.advance_period`) and its divergence checks (MuJoCo's
    warnings; non-finite slider positions, speeds, accelerations; the loop-closure gap, speeds
    and accelerations beyond :class:`~prs3_env.envs.options.PhysicsLimits`): the true state
@@ -37,6 +38,7 @@ import math
 
 import numpy as np
 
+from prs3_env.action import normalized_volts_into
 from prs3_env.observation import REF_Q, VEL, VEL_Q, observe_into
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.kinematics.forward import SOLVED
@@ -55,8 +57,8 @@ from prs3_env.sim.period import (
 # Places in the shared constants (EnvBatch fills them).
 (ENCODER_RESOLUTION, DAC_LSB, DAC_ZERO_CODE, DAC_RANGE, END_STOP_LOW, END_STOP_HIGH, ROD_MIN,
  ROD_MAX, TRACKING_SCALE, TRACKING_WEIGHT, EFFORT_WEIGHT, STEP_COST_BOUND, MAX_GAP, MAX_SPEED,
- MAX_ACCELERATION) = range(15)
-STEP_CONSTANTS = 15
+ MAX_ACCELERATION, NORMALIZED) = range(16)
+STEP_CONSTANTS = 16
 
 # Places in an environment's integer row.
 K = 0            # control periods done in the episode
@@ -83,7 +85,8 @@ Q_MEASURED = 8     # 3: the encoders' positions [m]
 COUNTS = 11        # 3: the encoder counts since homing
 DESIRED = 14       # 3: the volts asked for [V]
 APPLIED = 17       # 3: the volts the DAC applied [V]
-OUT = 20
+ACTION = 20        # 3: the action given (volts, or the normalised action)
+OUT = 23
 
 # Failures: the physics' (MuJoCo's warnings, a non-finite slider position, speed or
 # acceleration, the loop-closure gap, a speed, an acceleration beyond its limit), then the
@@ -97,11 +100,20 @@ LAST_PHYSICS = ACCELERATION_LIMIT
 
 @jit
 def physics_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, true,
-                 out):  # pragma: no cover
-    """Steps 1-2 for rows lo to hi - 1: ``out[i, DESIRED:]`` holds the volts asked for."""
+                 obs, out, amap, geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h,
+                 platform_i):  # pragma: no cover
+    """Steps 1-2 for rows lo to hi - 1: ``out[i, ACTION:]`` holds the action (``amap`` and
+    the dynamic model's constants: those of :class:`~prs3_env.action.NormalizedAction`)."""
     applied = np.empty(3)
     for i in range(lo, hi):
         if ints[i, ACTIVE]:
+            if consts[NORMALIZED] != 0.0:
+                normalized_volts_into(amap, geometry, leg_cs, tvec, legs, rod_h, bodies,
+                                      platform_h, platform_i, out[i, ACTION:ACTION + 3], obs[i],
+                                      out[i, DESIRED:DESIRED + 3])
+            else:
+                for j in range(3):
+                    out[i, DESIRED + j] = out[i, ACTION + j]
             _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
                      applied)
 
@@ -118,13 +130,14 @@ def measure_rows(lo, hi, consts, ints, floats, obs_const, obs_state, ref_scaled,
 
 @jit
 def step_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, obs_const,
-              obs_state, ref_scaled, ref_raw, true, obs, out):  # pragma: no cover
+              obs_state, ref_scaled, ref_raw, true, obs, out, amap, geometry, leg_cs, tvec,
+              legs, rod_h, bodies, platform_h, platform_i):  # pragma: no cover
     """Steps 1-5 for rows lo to hi - 1 (no sensor noise, or noise drawn in advance)."""
-    applied = np.empty(3)
     for i in range(lo, hi):
         if ints[i, ACTIVE]:
-            _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
-                     applied)
+            physics_rows(i, i + 1, consts, ints, floats, addr, drive, pstate, schedule, pending,
+                         true, obs, out, amap, geometry, leg_cs, tvec, legs, rod_h, bodies,
+                         platform_h, platform_i)
             _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
                      obs, out)
 

@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
+from prs3_env.action import NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
 from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
@@ -148,13 +148,12 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
         self.batch = EnvBatch(self.robot, settings, self._default_reference, self._rng,
                               sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin,
                               threads, physics_limits=physics_limits,
-                              reset_noise=reset_noise_halfwidths(reset_noise_scale))
+                              reset_noise=reset_noise_halfwidths(reset_noise_scale),
+                              action_scale=self.action_scale)
         self.obs_layout = self.batch.layout
         self.dt = self.params.control_period
-        self.normalized_action: NormalizedAction | None = None
-        if self.action_scale == "normalized":
-            self.normalized_action = NormalizedAction(self.params, self.obs_layout,
-                                                      NORMALIZED_SPAN)
+        self.normalized_action: NormalizedAction | None = self.batch.normalized_action
+        if self.normalized_action is not None:
             self.single_action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         else:
             v = np.float32(self.params.dac_range)
@@ -300,9 +299,9 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
         return batch.obs.copy(), rewards, terminated, truncated, info
 
     def _checked(self, actions: ArrayLike) -> NDArray[np.float64]:
-        """The volts the actions ask for (N, 3): the actions themselves, or normalised ones
-        mapped onto volts at the observations just returned; ``ValueError`` naming the
-        environment and the component for a non-finite one."""
+        """The actions (N, 3) (volts, or normalised: the step maps them onto volts at the
+        observations just returned); ``ValueError`` naming the environment and the component
+        for a non-finite one."""
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3) (one per slider of "
@@ -311,8 +310,6 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
             i, j = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"actions[{i}, {j}] is {a[i, j]}: environment {i}'s "
                              f"action[{j}] must be finite")
-        if self.normalized_action is not None:
-            return self.normalized_action.to_volts(a, self.batch.obs)
         return a
 
     def close_extras(self, **kwargs: Any) -> None:

@@ -32,6 +32,8 @@ KERNEL_MODULES = (
     "robot/kinematics/forward.py",
     "robot/kinematics/trajectory.py",
     "robot/sensors.py",
+    "robot/dynamics/kernel.py",
+    "action.py",
     "observation.py",
     "references/random_smooth.py",
     "sim/native.py",
