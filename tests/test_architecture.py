@@ -196,3 +196,23 @@ assert not [m for m in ("mujoco", "gymnasium", "torch", "stable_baselines3")
     # the last bytes written to the PCI-1720's DAC registers are 0x800 on all four channels
     dac = bar.read_bytes()[:8]
     assert all(dac[2 * n] == 0x00 and dac[2 * n + 1] == 0x08 for n in range(4))
+
+
+def test_every_compiled_module_shares_the_kernel_cache_stamp():
+    """A module whose functions are compiled (it imports numba or the kit's ``jit``) is listed
+    in ``prs3_env.robot.compiled.KERNEL_MODULES``: compiled functions call one another across
+    modules, and numba's own cache checks only the caller's source, so a change to a callee
+    must invalidate every cached caller (the shared stamp), or they would run stale code."""
+    from prs3_env.robot.compiled import KERNEL_MODULES
+
+    compiled = set()
+    for module, path in ALL.items():
+        if not module.startswith("prs3_env"):
+            continue
+        for name, _, _ in imports(path):
+            if name.split(".")[0] == "numba" or name.startswith("prs3_env.robot.compiled"):
+                compiled.add(path.relative_to(ROOT / "prs3_env").as_posix())
+    assert compiled, "no compiled module found"
+    assert sorted(compiled - set(KERNEL_MODULES)) == []
+    missing = [m for m in KERNEL_MODULES if not (ROOT / "prs3_env" / m).exists()]
+    assert not missing, missing
