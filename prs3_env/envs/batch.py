@@ -514,26 +514,26 @@ class EnvBatch:
 
     def infos(self) -> dict[str, Any]:
         """Every environment's information after the last step, as arrays (first axis: the
-        environment)."""
+        environment; fresh arrays, views of one copy of the batch's rows)."""
         k = self.ints[:, kernel.K]
-        out, true = self.out, self.true
+        out, true = self.out.copy(), self.true.copy()
         raw = self.ref_raw[np.arange(self.n), k]
         return {
             "time": k * self.dt,
-            "q": true[:, TRUE_Q:TRUE_Q + 3].copy(),
-            "q_measured": out[:, kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy(),
+            "q": true[:, TRUE_Q:TRUE_Q + 3],
+            "q_measured": out[:, kernel.Q_MEASURED:kernel.Q_MEASURED + 3],
             "encoder_counts": out[:, kernel.COUNTS:kernel.COUNTS + 3].astype(np.int64),
-            "q_ref": raw[:, REF_Q:REF_Q + 3].copy(),
-            "pose": true[:, TRUE_POSE:TRUE_POSE + 3].copy(),
-            "pose_ref": raw[:, REF_POSE:REF_POSE + 3].copy(),
-            "voltage_desired": out[:, kernel.DESIRED:kernel.DESIRED + 3].copy(),
-            "voltage_applied": out[:, kernel.APPLIED:kernel.APPLIED + 3].copy(),
-            "current": true[:, TRUE_CURRENT:TRUE_CURRENT + 3].copy(),
-            "constraint_violation": out[:, kernel.GAP].copy(),
+            "q_ref": raw[:, REF_Q:REF_Q + 3],
+            "pose": true[:, TRUE_POSE:TRUE_POSE + 3],
+            "pose_ref": raw[:, REF_POSE:REF_POSE + 3],
+            "voltage_desired": out[:, kernel.DESIRED:kernel.DESIRED + 3],
+            "voltage_applied": out[:, kernel.APPLIED:kernel.APPLIED + 3],
+            "current": true[:, TRUE_CURRENT:TRUE_CURRENT + 3],
+            "constraint_violation": out[:, kernel.GAP],
             "failure": np.array(self.failures, dtype=object),
-            "reward_tracking": out[:, kernel.TRACKING].copy(),
-            "reward_effort": out[:, kernel.EFFORT].copy(),
-            "reward_failure": out[:, kernel.FAILED].copy(),
+            "reward_tracking": out[:, kernel.TRACKING],
+            "reward_effort": out[:, kernel.EFFORT],
+            "reward_failure": out[:, kernel.FAILED],
         }
 
     def frame_skip(self, i: int) -> int:
