@@ -56,7 +56,7 @@ class ProtocolSize:
 
 
 def run_protocol(policies: Sequence[PolicySpec], size: ProtocolSize | None = None,
-                 workers: int | None = None, executor: str = "process",
+                 workers: int | None = None, executor: str = "vector",
                  ray_address: str | None = None, progress: bool = False
                  ) -> tuple[list[EpisodeResult], list[Condition], list[NamedReference]]:
     """Every policy on every eval (condition, reference) pair; results and what was drawn."""

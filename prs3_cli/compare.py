@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"prs3 compare: unknown controllers {unknown}; choose from {list(baselines.NAMES)}",
               file=sys.stderr)
         return 2
-    executor = "ray" if args.ray_address else "process"
+    executor = "ray" if args.ray_address else "vector"
     ray_address = None if args.ray_address == "local" else args.ray_address
     start = time.perf_counter()
     if args.nominal:

@@ -45,6 +45,15 @@ ENVIRONMENTS: dict[str, tuple[str, dict[str, str]]] = {
     "PRS3-TrackNormalized-v0": (_TRACK, {"action_scale": "normalized"}),
     "PRS3-PointToPointNormalized-v0": (_POINT_TO_POINT, {"action_scale": "normalized"}),
 }
+#: Gymnasium id -> entry point of its batched vector environment: what
+#: ``gymnasium.make_vec(id, num_envs)`` builds by default (``vectorization_mode=
+#: "vector_entry_point"``; ``"sync"`` and ``"async"`` still wrap single environments).
+VECTOR_ENTRY_POINTS = {
+    "PRS3-Track-v0": "prs3_env.envs.vector:PRS3TrackVectorEnv",
+    "PRS3-PointToPoint-v0": "prs3_env.envs.vector:PRS3PointToPointVectorEnv",
+    "PRS3-TrackNormalized-v0": "prs3_env.envs.vector:PRS3TrackVectorEnv",
+    "PRS3-PointToPointNormalized-v0": "prs3_env.envs.vector:PRS3PointToPointVectorEnv",
+}
 
 
 def register_environments() -> None:
@@ -54,7 +63,8 @@ def register_environments() -> None:
     for env_id, (entry_point, kwargs) in ENVIRONMENTS.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS,
-                         kwargs=dict(kwargs))
+                         kwargs=dict(kwargs),
+                         vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id))
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
@@ -88,4 +98,4 @@ if "gymnasium" in sys.modules:
 elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
     sys.meta_path.insert(0, _RegisterAfterGymnasium())
 
-__all__ = ["ENVIRONMENTS", "EPISODE_STEPS", "register_environments"]
+__all__ = ["ENVIRONMENTS", "EPISODE_STEPS", "VECTOR_ENTRY_POINTS", "register_environments"]

@@ -9,15 +9,17 @@ positions, exactly as the hardware bridge builds it. The subclasses only choose 
 reference. As in Gymnasium's MuJoCo environments, :meth:`PRS3BaseEnv.step` is composed of small
 methods: the action through the DAC, the physics and its divergence checks, the observation,
 the failure check, the reward with its terms, the info.
+
+Those pieces run compiled, as a batch of one environment (:class:`~prs3_env.envs.batch.EnvBatch`,
+:mod:`prs3_env.envs.kernel`): the very code the vector environment
+(:class:`~prs3_env.envs.vector.PRS3VectorEnv`) runs for many, so the two give the same numbers.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections import deque
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -26,18 +28,20 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
+from prs3_env.action import NormalizedAction, check_action_scale
+from prs3_env.envs import kernel
+from prs3_env.envs.batch import RESET_OPTIONS, EnvBatch, EnvSettings, ReferenceSource
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
-from prs3_env.observation import DEFAULT_PREVIEW, ObservationBuilder, ObsLayout
-from prs3_env.references import Reference, ReferenceSamples, sample_reference
-from prs3_env.robot import kinematics, sensors
+from prs3_env.observation import DEFAULT_PREVIEW
+from prs3_env.references import Reference, ReferenceSamples
+from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
-from prs3_env.sim.plant import Plant, PlantError
 from prs3_env.sim.rendering import free_camera_config
 
-ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
-RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
+__all__ = ["DEFAULT_COMPUTE_DELAY", "RENDER_MODES", "RESET_OPTIONS", "PRS3BaseEnv",
+           "ReferenceSource", "checked_volts", "display_available", "load_robot",
+           "reset_noise_halfwidths"]
 RENDER_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
 #: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
 #: mean execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3);
@@ -73,14 +77,14 @@ def reset_noise_halfwidths(scale: float | tuple[float, float]) -> tuple[float, f
     return float(values[0]), float(values[1])
 
 
-@dataclass(frozen=True)
-class TrueState:
-    """What the info reports of the simulated robot: slider positions q [m], task pose (z [m],
-    roll, pitch [rad]) and amplifier currents [A] after a valid control period."""
-
-    q: NDArray[np.float64]
-    pose: NDArray[np.float64]
-    current: NDArray[np.float64]
+def checked_volts(params: RobotParams, action: ArrayLike) -> NDArray[np.float64]:
+    """An action as three finite volts [V]; ``ValueError`` naming the component otherwise."""
+    desired = np.asarray(action, dtype=float)
+    if desired.shape != (3,):
+        raise ValueError(f"action must have shape (3,) (one per slider), got {desired.shape}")
+    if not math.isfinite(desired[0] + desired[1] + desired[2]):
+        sensors.dac_output(params, desired)  # raises, naming the component
+    return desired
 
 
 class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -155,18 +159,26 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.end_stop_margin = float(end_stop_margin)
         self._reference_source = reference
 
-        self.plant = Plant(self.robot, sim_options)
+        settings = EnvSettings(reference, self.sensor_noise, self.randomization,
+                               self.action_latency, self.compute_delay)
+        #: the pipeline: this environment as a batch of one (its row 0)
+        self.batch = EnvBatch(self.robot, [settings], self._default_reference, self._rng,
+                              sim_options, self.reward_options, preview, velocity_cutoff_hz,
+                              self.end_stop_margin, threads=1,
+                              physics_limits=self.physics_limits,
+                              reset_noise=self.reset_noise_scale,
+                              action_scale=self.action_scale)
+        self.plant = self.batch.plants[0]
         self.frame_skip = self.plant.steps_per_period(self.compute_delay)
         self.dt = self.params.control_period
-        self.obs_layout = ObsLayout(self.params, preview)
-        self._builder = ObservationBuilder(self.params, self.obs_layout, velocity_cutoff_hz)
+        self.obs_layout = self.batch.layout
+        self._builder = self.batch.builders[0]
         self._max_speed = self.physics_limits.max_speed(self.params)
         self._max_acceleration = self.physics_limits.max_acceleration(self.params)
 
-        self.normalized_action: NormalizedAction | None = None
-        if self.action_scale == "normalized":
-            self.normalized_action = NormalizedAction(self.params, self.obs_layout,
-                                                      NORMALIZED_SPAN)
+        #: the normalised action's map onto volts (None with ``action_scale="volts"``)
+        self.normalized_action: NormalizedAction | None = self.batch.normalized_action
+        if self.normalized_action is not None:
             self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         else:
             v = np.float32(self.params.dac_range)
@@ -188,17 +200,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight,
                                                                           self.height)
         self._renderer: Any = None
-        self.reference: Reference | None = None
-        self.samples: ReferenceSamples | None = None
-        self._k = 0
+        self._started = False
         self._ended = ""
-        self._q_homed = np.zeros(3)
-        self.encoder_origin = np.zeros(3)
-        self._counts = np.zeros(3, dtype=np.int64)
-        self._last_applied = np.zeros(3)
-        self._obs: NDArray[np.float32] = np.zeros(self.obs_layout.size, dtype=np.float32)
-        self._true = TrueState(np.zeros(3), np.zeros(3), np.zeros(3))
-        self._pending: deque[NDArray] = deque()
 
     @property
     def model(self) -> Any:
@@ -209,6 +212,38 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def data(self) -> Any:
         """The MuJoCo data (``mujoco.MjData``) of the plant."""
         return self.plant.data
+
+    @property
+    def reference(self) -> Reference | None:
+        """The episode's reference (None before the first reset)."""
+        return self.batch.references[0]
+
+    @property
+    def samples(self) -> ReferenceSamples | None:
+        """The episode's reference sampled every control period (the episode samples it as it
+        goes; asking for all of it samples the rest now)."""
+        return self.batch.samples(0)
+
+    @property
+    def encoder_origin(self) -> NDArray[np.float64]:
+        """The drawing's slider positions of the homing pose [m]: what the counters' zero
+        reads as."""
+        return self.batch.floats[0, kernel.ORIGIN:kernel.ORIGIN + 3].copy()
+
+    @property
+    def _obs(self) -> NDArray[np.float32]:
+        """The observation last returned (what a normalised action is taken on)."""
+        return self.batch.obs[0]
+
+    @property
+    def _k(self) -> int:
+        return int(self.batch.ints[0, kernel.K])
+
+    def _rng(self, i: int) -> np.random.Generator:
+        return self.np_random
+
+    def _default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
+        return self.default_reference(rng)
 
     def __getstate__(self) -> dict[str, Any]:
         """``pickle`` and ``copy.deepcopy`` copy everything but the renderer (an OpenGL
@@ -222,21 +257,6 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """The reference of an episode when none is given (subclasses choose)."""
         raise NotImplementedError
 
-    def _draw_reference(self, options: Mapping[str, Any]) -> Reference:
-        source = options.get("reference", self._reference_source)
-        if source is None:
-            return self.default_reference(self.np_random)
-        if isinstance(source, Reference):
-            return source
-        if callable(source):
-            ref = source(self.params, self.np_random)
-            if not isinstance(ref, Reference):
-                raise TypeError(f"the reference factory returned {type(ref).__name__}, "
-                                "not a prs3_env.references.Reference")
-            return ref
-        raise TypeError(f"reference must be a Reference or a callable (params, rng) -> "
-                        f"Reference, got {type(source).__name__}")
-
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[NDArray[np.float32], dict]:
@@ -244,67 +264,31 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         Raises ``ValueError`` (naming the time and the coordinate) when the reference leaves
         the workspace, and :class:`~prs3_env.robot.kinematics.KinematicsError` when the initial
-        pose (noise included) is outside it.
+        pose (noise included) is outside it. The reference is sampled as the episode reaches
+        it: one that leaves the workspace after its first 0.15 s raises from the :meth:`step`
+        that reaches it.
         """
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - set(RESET_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; accepted: "
-                             f"{', '.join(RESET_OPTIONS)}")
-        self.reference = self._draw_reference(options)
-        n = int(math.floor(self.reference.duration / self.dt + 1e-9))
-        self.samples = sample_reference(self.params, self.reference, np.arange(n + 1) * self.dt)
-        initial = np.asarray(options.get("initial_pose", self.samples.pose[0]), dtype=float)
-        perturbation = options.get("perturbation") or self.randomization.draw(self.np_random)
-        pose, pose_d, qd = self._start_state(initial)
-        self.plant.perturb(perturbation)
-        self.plant.reset(pose, pose_d)
-        self._k = 0
-        self._ended = ""
-        # homing: the counters start at zero here, which the controller takes for the drawing's
-        # slider positions of the start pose (a robot as built is not exactly there)
-        self._q_homed = self.plant.q
-        self.encoder_origin = kinematics.inverse(self.params, pose)
-        self._last_applied = np.zeros(3)
-        q_meas = self._measure()
-        s = self.samples
-        self._builder.set_reference(s.q, s.qd, s.qdd, s.pose)
-        self._builder.reset(q_meas, pose, qd)
-        self._pending = deque(np.zeros(3) for _ in range(self.action_latency))
-        self._true = self._true_state()
-        self._obs = self._builder.observe(q_meas, 0, np.zeros(3), first=True)
-        info = self._get_info(np.zeros(3), np.zeros(3), 0.0, q_meas)
-        info["perturbation"] = self.plant.perturbation
+        self._started = False
+        info = self.batch.reset(0, options)
+        self._started, self._ended = True, ""
         if self.render_mode == "human":
             self.render()
-        return self._obs.copy(), info
+        return self.batch.obs[0].copy(), info
 
     def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         self._check_running()
-        desired, applied = self._apply_action(action)
-        gap, failure = self._simulate(applied)
-        self._k += 1
-        if failure:  # diverged: everything below comes from the last valid state
-            q_meas = self._builder.velocity.position
-        else:
-            q_meas = self._measure()
-            self._true = self._true_state()
-        obs, failure = self._get_obs(q_meas, applied, failure)
-        self._last_applied = applied
-        failure = failure or self._failure()
-        reward, terms = self._get_reward(q_meas, applied, failure)
-        terminated = bool(failure)
-        truncated = not terminated and self._k >= len(self._samples.t) - 1
-        info = self._get_info(desired, applied, gap, q_meas)
-        info.update(terms, failure=failure)
+        batch = self.batch
+        batch.step_one(self._checked_action(action))
+        out = batch.out[0]
+        terminated, truncated = bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED])
+        info = batch.info(0)
         if terminated or truncated:
-            self._ended = (f"terminated by a failure ({failure})" if terminated else
+            self._ended = (f"terminated by a failure ({info['failure']})" if terminated else
                            "truncated at the end of its reference")
-        self._obs = obs
         if self.render_mode == "human":
             self.render()
-        return obs.copy(), reward, terminated, truncated, info
+        return batch.obs[0].copy(), float(out[kernel.REWARD]), terminated, truncated, info
 
     def render(self) -> Any:
         """A frame in the ``render_mode`` the environment was made with: ``"rgb_array"``
@@ -328,154 +312,25 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._renderer.close()
             self._renderer = None
 
-    # --- the pieces of reset and step ------------------------------------------------------
-    @property
-    def _samples(self) -> ReferenceSamples:
-        assert self.samples is not None  # set by reset(), which _check_running() requires
-        return self.samples
-
+    # --- the pieces of a step --------------------------------------------------------------
     def _check_running(self) -> None:
         """Raise ``RuntimeError`` before the first reset and after the episode ended."""
-        if self.samples is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         if self._ended:
             raise RuntimeError(f"step() after the episode ended: it was {self._ended} at "
                                f"t = {self._k * self.dt:.2f} s; call reset() to start another")
 
-    def _start_state(self, pose: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """The start pose, its rate and the slider velocities [m/s]: ``pose`` at rest, with
-        ``reset_noise_scale``'s uniform noise on the slider positions and velocities."""
-        status = kinematics.workspace_check(self.params, pose)
-        if not status.inside:
-            raise kinematics.KinematicsError(
-                f"initial_pose {pose.tolist()} is outside the workspace: "
-                + "; ".join(status.violations))
-        dq, dqd = self.reset_noise_scale
-        if dq == 0.0 and dqd == 0.0:
-            return pose, np.zeros(3), np.zeros(3)
-        q = kinematics.inverse(self.params, pose) + self.np_random.uniform(-dq, dq, 3)
-        noisy = kinematics.forward(self.params, q, guess=pose)
-        status = kinematics.workspace_check(self.params, noisy)
-        if not status.inside:
-            raise kinematics.KinematicsError(
-                f"the initial pose with reset noise, {noisy.tolist()}, is outside the "
-                "workspace: " + "; ".join(status.violations) + "; reduce reset_noise_scale")
-        qd = self.np_random.uniform(-dqd, dqd, 3)
-        pose_d, _ = kinematics.task_rates(self.params, noisy, qd)
-        return noisy, pose_d, qd
-
-    def _apply_action(self, action: ArrayLike) -> tuple[NDArray, NDArray]:
-        """The desired volts and what the DAC applies this period (quantised, saturated,
-        delayed by ``action_latency`` periods). A normalised action is mapped onto volts at
-        the observation just returned. NaN or inf raises ``ValueError`` naming it."""
+    def _checked_action(self, action: ArrayLike) -> NDArray[np.float64]:
+        """The action as three finite numbers (volts, or the normalised action, which the step
+        maps onto volts at the observation just returned); ``ValueError`` naming the component
+        otherwise."""
+        if self.normalized_action is None:
+            return checked_volts(self.params, action)
         a = np.asarray(action, dtype=float)
         if a.shape != (3,):
             raise ValueError(f"action must have shape (3,) (one per slider), got {a.shape}")
-        if self.normalized_action is not None:
-            desired = self.normalized_action.to_volts(a, self._obs)
-        else:
-            desired = a
-        applied = sensors.dac_output(self.params, desired)
-        if self.action_latency:
-            self._pending.append(applied)
-            applied = self._pending.popleft()
-        return desired, applied
-
-    def _simulate(self, applied: NDArray) -> tuple[float, str]:
-        """One control period of physics: the DAC holds last period's output for the
-        computation delay, then this period's; the worst loop-closure gap [m] and a failure
-        when the simulation diverged or left what the mechanism can do
-        (:class:`PhysicsLimits`)."""
-        try:
-            gap = self.plant.step(applied, self._last_applied, self.compute_delay)
-        except PlantError as exc:
-            return math.nan, f"physics: {exc}"
-        return gap, self._divergence(gap)
-
-    def _divergence(self, gap: float) -> str:
-        """Why the plant's new state is not to be trusted (``"physics: ..."``), or ""."""
-        t = self.plant.time
-        measured = (("position", "m", self.plant.q), ("velocity", "m/s", self.plant.qd),
-                    ("acceleration", "m/s^2", self.plant.qdd))
-        for name, _, values in measured:
-            if not np.all(np.isfinite(values)):
-                i = int(np.flatnonzero(~np.isfinite(values))[0])
-                return f"physics: slider {i} {name} is {values[i]} at t = {t:.3f} s"
-        limits = self.physics_limits
-        if gap > limits.max_gap:
-            return (f"physics: loop-closure gap {gap * 1e3:.3f} mm at t = {t:.3f} s, over the "
-                    f"{limits.max_gap * 1e3:g} mm limit (the closed chain came apart)")
-        for (name, unit, values), limit, why in (
-                (measured[1], self._max_speed,
-                 f"{limits.speed_factor:g} x what the peak force gives over the stroke"),
-                (measured[2], self._max_acceleration,
-                 f"{limits.acceleration_factor:g} x the peak force on the rotor inertia")):
-            i = int(np.argmax(np.abs(values)))
-            if abs(values[i]) > limit:
-                return (f"physics: slider {i} {name} {values[i]:+.3f} {unit} at t = {t:.3f} s, "
-                        f"beyond the {limit:.3f} {unit} the drive can reach ({why})")
-        return ""
-
-    def _get_obs(self, q_meas: NDArray, applied: NDArray,
-                 failure: str) -> tuple[NDArray[np.float32], str]:
-        """The observation of the new period; a failed forward kinematics is a failure."""
-        try:
-            return self._builder.observe(q_meas, self._k, applied), failure
-        except kinematics.KinematicsError as exc:
-            obs = self._builder.observe(q_meas, self._k, applied, first=True)
-            return obs, failure or f"kinematics: {exc}"
-
-    def _get_reward(self, q_meas: NDArray, applied: NDArray,
-                    failure: str) -> tuple[float, dict[str, float]]:
-        """The reward and its terms, which sum to it exactly (:class:`RewardOptions`)."""
-        opt = self.reward_options
-        tracking = -opt.tracking_cost(q_meas - self._samples.q[self._k])
-        effort = -opt.effort_cost(applied, self.params.dac_range)
-        failed = -opt.failure_cost(len(self._samples.t) - 1, self._k) if failure else 0.0
-        reward = tracking + effort + failed
-        return reward, {"reward_tracking": tracking, "reward_effort": effort,
-                        "reward_failure": failed}
-
-    def _measure(self) -> NDArray[np.float64]:
-        """Slider positions as the encoders report them [m]: counts since homing (optional
-        count noise), as positions from the homing pose's drawing values."""
-        q = self.plant.q
-        if self.sensor_noise:
-            q = q + self.np_random.normal(0.0, self.sensor_noise, 3) * \
-                self.params.encoder_resolution
-        self._counts = sensors.position_to_counts(self.params, q, self._q_homed)
-        return sensors.counts_to_position(self.params, self._counts, self.encoder_origin)
-
-    def _true_state(self) -> TrueState:
-        return TrueState(self.plant.q, self.plant.pose(), self.plant.current)
-
-    def _failure(self) -> str:
-        """Why the episode must end now (end stop, rod angle limit), or ""."""
-        p = self.params
-        lo, hi = p.slider_min + self.end_stop_margin, p.slider_max - self.end_stop_margin
-        for i, q in enumerate(self.plant.q.tolist()):
-            if not lo < q < hi:
-                return f"end_stop: slider {i} at {q:.5f} m reached its end stop"
-        for i, psi in enumerate(self.plant.rod_elevation.tolist()):
-            if not p.rod_elevation_min < psi < p.rod_elevation_max:
-                return (f"rod_angle: rod {i} at {psi:.4f} rad is past its joint limits "
-                        f"[{p.rod_elevation_min:.4f}, {p.rod_elevation_max:.4f}] rad")
-        return ""
-
-    def _get_info(self, desired: NDArray, applied: NDArray, gap: float,
-                  q_meas: NDArray) -> dict:
-        s, k, true = self._samples, self._k, self._true
-        return {
-            "time": k * self.dt,
-            "q": true.q.copy(),
-            "q_measured": q_meas.copy(),
-            "encoder_counts": self._counts.copy(),
-            "q_ref": s.q[k].copy(),
-            "pose": true.pose.copy(),
-            "pose_ref": s.pose[k].copy(),
-            "voltage_desired": np.array(desired, dtype=float),
-            "voltage_applied": np.array(applied, dtype=float),
-            "current": true.current.copy(),
-            "constraint_violation": gap,
-            "failure": "",
-        }
+        if not math.isfinite(a[0] + a[1] + a[2]):
+            i = int(np.flatnonzero(~np.isfinite(a))[0])
+            raise ValueError(f"action[{i}] is {a[i]}: a normalised action must be finite")
+        return a
