@@ -324,6 +324,97 @@ def box_plot(results: Sequence[EpisodeResult], refs: Sequence[NamedReference],
     return path
 
 
+def paired_ratio(results: Sequence[EpisodeResult], refs: Sequence[NamedReference], a: str,
+                 b: str, family: str) -> Spread | None:
+    """Per episode (the same condition and reference), policy ``a``'s RMS slider error over
+    ``b``'s: a paired comparison, with its spread; None if either is missing."""
+    def by_task(name: str) -> dict[str, float]:
+        return {r.task: _rms_joint(r) for r in results
+                if r.policy == name and family_of(r.task, refs) == family}
+
+    ea, eb = by_task(a), by_task(b)
+    common = sorted(set(ea) & set(eb))
+    if not common:
+        return None
+    ratios = [ea[t] / eb[t] if np.isfinite(ea[t]) and np.isfinite(eb[t]) else math.inf
+              for t in common]
+    return Spread.of(ratios)
+
+
+def _overlap(x: Spread, y: Spread) -> bool:
+    return x.median_ci[0] <= y.median_ci[1] and y.median_ci[0] <= x.median_ci[1]
+
+
+def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
+             refs: Sequence[NamedReference], delays: dict[str, float],
+             models: dict[str, tuple[float, float]], agent: str | None = "rl_agent",
+             baseline: str = "paden_panja") -> str:
+    """What the tables show, in sentences computed from them: the best law on each axis (with
+    the laws whose interval overlaps the best's), the paper's ranking, and the agent."""
+    lines = ["## What it shows", ""]
+    laws = [s for s in summaries if s.policy != agent]
+    for family in FAMILIES:
+        rows = [s for s in laws if s.family == family and s.failures == 0]
+        if not rows:
+            continue
+        best = min(rows, key=lambda r: r.rms_joint_m.median)
+        tied = [r.policy for r in rows if r is not best and _overlap(r.rms_joint_m,
+                                                                      best.rms_joint_m)]
+        calm = min(rows, key=lambda r: r.chatter_v)
+        lines.append(
+            f"* **Accuracy, {family.replace('_', ' ')}**: `{best.policy}`, median "
+            f"{best.rms_joint_m.text(1e3)} mm" + (
+                f"; within its 95 % interval: {', '.join(f'`{t}`' for t in tied)}" if tied
+                else "; no other law's interval overlaps it") +
+            f". **Effort**: the calmest command is `{calm.policy}`'s "
+            f"({calm.chatter_v:.3f} V RMS period-to-period change).")
+    if delays:
+        law_delays = {k: v for k, v in delays.items() if k != agent}
+        top = max(law_delays.values())
+        most = [k for k, v in law_delays.items() if v == top]
+        least = min(law_delays, key=lambda k: law_delays[k])
+        lines.append(f"* **Robustness to loop delay**: {', '.join(f'`{k}`' for k in most)} "
+                     f"({1e3 * top:.1f} ms of total delay); the least, `{least}` "
+                     f"({1e3 * law_delays[least]:.1f} ms).")
+    if models:
+        widest = max(models, key=lambda k: models[k][1] / models[k][0])
+        narrowest = min(models, key=lambda k: models[k][1] / models[k][0])
+        lines.append(f"* **Robustness to model error**: `{widest}` stands its model's every "
+                     f"parameter scaled x{models[widest][0]:g}-x{models[widest][1]:g}; "
+                     f"`{narrowest}` only x{models[narrowest][0]:g}-x{models[narrowest][1]:g}.")
+    ratio = paired_ratio(results, refs, "inverse_dynamics_tracking", "paden_panja", "tracking")
+    if ratio is not None:
+        lo, hi = ratio.median_ci
+        verdict = ("appears" if lo > 1.5 else "appears weakly" if lo > 1.0 else
+                   "does not appear: inverse dynamics tracks better" if hi < 1.0 else
+                   "does not appear: the two are not distinguishable")
+        lines.append(f"* **The paper's tracking ranking** (passivity ahead of inverse dynamics, "
+                     f"about 3x in Table 6) {verdict} on this robot: inverse dynamics' error over "
+                     f"Paden-Panja's, paired per episode, median {ratio.median:.2f} "
+                     f"[{lo:.2f}, {hi:.2f}].")
+    if agent and any(s.policy == agent for s in summaries):
+        for family in FAMILIES:
+            mine = next((s for s in summaries if s.policy == agent and s.family == family), None)
+            base = next((s for s in summaries if s.policy == baseline and s.family == family),
+                        None)
+            if mine is None or base is None:
+                continue
+            pr = paired_ratio(results, refs, agent, baseline, family)
+            assert pr is not None
+            lines.append(
+                f"* **The agent, {family.replace('_', ' ')}**: {mine.failures} failures in "
+                f"{mine.episodes} episodes; median {mine.rms_joint_m.text(1e3)} mm against "
+                f"`{baseline}`'s {base.rms_joint_m.text(1e3)} mm, p90 "
+                f"{fmt(mine.rms_joint_m.p90, 1e3)} against {fmt(base.rms_joint_m.p90, 1e3)}; "
+                f"its error over its baseline's, paired per episode: median {pr.median:.2f} "
+                f"[{pr.median_ci[0]:.2f}, {pr.median_ci[1]:.2f}], worst {fmt(pr.worst)}; "
+                f"chatter {mine.chatter_v:.3f} V against {base.chatter_v:.3f} V.")
+        if agent in delays:
+            lines.append(f"  Its delay margin: {1e3 * delays[agent]:.1f} ms (`{baseline}`: "
+                         f"{1e3 * delays.get(baseline, math.nan):.1f} ms).")
+    return "\n".join(lines) + "\n"
+
+
 def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
            refs: Sequence[NamedReference], delays: dict[str, float],
            models: dict[str, tuple[float, float]], out_dir: str | Path) -> dict[str, Path]:
@@ -346,6 +437,7 @@ def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
         "nominal plant; model margin: the range of factors on every parameter of its model "
         "over which it does.", "",
         tables(summaries, delays, models), f"![box plots]({png.name})", "",
+        findings(summaries, results, refs, delays, models), "",
         "## The eval conditions", "",
         "| condition | seed | payload [kg] | friction | gain | delay [ms] | noise [counts] |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",

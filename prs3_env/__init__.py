@@ -11,7 +11,9 @@ Layers, each importing only those before it (``docs/architecture.md``):
 * :mod:`prs3_env.sim`: the MuJoCo plant;
 * :mod:`prs3_env.envs`: the Gymnasium environments ``PRS3-Track-v0`` and
   ``PRS3-PointToPoint-v0`` (volts), and ``PRS3-TrackNormalized-v0`` and
-  ``PRS3-PointToPointNormalized-v0`` (the same with actions in [-1, 1] about the gravity hold);
+  ``PRS3-PointToPointNormalized-v0`` (the same with actions in [-1, 1] about the gravity hold),
+  and ``PRS3-TrackRandomized-v0`` and ``PRS3-PointToPointRandomized-v0`` (each episode on
+  another plant and loop of the robustness protocol's training distribution);
 * :mod:`prs3_env.identification`: identification of the dynamic model from run logs.
 
 Importing this package imports neither MuJoCo nor Gymnasium. The environments are registered
@@ -36,6 +38,7 @@ EPISODE_STEPS = 1000  # 10 s at the 10 ms control period
 
 _TRACK = "prs3_env.envs.track_v0:PRS3TrackEnv"
 _POINT_TO_POINT = "prs3_env.envs.point_to_point_v0:PRS3PointToPointEnv"
+_RANDOMIZED = "prs3_env.envs.randomized:PRS3RandomizedEnv"
 
 #: Gymnasium id -> (entry point of the environment class, its default arguments). The
 #: "Normalized" ids take actions in [-1, 1] about the gravity hold (``prs3_env.action``).
@@ -44,6 +47,8 @@ ENVIRONMENTS: dict[str, tuple[str, dict[str, str]]] = {
     "PRS3-PointToPoint-v0": (_POINT_TO_POINT, {}),
     "PRS3-TrackNormalized-v0": (_TRACK, {"action_scale": "normalized"}),
     "PRS3-PointToPointNormalized-v0": (_POINT_TO_POINT, {"action_scale": "normalized"}),
+    "PRS3-TrackRandomized-v0": (_RANDOMIZED, {"task": "tracking"}),
+    "PRS3-PointToPointRandomized-v0": (_RANDOMIZED, {"task": "point_to_point"}),
 }
 
 

@@ -1,0 +1,116 @@
+"""Every episode on another plant and loop: domain randomisation over a condition distribution.
+
+:class:`PRS3RandomizedEnv` holds a pool of conditions of :mod:`prs3_env.envs.conditions` (by
+default the robustness protocol's first 64 ``train`` conditions: robots as built, payloads,
+friction, amplifier gains, computation delays, encoder noise) and at each reset runs the episode
+in the environment of one of them, drawn by the episode's seed. The environments are built
+lazily, one per condition, and kept: a robot as built is a MuJoCo model of its own. Everything
+a policy sees is the same for every condition (observation layout, action space, the drawing
+``params``), as it is for one controller facing many built robots.
+
+=================  ==========================================================================
+argument           meaning
+=================  ==========================================================================
+``task``           ``"tracking"`` (:class:`~prs3_env.envs.track_v0.PRS3TrackEnv`) or
+                   ``"point_to_point"``
+``conditions``     how many conditions of the set the pool holds (default 64)
+``set_name``       ``"train"`` (default) or ``"eval"``
+``distribution``   the :class:`~prs3_env.envs.conditions.Distribution` (default: the protocol's)
+other keywords     passed to every environment (``action_scale``, ``reference``, ``reward``...);
+                   ``robot``, ``compute_delay``, ``sensor_noise`` and ``randomization`` are the
+                   conditions' and are refused
+=================  ==========================================================================
+
+``info["condition"]`` names the episode's condition at reset; ``reset(options=...)`` accepts the
+inner environments' options, and ``"condition"`` (an index into the pool) to choose one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from prs3_env.envs.base import PRS3BaseEnv
+from prs3_env.envs.conditions import Condition, Distribution, draw_conditions
+from prs3_env.envs.point_to_point_v0 import PRS3PointToPointEnv
+from prs3_env.envs.track_v0 import PRS3TrackEnv
+
+TASKS: dict[str, type[PRS3BaseEnv]] = {"tracking": PRS3TrackEnv,
+                                       "point_to_point": PRS3PointToPointEnv}
+CONDITION_ARGUMENTS = ("robot", "compute_delay", "sensor_noise", "randomization")
+
+
+class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """The tracking (or point-to-point) task, each episode on one condition of a pool drawn
+    from a plant and loop distribution (see the module docstring for the arguments)."""
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(self, task: str = "tracking", conditions: int = 64, set_name: str = "train",
+                 distribution: Distribution | None = None, **env_kwargs: Any) -> None:
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+        taken = sorted(set(env_kwargs) & set(CONDITION_ARGUMENTS))
+        if taken:
+            raise ValueError(f"{taken} are the conditions' own (each episode draws them); pass "
+                             "a Distribution instead")
+        if conditions < 1:
+            raise ValueError(f"conditions must be at least 1, got {conditions}")
+        self.task = task
+        self.pool: list[Condition] = draw_conditions(set_name, conditions, distribution)
+        self._env_kwargs = dict(env_kwargs)
+        self._envs: dict[int, PRS3BaseEnv] = {}
+        first = self.environment(0)
+        self.action_space = first.action_space
+        self.observation_space = first.observation_space
+        self.render_mode = first.render_mode
+        self.params = first.params          # the drawing: the same for every condition
+        self.obs_layout = first.obs_layout
+        self.dt = first.dt
+        self.condition: Condition = self.pool[0]
+        self._active: PRS3BaseEnv = first
+
+    def environment(self, index: int) -> PRS3BaseEnv:
+        """The environment of pool condition ``index`` (built on first use)."""
+        env = self._envs.get(index)
+        if env is None:
+            cond = self.pool[index]
+            env = TASKS[self.task](**{**self._env_kwargs, **cond.env_kwargs()})
+            self._envs[index] = env
+        return env
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[NDArray[np.float32], dict]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        index = options.pop("condition", None)
+        if index is None:
+            index = int(self.np_random.integers(len(self.pool)))
+        elif not (isinstance(index, int | np.integer) and 0 <= index < len(self.pool)):
+            raise ValueError(f"condition must index the pool of {len(self.pool)}, got {index!r}")
+        self.condition = self.pool[int(index)]
+        self._active = self.environment(int(index))
+        options.setdefault("perturbation", self.condition.perturbation())
+        obs, info = self._active.reset(seed=int(self.np_random.integers(2**31)),
+                                       options=options)
+        info["condition"] = self.condition.describe()
+        return obs, info
+
+    def step(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
+        return self._active.step(action)
+
+    def render(self) -> Any:
+        return self._active.render()
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+
+    @property
+    def environments(self) -> Mapping[int, PRS3BaseEnv]:
+        """The environments built so far, by pool index."""
+        return self._envs
