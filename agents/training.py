@@ -108,7 +108,25 @@ class TrainingRecord:
     steps_per_s: float
 
 
-VECTORIZATIONS = ("batched", "subprocess")
+VECTORIZATIONS = ("auto", "batched", "subprocess")
+
+
+def resolve_vectorization(env_id: str, vectorization: str) -> str:
+    """``"batched"`` or ``"subprocess"`` for ``env_id``: ``"auto"`` is batched where the id has
+    a batched vector environment (``prs3_env.VECTOR_ENTRY_POINTS``) and subprocess otherwise
+    (the randomized environments: each condition is a MuJoCo model of its own)."""
+    from prs3_env import VECTOR_ENTRY_POINTS
+
+    if vectorization not in VECTORIZATIONS:
+        raise ValueError(f"vectorization must be one of {VECTORIZATIONS}, got "
+                         f"{vectorization!r}")
+    if vectorization == "auto":
+        return "batched" if env_id in VECTOR_ENTRY_POINTS else "subprocess"
+    if vectorization == "batched" and env_id not in VECTOR_ENTRY_POINTS:
+        raise ValueError(f"{env_id} has no batched vector environment (ids that have one: "
+                         f"{sorted(VECTOR_ENTRY_POINTS)}); use vectorization='subprocess' "
+                         "or 'auto'")
+    return vectorization
 
 
 def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, seed: int = 0,
@@ -117,7 +135,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
           eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
           progress_bar: bool = True, env_kwargs: dict | None = None,
           command: str | None = None, normalize_obs: bool | None = None,
-          vectorization: str = "batched") -> TrainingRecord:
+          vectorization: str = "auto") -> TrainingRecord:
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
@@ -128,12 +146,10 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     observation normalisation (``VecNormalize``); default: on for residual RL (the shipped
     agent's recipe), off for plain RL, whose observation the layout already scales (PPO with it
     reached 18 mm in 30,000 steps, without it 0.84 mm). ``vectorization``: ``"batched"`` (the
-    batched vector environment, one process) or ``"subprocess"`` (one environment per process
-    for ``n_envs > 1``).
+    batched vector environment, one process), ``"subprocess"`` (one environment per process
+    for ``n_envs > 1``) or ``"auto"`` (:func:`resolve_vectorization`).
     """
-    if vectorization not in VECTORIZATIONS:
-        raise ValueError(f"vectorization must be one of {VECTORIZATIONS}, got "
-                         f"{vectorization!r}")
+    vectorization = resolve_vectorization(env_id, vectorization)
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise

@@ -18,9 +18,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--bound", type=float, default=0.5,
                     help="largest residual correction [V] (with --residual)")
     tr.add_argument("--n-envs", type=int, default=2, help="environments stepped together")
-    tr.add_argument("--vectorization", choices=("batched", "subprocess"), default="batched",
-                    help="batched: one vector environment on worker threads (default); "
-                         "subprocess: one environment per process")
+    tr.add_argument("--vectorization", choices=("auto", "batched", "subprocess"),
+                    default="auto",
+                    help="batched: one vector environment on worker threads; subprocess: one "
+                         "environment per process; auto (default): batched where the "
+                         "environment has a batched vector environment, else subprocess")
     tr.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=None,
                     help="running observation normalisation (VecNormalize); default: on with "
                          "--residual, off without")
