@@ -347,12 +347,13 @@ def _overlap(x: Spread, y: Spread) -> bool:
 
 def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
              refs: Sequence[NamedReference], delays: dict[str, float],
-             models: dict[str, tuple[float, float]], agent: str | None = "rl_agent",
+             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
              baseline: str = "paden_panja") -> str:
     """What the tables show, in sentences computed from them: the best law on each axis (with
-    the laws whose interval overlaps the best's), the paper's ranking, and the agent."""
+    the laws whose interval overlaps the best's), the paper's ranking, and each agent (by table
+    name) against ``baseline``."""
     lines = ["## What it shows", ""]
-    laws = [s for s in summaries if s.policy != agent]
+    laws = [s for s in summaries if s.policy not in agents]
     for family in FAMILIES:
         rows = [s for s in laws if s.family == family and s.failures == 0]
         if not rows:
@@ -369,7 +370,7 @@ def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
             f". **Effort**: the calmest command is `{calm.policy}`'s "
             f"({calm.chatter_v:.3f} V RMS period-to-period change).")
     if delays:
-        law_delays = {k: v for k, v in delays.items() if k != agent}
+        law_delays = {k: v for k, v in delays.items() if k not in agents}
         top = max(law_delays.values())
         most = [k for k, v in law_delays.items() if v == top]
         least = min(law_delays, key=lambda k: law_delays[k])
@@ -392,7 +393,9 @@ def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
                      f"about 3x in Table 6) {verdict} on this robot: inverse dynamics' error over "
                      f"Paden-Panja's, paired per episode, median {ratio.median:.2f} "
                      f"[{lo:.2f}, {hi:.2f}].")
-    if agent and any(s.policy == agent for s in summaries):
+    for agent in agents:
+        if not any(s.policy == agent for s in summaries):
+            continue
         for family in FAMILIES:
             mine = next((s for s in summaries if s.policy == agent and s.family == family), None)
             base = next((s for s in summaries if s.policy == baseline and s.family == family),
@@ -402,7 +405,7 @@ def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
             pr = paired_ratio(results, refs, agent, baseline, family)
             assert pr is not None
             lines.append(
-                f"* **The agent, {family.replace('_', ' ')}**: {mine.failures} failures in "
+                f"* **`{agent}`, {family.replace('_', ' ')}**: {mine.failures} failures in "
                 f"{mine.episodes} episodes; median {mine.rms_joint_m.text(1e3)} mm against "
                 f"`{baseline}`'s {base.rms_joint_m.text(1e3)} mm, p90 "
                 f"{fmt(mine.rms_joint_m.p90, 1e3)} against {fmt(base.rms_joint_m.p90, 1e3)}; "
@@ -417,8 +420,11 @@ def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
 
 def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
            refs: Sequence[NamedReference], delays: dict[str, float],
-           models: dict[str, tuple[float, float]], out_dir: str | Path) -> dict[str, Path]:
-    """Write ``robustness.md``, ``robustness.json`` and ``robustness.png``; their paths."""
+           models: dict[str, tuple[float, float]], out_dir: str | Path,
+           agents: Sequence[str] = ("rl_agent",)) -> dict[str, Path]:
+    """Write ``robustness.md``, ``robustness.json`` and ``robustness.png``; their paths.
+    ``agents``: the table names of the agents among the policies (the findings compare each
+    with its baseline)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summaries = summarize(results, refs)
@@ -437,7 +443,7 @@ def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
         "nominal plant; model margin: the range of factors on every parameter of its model "
         "over which it does.", "",
         tables(summaries, delays, models), f"![box plots]({png.name})", "",
-        findings(summaries, results, refs, delays, models), "",
+        findings(summaries, results, refs, delays, models, agents), "",
         "## The eval conditions", "",
         "| condition | seed | payload [kg] | friction | gain | delay [ms] | noise [counts] |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",

@@ -14,8 +14,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     comp.add_argument("--out", default="results/compare", help="output folder")
     comp.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     comp.add_argument("--controllers", nargs="*", help="subset of the controllers")
-    comp.add_argument("--agent", action="append", default=None, metavar="FILE",
-                      help="an agent file to compare beside the controllers (repeatable; "
+    comp.add_argument("--agent", action="append", default=None, metavar="[NAME=]FILE",
+                      help="an agent file to compare beside the controllers, under the table "
+                           "name NAME (default rl_agent, or agent_K for several; repeatable; "
                            "default: the shipped agent; 'none' for no agent)")
     comp.add_argument("--conditions", type=int, default=8,
                       help="eval plants and loops drawn from the protocol's distribution")
@@ -46,7 +47,6 @@ def run(args: argparse.Namespace) -> int:
     if args.nominal:
         return _nominal(args, names, executor, ray_address, start)
     from experiments.robustness import (
-        AgentSpec,
         ProtocolSize,
         delay_margin,
         model_margin,
@@ -56,9 +56,11 @@ def run(args: argparse.Namespace) -> int:
         tables,
     )
 
-    agent_files = [] if args.agent == ["none"] else (args.agent or [None])
-    agents = [AgentSpec(path, "rl_agent" if len(agent_files) == 1 else f"agent_{k}")
-              for k, path in enumerate(agent_files)]
+    try:
+        agents = agent_specs(args.agent, names)
+    except ValueError as err:
+        print(f"prs3 compare: {err}", file=sys.stderr)
+        return 2
     policies = list(names) + agents
     size = ProtocolSize(conditions=args.conditions, random_references=args.references)
     print(f"prs3 compare: {len(policies)} policies on the robustness protocol "
@@ -71,11 +73,38 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_margins:
         delays = delay_margin(policies, workers=args.workers)
         models = model_margin([n for n in names if n != "pid"], workers=args.workers)
-    paths = report(results, conditions, refs, delays, models, args.out)
+    paths = report(results, conditions, refs, delays, models, args.out,
+                   agents=[a.name for a in agents])
     print(tables(summarize(results, refs), delays, models))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
+
+
+def agent_specs(given: list[str] | None, controllers: list[str]) -> list:
+    """The ``--agent`` arguments as :class:`~experiments.robustness.AgentSpec` (``NAME=FILE``
+    or ``FILE``; None: the shipped agent; ``["none"]``: no agent), or a ``ValueError`` naming
+    the argument that is not a fresh table name."""
+    from experiments.robustness import AgentSpec
+
+    if given == ["none"]:
+        return []
+    entries = given or [None]
+    specs = []
+    for k, entry in enumerate(entries):
+        default = "rl_agent" if len(entries) == 1 else f"agent_{k}"
+        if entry is not None and "=" in entry:
+            name, path = entry.split("=", 1)
+            if not name.isidentifier():
+                raise ValueError(f"--agent {entry!r}: NAME must be an identifier (letters, "
+                                 "digits, _)")
+        else:
+            name, path = default, entry
+        if name in controllers or name in (s.name for s in specs):
+            raise ValueError(f"--agent {entry!r}: the table name {name!r} is taken; give "
+                             "NAME=FILE with another name")
+        specs.append(AgentSpec(path, name))
+    return specs
 
 
 def _nominal(args: argparse.Namespace, names: list[str], executor: str,

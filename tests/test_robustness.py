@@ -39,3 +39,16 @@ def test_compare_writes_the_protocol_tables(tmp_path):
     assert (out / "robustness.png").stat().st_size > 5_000
     assert main(["compare", "--controllers", "nope"]) == 2
     assert callable(stable)
+
+
+def test_agents_are_named_in_the_tables_as_the_command_line_says():
+    from prs3_cli.compare import agent_specs
+
+    assert [(a.path, a.name) for a in agent_specs(None, ["pd_g"])] == [(None, "rl_agent")]
+    assert agent_specs(["none"], ["pd_g"]) == []
+    specs = agent_specs(["protocol=a.zip", "b.zip"], ["pd_g"])
+    assert [(a.path, a.name) for a in specs] == [("a.zip", "protocol"), ("b.zip", "agent_1")]
+    with pytest.raises(ValueError, match="'pd_g' is taken"):
+        agent_specs(["pd_g=a.zip"], ["pd_g"])
+    with pytest.raises(ValueError, match="NAME must be an identifier"):
+        agent_specs(["my agent=a.zip"], ["pd_g"])
