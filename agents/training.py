@@ -109,6 +109,21 @@ class TrainingRecord:
 
 
 VECTORIZATIONS = ("auto", "batched", "subprocess")
+#: torch's intra-op threads while training (``--torch-threads``). One: the networks are small
+#: (two layers of 128-256) and torch's OpenMP workers spin while they wait, so on a machine
+#: whose cores are busy with the environments (or anything else) two threads made a SAC update
+#: 50-65x slower than one (250 ms against 4 ms for four updates of a 128x128 MLP, batch 256, on
+#: this 2-core host under load; docs/agents.md).
+TORCH_THREADS = 1
+
+
+def set_torch_threads(threads: int) -> None:
+    """Use ``threads`` intra-op threads in torch (a ``ValueError`` unless a whole number >= 1)."""
+    import torch
+
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"torch_threads must be a whole number >= 1, got {threads!r}")
+    torch.set_num_threads(int(threads))
 
 
 def resolve_vectorization(env_id: str, vectorization: str) -> str:
@@ -135,7 +150,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
           eval_freq: int = 20_000, eval_episodes: int = 2, checkpoint_freq: int = 50_000,
           progress_bar: bool = True, env_kwargs: dict | None = None,
           command: str | None = None, normalize_obs: bool | None = None,
-          vectorization: str = "auto") -> TrainingRecord:
+          vectorization: str = "auto", torch_threads: int = TORCH_THREADS) -> TrainingRecord:
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
@@ -219,6 +234,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
         "obs_layout": unwrapped.obs_layout.to_dict(),
         "config": cfg, "seed": seed, "n_envs": n_envs, "vectorization": vectorization,
         "command": command, "normalize_obs": bool(venv.norm_obs),
+        "torch_threads": int(torch_threads),
     }
     (out / RUN_FILE).write_text(json.dumps(run, indent=1, allow_nan=False) + "\n")
     start = time.perf_counter()

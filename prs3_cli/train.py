@@ -23,6 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     help="batched: one vector environment on worker threads; subprocess: one "
                          "environment per process; auto (default): batched where the "
                          "environment has a batched vector environment, else subprocess")
+    tr.add_argument("--torch-threads", type=int, default=1,
+                    help="torch's threads for the network updates (default 1: small networks, "
+                         "and spinning OpenMP workers slow a busy machine down many times)")
     tr.add_argument("--normalize-obs", action=argparse.BooleanOptionalAction, default=None,
                     help="running observation normalisation (VecNormalize); default: on with "
                          "--residual, off without")
@@ -43,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                    n_envs=args.n_envs, out=args.out, resume=args.resume,
                    eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
                    progress_bar=not args.no_progress, normalize_obs=args.normalize_obs,
-                   vectorization=args.vectorization,
+                   vectorization=args.vectorization, torch_threads=args.torch_threads,
                    command="prs3 train " + " ".join(args.argv))
     print(f"trained {record.timesteps} steps in {record.wall_time_s:.0f} s "
           f"({record.steps_per_s:.0f} environment steps/s); agent: {record.agent_path}")

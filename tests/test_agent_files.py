@@ -98,11 +98,12 @@ def sb3_model(algo: str, use_sde: bool = False, **policy_kwargs):
 
 # --- the shipped agent ------------------------------------------------------------------------
 def test_shipped_agent_acts_as_the_one_it_replaces():
-    """The converted file against the old one's actions, recorded through stable-baselines3's
-    own predict by tests/data/make_shipped_agent_fixture.py."""
+    """The data-only file against the actions of the stable-baselines3 model it was written
+    from (its training run's final checkpoint), recorded through stable-baselines3's own
+    predict by tests/data/make_shipped_agent_fixture.py."""
     table = np.load(FIXTURE, allow_pickle=False)
     policy = agents.load()
-    assert policy.meta["exported"]["source_sha256"] == str(table["source_sha256"])
+    assert policy.meta["weights_sha256"] == str(table["agent_weights_sha256"])
     for kind in ("episode", "probe"):
         learned = policy.learned_volts(table[f"{kind}_obs"])
         assert np.abs(learned - table[f"{kind}_learned_volts"]).max() <= VOLT_TOLERANCE, kind

@@ -76,6 +76,7 @@ def test_short_training_saves_loads_and_runs_through_the_harness(trained, algo):
     assert meta["network"]["net_arch"] == [16, 16]
     assert [e["timesteps"] for e in meta["evaluations"]] == [128]  # eval_freq 128, 192 steps
     assert (root / "run" / "run.json").exists()
+    assert meta["torch_threads"] == 1  # training's default: see agents.training.TORCH_THREADS
 
 
 @pytest.mark.slow
@@ -200,3 +201,10 @@ def test_shipped_agent_is_a_residual_on_paden_panja_and_tracks_new_references():
     assert agent.metrics["failure"] == ""
     assert rms_agent <= 4.0 * rms_paden, f"agent {rms_agent * 1e3:.3f} mm, Paden-Panja " \
                                          f"{rms_paden * 1e3:.3f} mm"
+
+
+def test_torch_threads_are_checked_by_name():
+    from agents.training import set_torch_threads
+
+    with pytest.raises(ValueError, match="torch_threads must be a whole number >= 1"):
+        set_torch_threads(0)
