@@ -118,12 +118,17 @@ TORCH_THREADS = 1
 
 
 def set_torch_threads(threads: int) -> None:
-    """Use ``threads`` intra-op threads in torch (a ``ValueError`` unless a whole number >= 1)."""
+    """Set torch up for training on the CPU: ``threads`` intra-op threads (a ``ValueError``
+    unless a whole number >= 1), and subnormal floats flushed to zero. Weights, gradients and
+    Adam's moments drift into the subnormal range as training goes on, and this CPU computes
+    on them many times slower (an update of a 128x128 MLP with subnormal weights: 16 ms, 2.7 ms
+    flushed); a value below 1.2e-38 changes no network output that matters."""
     import torch
 
     if int(threads) != threads or threads < 1:
         raise ValueError(f"torch_threads must be a whole number >= 1, got {threads!r}")
     torch.set_num_threads(int(threads))
+    torch.set_flush_denormal(True)
 
 
 def resolve_vectorization(env_id: str, vectorization: str) -> str:

@@ -99,11 +99,12 @@ def evaluate_model(model: Any, env: gym.Env, episodes: int, timesteps: int) -> E
 def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
     """One run with stable-baselines3's defaults; its curve, final evaluation and wall time."""
     import stable_baselines3 as sb3
-    import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
 
-    torch.set_num_threads(1)  # one core per run: runs go in parallel processes
+    from agents.training import set_torch_threads
+
+    set_torch_threads(1)  # one core per run (runs go in parallel processes); subnormals flushed
     classes = {"ppo": sb3.PPO, "sac": sb3.SAC}
     env = Monitor(gym.make(spec.env_id, **spec.env_kwargs))
     eval_env = gym.make(spec.env_id, **spec.env_kwargs)
