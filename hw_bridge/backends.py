@@ -5,8 +5,10 @@ Both run the same driver code (:mod:`hw_bridge.cards`): only the I/O port undern
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from hw_bridge.cards import PCI1720, PCL833
 from hw_bridge.ports import PortIO
@@ -15,31 +17,61 @@ from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 
 
+class DacDriver(Protocol):
+    """The amplifier-command card, by register or through comedi."""
+
+    def safe_start(self) -> object: ...
+
+    def resume(self) -> None: ...
+
+    def write_codes(self, codes: ArrayLike) -> None: ...
+
+    def zero(self) -> None: ...
+
+
 class CardBackend:
-    """The two cards' drivers on any I/O port, with a time base ``clock``."""
+    """The two cards' drivers on any I/O port, with a time base ``clock``.
+
+    ``dac``: a DAC driver other than the PCI-1720's registers at ``pci_base`` (the comedi
+    driver, :class:`hw_bridge.comedi.ComediDAC`).
+    """
 
     paced: bool = True
 
     def __init__(self, params: RobotParams, io: PortIO, pci_base: int, pcl_base: int,
-                 clock: Clock | None = None) -> None:
+                 clock: Clock | None = None, dac: DacDriver | None = None) -> None:
         self.params = params
         self.io = io
         self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.dac = PCI1720(io, pci_base, params)
+        self.dac: DacDriver = dac if dac is not None else PCI1720(io, pci_base, params)
         self.encoders = PCL833(io, pcl_base, params)
+        self._counts = np.zeros(3, dtype=np.int64)
 
     def start(self, q_home: NDArray) -> None:
-        """Safe start (0x800 on every channel before the bipolar range), counters in x4 mode,
-        reset, homed at the known start pose ``q_home`` [m]."""
+        """Safe start (0x800 on every channel, then the bipolar range), counters in x4 mode,
+        reset, homed at the known pose ``q_home`` [m] (the lower stops, or the first pose)."""
         self.dac.safe_start()
         self.encoders.configure()
         self.encoders.home(np.asarray(q_home, dtype=float))  # resets the counters to 0
 
+    def resume(self, raw: ArrayLike, counts: ArrayLike, q_offset: ArrayLike) -> None:
+        """Take over cards another process started and homed (the supervisor)."""
+        self.dac.resume()
+        self.encoders.resume(raw, counts, q_offset)
+
     def read(self) -> tuple[NDArray, NDArray]:
         counts = self.encoders.read_counts()
+        self._counts = counts
         q_offset = self.encoders.q_offset
         assert q_offset is not None  # start() homed the encoders
         return counts, sensors.counts_to_position(self.params, counts, q_offset)
+
+    def encoder_state(self) -> tuple[NDArray, NDArray, NDArray]:
+        """(register values, continuous counts) of the last read and the homing origin [m]."""
+        raw = self.encoders.last_raw
+        q_offset = self.encoders.q_offset
+        assert raw is not None and q_offset is not None
+        return raw.copy(), self._counts.copy(), q_offset.copy()
 
     def write(self, volts: NDArray) -> NDArray:
         codes = sensors.volts_to_dac_code(self.params, volts)
@@ -56,10 +88,10 @@ class CardBackend:
 
 
 class EmulatedBackend(CardBackend):
-    """The drivers on :class:`hw_bridge.emulator.CardEmulator`: simulated time (each wait
-    advances the plant by one control period), or paced by ``clock`` (``realtime``: a
-    hardware-in-the-loop rehearsal of the timing; a :class:`~hw_bridge.realtime.ManualClock`
-    makes that rehearsal deterministic)."""
+    """The drivers on :class:`hw_bridge.emulator.CardEmulator` (in this process, or served by
+    :mod:`hw_bridge.card_server`): simulated time (each wait advances the plant by one control
+    period), or paced by ``clock`` (``realtime``: a hardware-in-the-loop rehearsal of the
+    timing; a :class:`~hw_bridge.realtime.ManualClock` makes that rehearsal deterministic)."""
 
     def __init__(self, params: RobotParams, emulator, realtime: bool = False,
                  clock: Clock | None = None) -> None:
@@ -75,6 +107,15 @@ class EmulatedBackend(CardBackend):
         if self.paced and self._clock0 is None:
             self._clock0 = self.clock.now() - t
         return t
+
+    def elapsed(self) -> float:
+        """Time [s] on the pacing clock since the origin (simulated time when not paced)."""
+        if not self.paced:
+            return self.emulator.clock()
+        if self._clock0 is None:
+            self.now()
+        assert self._clock0 is not None
+        return self.clock.now() - self._clock0
 
     def wait_until(self, deadline: float) -> float:
         self.emulator.advance(self.params.control_period)
@@ -95,14 +136,17 @@ class PortBackend(CardBackend):
     def now(self) -> float:
         return self.clock.now()
 
+    def elapsed(self) -> float:
+        return self.clock.now()
+
     def wait_until(self, deadline: float) -> float:
         return self.clock.sleep_until(deadline)
 
 
 class SplitPortIO:
     """The real robot's two access paths behind one port interface: the PCL-833's 16 ports at
-    ``pcl_base`` through one I/O object (``/dev/port``), everything else (the PCI-1720's
-    registers, offsets from 0) through another (its sysfs resource file)."""
+    ``pcl_base`` through one I/O object (``/dev/port`` or ``ioperm``), everything else (the
+    PCI-1720's registers, offsets from 0) through another (its sysfs resource file)."""
 
     def __init__(self, pci_io: PortIO, pcl_io: PortIO, pcl_base: int) -> None:
         self.pci_io, self.pcl_io, self.pcl_base = pci_io, pcl_io, pcl_base

@@ -1,11 +1,19 @@
 """Register-level drivers of the PCI-1720 DAC card and the PCL-833 encoder counter card.
 
-They talk only to a :class:`~hw_bridge.ports.PortIO` (``/dev/port``, a sysfs PCI resource, or
-the :class:`~hw_bridge.emulator.CardEmulator`) and convert with :mod:`prs3_env.robot.sensors`;
-register maps in ``docs/hardware.md``.
+They talk only to a :class:`~hw_bridge.ports.PortIO` (``/dev/port``, ``ioperm``, a sysfs PCI
+resource, or the :class:`~hw_bridge.emulator.CardEmulator`) and convert with
+:mod:`prs3_env.robot.sensors`; register maps in ``docs/hardware.md``.
+
+PCI-1720: immediate mode only (each channel's output follows its high-byte write), as the
+mainline comedi driver uses it; the synchronized strobe, which no published driver uses, is not
+relied on. PCL-833: counters read top, low, middle byte (the order of Advantech's DOS driver),
+each twice, so that a read torn by a count changing between the byte reads is caught whether
+or not the card latches the count.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -14,15 +22,49 @@ from hw_bridge.ports import PortIO, check_port
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 
-__all__ = ["PCI1720", "PCL833"]
+__all__ = ["ISA_PORTS", "PCI1720", "PCL833", "CardError", "TornReadError", "check_isa_base"]
+
+#: the I/O ports an ISA card may decode: 10 address bits, above the motherboard's own block
+ISA_PORTS = (0x100, 0x3FF)
+
+
+class CardError(RuntimeError):
+    """A card does not answer as its register map says."""
+
+
+class TornReadError(CardError):
+    """A counter gave inconsistent values on successive reads (count changing between byte
+    reads, or a card that is not there)."""
+
+
+def check_isa_base(base: int, size: int = 0x10) -> int:
+    """``base`` of an ISA card's ``size``-byte block: inside 0x100-0x3FF and aligned to the
+    block; ValueError naming it otherwise."""
+    b = check_port(base)
+    lo, hi = ISA_PORTS
+    if not lo <= b <= hi + 1 - size:
+        raise ValueError(f"PCL-833 base 0x{b:X} is outside the ISA I/O range 0x{lo:X}-0x"
+                         f"{hi + 1 - size:X} (its switches set a 16-byte block there)")
+    if b % size:
+        raise ValueError(f"PCL-833 base 0x{b:X} is not a multiple of 0x{size:X} (the switches "
+                         "set whole 16-byte blocks)")
+    return b
+
+
+@dataclass(frozen=True)
+class StartReport:
+    """What :meth:`PCI1720.safe_start` found and left: the range register before and after."""
+
+    range_before: int
+    range_after: int
 
 
 class PCI1720:
-    """Advantech PCI-1720: four 12-bit analog outputs, used in synchronized mode.
+    """Advantech PCI-1720: four 12-bit analog outputs, used in immediate mode.
 
-    Channels 0-2 drive the three amplifiers; channel 3 is kept at 0 V (code 0x800). Construction
-    selects synchronized mode (+0x0F bit 0) and writes nothing else; call :meth:`safe_start`
-    before the first command, and :meth:`zero` on every exit path.
+    Channels 0-2 drive the three amplifiers; channel 3 is kept at 0 V (code 0x800).
+    Construction writes nothing; call :meth:`safe_start` before the first command (or
+    :meth:`resume` to take over cards another process started), and end with :meth:`zero`.
     """
 
     N_CHANNELS = 4
@@ -30,7 +72,9 @@ class PCI1720:
     RANGE = 0x08
     STROBE = 0x09
     SYNC = 0x0F
+    BOARD_ID = 0x14
     BIPOLAR_10V = 3
+    ALL_BIPOLAR_10V = 0xFF
     SIZE = 0x20
 
     def __init__(self, io: PortIO, base: int, params: RobotParams) -> None:
@@ -40,37 +84,65 @@ class PCI1720:
         self.zero_code = sensors.dac_zero_code(params)
         self.max_code = (1 << params.dac_bits) - 1
         self.started = False
-        self.io.write8(self.base + self.SYNC, 0x01)
 
     def _write_channel(self, n: int, code: int) -> None:
+        # low byte first: in immediate mode the output follows the high-byte write
         self.io.write8(self.base + 2 * n, code & 0xFF)
         self.io.write8(self.base + 2 * n + 1, (code >> 8) & 0x0F)
 
-    def strobe(self) -> None:
-        """Latch all channels' written codes to the outputs at once."""
-        self.io.write8(self.base + self.STROBE, 0x00)
+    def read_range(self) -> int:
+        """The range register (2 bits per channel; comedi's driver reads it back too)."""
+        return self.io.read8(self.base + self.RANGE)
+
+    def board_id(self) -> int:
+        """The board-ID switch (4 bits)."""
+        return self.io.read8(self.base + self.BOARD_ID) & 0x0F
 
     def zero(self) -> None:
-        """0x800 (0 V on the bipolar ranges) to all four channels, then strobe."""
+        """0x800 (0 V on the bipolar ranges) to all four channels."""
         for n in range(self.N_CHANNELS):
             self._write_channel(n, self.zero_code)
-        self.strobe()
 
-    def set_range_bipolar_10v(self) -> None:
-        """Select +-10 V on all four channels (range register, 2 bits per channel)."""
-        value = 0
+    def safe_start(self) -> StartReport:
+        """Bring every channel to 0 V on +-10 V, with the least output on the way.
+
+        Immediate mode; each channel's low byte 0x00; then per channel its high byte 0x08
+        (code 0x800) and at once its range bits to +-10 V. From the card's power-on state (all
+        channels 0-5 V at code 0, i.e. 0 V) no order of writes avoids an intermediate output:
+        the register map sets a channel's code and its range in separate writes. Writing the
+        code first (+2.5 V on 0-5 V) for one register write per channel is the shortest and
+        smallest of them (the range first would give -10 V until the code is written). A card
+        whose hot reset kept +-10 V (jumper JP5) goes straight to 0 V. Raises
+        :class:`CardError` if the range register does not read back +-10 V.
+        """
+        before = self.read_range()
+        self.io.write8(self.base + self.SYNC, 0x00)
         for n in range(self.N_CHANNELS):
-            value |= self.BIPOLAR_10V << (2 * n)
-        self.io.write8(self.base + self.RANGE, value)
+            self.io.write8(self.base + 2 * n, self.zero_code & 0xFF)
+        value = before
+        for n in range(self.N_CHANNELS):
+            self.io.write8(self.base + 2 * n + 1, (self.zero_code >> 8) & 0x0F)
+            value = (value & ~(0x3 << (2 * n))) | (self.BIPOLAR_10V << (2 * n))
+            self.io.write8(self.base + self.RANGE, value)
+        after = self.read_range()
+        if after != self.ALL_BIPOLAR_10V:
+            raise CardError(f"PCI-1720 range register reads 0x{after:02X} after writing 0x"
+                            f"{self.ALL_BIPOLAR_10V:02X}: the card did not take the +-10 V range"
+                            " (wrong resource file, or not a PCI-1720)")
+        self.started = True
+        return StartReport(before, after)
 
-    def safe_start(self) -> None:
-        """Zero every channel and strobe BEFORE selecting the bipolar range."""
-        self.zero()
-        self.set_range_bipolar_10v()
+    def resume(self) -> None:
+        """Take over a card another process started: immediate mode, and +-10 V checked (a
+        card not yet started gets :meth:`safe_start`)."""
+        if self.read_range() != self.ALL_BIPOLAR_10V:
+            self.safe_start()
+            return
+        self.io.write8(self.base + self.SYNC, 0x00)
         self.started = True
 
     def write_codes(self, codes: ArrayLike) -> None:
-        """Write the three amplifier channels' 12-bit codes, then strobe (synchronous update)."""
+        """Write the three amplifier channels' 12-bit codes (each output updates at once)."""
         if not self.started:
             raise RuntimeError("PCI1720.write_codes() before safe_start(): the output range is "
                                "not selected yet")
@@ -83,7 +155,6 @@ class PCI1720:
                 raise ValueError(f"codes[{n}] = {v!r} is not an integer in [0, {self.max_code}]")
         for n, v in enumerate(values):
             self._write_channel(n, v)
-        self.strobe()
 
     def write_volts(self, volts: ArrayLike) -> NDArray[np.int64]:
         """Command amplifier voltages [V] (saturated and quantised); returns the codes."""
@@ -95,8 +166,11 @@ class PCI1720:
 class PCL833:
     """Advantech PCL-833: three 24-bit quadrature counters, read as continuous counts or metres.
 
-    :meth:`configure` once, then :meth:`home` (or :meth:`reset_counters` / :meth:`attach`)
-    before reading.
+    :meth:`configure` once, then :meth:`home` (or :meth:`reset_counters` / :meth:`attach` /
+    :meth:`resume`) before reading. ``tear_tolerance`` [counts]: the largest difference between
+    two successive reads of one counter taken as motion (at the motors' 0.33 m/s, 64 counts is
+    the travel of half a millisecond; a torn read is off by 192 counts or more); ``max_reads``:
+    reads of one counter before it is declared torn.
     """
 
     N_CHANNELS = 3
@@ -104,12 +178,22 @@ class PCL833:
     RESET = 0x07
     SIZE = 0x10
 
-    def __init__(self, io: PortIO, base: int, params: RobotParams) -> None:
+    def __init__(self, io: PortIO, base: int, params: RobotParams, tear_tolerance: int = 64,
+                 max_reads: int = 4) -> None:
         self.io = io
         self.base = check_port(base, 0xFFFF - self.SIZE + 1)
         self.params = params
-        self.unwrapper = sensors.CounterUnwrapper(params.encoder_counter_bits, self.N_CHANNELS)
+        self.tear_tolerance = tear_tolerance
+        self.max_reads = max_reads
+        self.bits = params.encoder_counter_bits
+        self.unwrapper = sensors.CounterUnwrapper(self.bits, self.N_CHANNELS)
         self.q_offset: NDArray[np.float64] | None = None
+        self.last_raw: NDArray[np.int64] | None = None
+        self.torn_reads = 0   # reads repeated because two values disagreed
+
+    def probe(self) -> list[int]:
+        """The 16 bytes read at the card's ports (an absent card reads 0xFF on all)."""
+        return [self.io.read8(self.base + off) for off in range(self.SIZE)]
 
     def configure(self) -> None:
         """x4 quadrature, software latch, latch-on-overflow off, 24-bit cascade."""
@@ -121,20 +205,53 @@ class PCL833:
         w(b + 6, 0x07)
         w(b + 8, 0x00)
 
+    def read_counter(self, channel: int) -> int:
+        """One 24-bit value of a counter, bytes read top, low, middle (Advantech's order)."""
+        r, b = self.io.read8, self.base + 4 * channel
+        top = r(b + 2)
+        low = r(b)
+        mid = r(b + 1)
+        return top << 16 | mid << 8 | low
+
+    def _difference(self, a: int, b: int) -> int:
+        """b - a on the counter's circle, in [-2**(bits-1), 2**(bits-1))."""
+        half = 1 << (self.bits - 1)
+        return (b - a + half) % (1 << self.bits) - half
+
     def read_raw(self) -> NDArray[np.int64]:
-        """The three 24-bit register values; the top byte is read first (it latches the count)."""
-        r, b = self.io.read8, self.base
+        """The three 24-bit register values, each confirmed by a second read within
+        ``tear_tolerance`` counts; :class:`TornReadError` after ``max_reads`` disagreeing
+        reads."""
         out = []
         for c in range(self.N_CHANNELS):
-            top = r(b + c * 4 + 2)
-            mid = r(b + c * 4 + 1)
-            low = r(b + c * 4)
-            out.append(top << 16 | mid << 8 | low)
-        return np.array(out, dtype=np.int64)
+            previous = self.read_counter(c)
+            values = [previous]
+            for _ in range(self.max_reads - 1):
+                value = self.read_counter(c)
+                values.append(value)
+                if abs(self._difference(previous, value)) <= self.tear_tolerance:
+                    break
+                self.torn_reads += 1
+                previous = value
+            else:
+                raise TornReadError(
+                    f"PCL-833 counter {c} gave {len(values)} disagreeing values "
+                    f"{', '.join(f'0x{v:06X}' for v in values)}: torn reads or a failing card")
+            out.append(value)
+        raw = np.array(out, dtype=np.int64)
+        self.last_raw = raw
+        return raw
 
     def attach(self, counts: ArrayLike = 0) -> None:
         """Take the present register values as continuous ``counts`` (no card reset)."""
         self.unwrapper.reset(self.read_raw(), counts)
+
+    def resume(self, raw: ArrayLike, counts: ArrayLike, q_offset: ArrayLike) -> None:
+        """Take over counters another process homed: register values ``raw`` were continuous
+        ``counts`` when last read there, and ``q_offset`` [m] is their origin."""
+        self.unwrapper.reset(raw, counts)
+        self.last_raw = np.array(raw, dtype=np.int64)
+        self.q_offset = np.array(q_offset, dtype=np.float64)
 
     def reset_counters(self) -> None:
         """Pulse the counter-reset register (all channels) and start counting from 0."""

@@ -19,14 +19,20 @@ from prs3_env.robot.run_log import RunLog
 
 
 class CycleLog:
-    """Every cycle to CSV, flushed in chunks of ``chunk`` cycles (a crash loses at most that):
-    time, counts, positions, velocity estimate, reference, desired and applied volts, codes,
-    lateness, compute time, mode."""
+    """Every cycle to CSV, flushed in chunks of ``chunk`` cycles (a crash loses at most that).
+
+    Columns: k (cycle), t [s] (when the encoders were read, from the first cycle), counts,
+    DAC codes, slider positions q [m], velocity estimate qd [m/s], reference q_ref [m] (the
+    policy's reference row, or the rise's and the stop's own reference; empty when there is
+    none), desired and applied volts [V], lateness_s (of the wake-up), write_late_s (of the
+    DAC write against the cycle's deadline), compute_s (the policy's), mode (rise, run, stop)
+    and phase (e.g. ``stop:lower``)."""
 
     COLUMNS = (["k", "t"] + [f"count{i}" for i in range(3)] + [f"code{i}" for i in range(3)]
                + [f"q{i}" for i in range(3)] + [f"qd{i}" for i in range(3)]
                + [f"q_ref{i}" for i in range(3)] + [f"v_desired{i}" for i in range(3)]
-               + [f"v_applied{i}" for i in range(3)] + ["lateness_s", "compute_s", "mode"])
+               + [f"v_applied{i}" for i in range(3)]
+               + ["lateness_s", "write_late_s", "compute_s", "mode", "phase"])
 
     def __init__(self, path: str | Path | None, chunk: int = 100) -> None:
         self.path = None if path is None else Path(path)

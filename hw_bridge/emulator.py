@@ -1,22 +1,43 @@
 """Register-level emulator of the PCI-1720 and PCL-833 cards, driving the simulated plant.
 
 :class:`CardEmulator` is a :class:`~hw_bridge.ports.PortIO`: the drivers of
-:mod:`hw_bridge.cards` talk to it exactly as to ``/dev/port``. The PCI-1720 block (default base
-0xE000, 32 bytes) decodes DAC codes, the range register and the synchronized-mode strobe; the
-PCL-833 block (default base 0x300, 16 bytes) presents the simulated sliders as 24-bit counters
-(:func:`prs3_env.robot.sensors.position_to_counts`, :func:`~prs3_env.robot.sensors.wrap_counts`)
-latched by the top-byte read. :meth:`CardEmulator.advance` holds the DAC outputs for one control
-period on the :class:`~prs3_env.sim.Plant`.
+:mod:`hw_bridge.cards` talk to it exactly as to ``/dev/port``. :meth:`CardEmulator.advance`
+holds the amplifier inputs for one control period on the :class:`~prs3_env.sim.Plant`.
 
-Simplifications: the counters always count x4 (the mode registers are stored, not obeyed); the
-counter reset is level-triggered (count held at 0 while its bit is set); reads of unmapped ports
-return 0xFF like a floating bus, writes to them raise ValueError (a driver with a wrong base).
-Power-on DAC state: codes 0x000 on range 0 (0-5 V), i.e. 0 V out.
+Its register behaviour follows the cards' documentation (``docs/hardware.md``), not what the
+drivers assume:
+
+* PCI-1720 (default base 0xE000, 32 bytes): power-on state as Advantech documents it and
+  comedi's driver notes: every channel on the 0-5 V range at code 0 (0 V out), immediate
+  mode. In immediate mode a channel's output follows the write of its high byte (with the low
+  byte written before); in synchronized mode (+0x0F bit 0) the codes wait for a write to the
+  strobe register +0x09. The range register +0x08 reads back; +0x14 reads the 4-bit board-ID
+  switch. A hot reset with jumper JP5 set keeps the last state (``power_on_codes``,
+  ``power_on_range``).
+* PCL-833 (default base 0x300, 16 bytes): a counter counts only in a quadrature mode selected
+  by its mode register (1, 2, 3 = x1, x2, x4; the power-on mode is not documented: the
+  emulator assumes 0, not counting, so a driver that forgets to configure the card fails).
+  The register map documents a software latch but not which byte read latches, so by default
+  nothing latches (``latch="none"``: every byte read returns that byte of the live count);
+  ``latch="top"`` makes a read of the top byte latch the count for the other two.
+  ``drift_per_read`` moves a count between byte reads (a slider moving during the read).
+* Ports of neither card read 0xFF (a floating ISA bus) and ignore writes (journaled as
+  "unmapped"): a driver with a wrong base address reads 0xFF everywhere.
+
+Wiring faults for rehearsals and commissioning: ``encoder_sign`` (an encoder counting the wrong
+way), ``encoder_map`` (encoder channel c reads slider ``encoder_map[c]``), ``encoder_scale``
+(counts per metre off by that factor), ``dac_map`` (DAC channel n drives the amplifier of
+slider ``dac_map[n]``), ``motor_sign`` (a drive wired the wrong way), ``amplifiers_enabled``
+(the enable chain: open, the amplifiers get 0 V whatever the DAC outputs).
+
+:attr:`CardEmulator.unsafe_events` records every output of more than 10 mV a channel gives
+before the driver's first command to it on the +-10 V range (a start-up transient), with how
+many register writes and how much simulated time it lasted.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,28 +46,45 @@ from hw_bridge.ports import JournalEntry, PortIO, check_port, check_value
 from prs3_env.robot import sensors
 from prs3_env.sim.plant import Plant
 
-__all__ = ["RANGES", "CardEmulator", "UnsafeEvent"]
+__all__ = ["LATCH_MODES", "RANGES", "CardEmulator", "UnsafeEvent"]
 
 #: PCI-1720 range-register value -> (low, high) output voltage [V].
 RANGES = {0: (0.0, 5.0), 1: (0.0, 10.0), 2: (-5.0, 5.0), 3: (-10.0, 10.0)}
 UNSAFE_VOLTS = 0.01
+BIPOLAR_10V = 3
+#: PCL-833 mode register value (bits 0-2) -> counts per x4 quadrature count
+COUNT_FACTOR = {1: 0.25, 2: 0.5, 3: 1.0}
+LATCH_MODES = ("none", "top")
 
 
-class UnsafeEvent(NamedTuple):
-    """A bipolar channel output beyond +-0.01 V before its first explicit 0x800."""
+@dataclass
+class UnsafeEvent:
+    """A start-up transient: channel ``channel`` output ``volts`` [V] (more than 10 mV) from
+    simulated time ``time_s`` for ``writes`` register writes and ``held_s`` seconds (None
+    while it lasts), before the driver's first command to it on the +-10 V range."""
 
     time_s: float
     channel: int
     volts: float
+    writes: int | None = None
+    held_s: float | None = None
+
+
+def _triple(name: str, value: ArrayLike, allowed: tuple | None = None) -> list:
+    arr = list(np.broadcast_to(np.asarray(value), (3,)).tolist())
+    if allowed is not None:
+        for i, v in enumerate(arr):
+            if v not in allowed:
+                raise ValueError(f"{name}[{i}] = {v!r} must be one of {allowed}")
+    return arr
 
 
 class CardEmulator(PortIO):
     """Both cards at ``pci_base`` and ``pcl_base``, backed by ``plant`` (default: a new Plant).
 
     q_home: slider positions [m] that are the lower edge of count 0 before any counter reset
-    (default: the plant's positions now); initial_counts: continuous count(s) added to that (e.g.
-    ``2**24 - 100`` to test the wrap). power_on_codes / power_on_range: the DAC state before any
-    write (JP5 can keep the last values across a warm reset).
+    (default: the plant's positions now); initial_counts: count(s) the counters hold at power-on
+    (e.g. ``2**24 - 100`` to test the wrap). The other arguments: see the module's docstring.
     """
 
     PCI_NAME = "pci1720"
@@ -57,52 +95,90 @@ class CardEmulator(PortIO):
     def __init__(self, plant: Plant | None = None, pci_base: int = 0xE000,
                  pcl_base: int = 0x300, q_home: ArrayLike | None = None,
                  initial_counts: ArrayLike = 0, power_on_codes: ArrayLike = (0, 0, 0, 0),
-                 power_on_range: int = 0) -> None:
+                 power_on_range: int = 0, board_id: int = 0, latch: str = "none",
+                 drift_per_read: ArrayLike = 0, encoder_sign: ArrayLike = 1,
+                 encoder_map: ArrayLike = (0, 1, 2), encoder_scale: ArrayLike = 1.0,
+                 dac_map: ArrayLike = (0, 1, 2), motor_sign: ArrayLike = 1,
+                 amplifiers_enabled: bool = True) -> None:
         self.plant = plant if plant is not None else Plant()
         self.params = self.plant.params
         self.pci_base = check_port(pci_base)
         self.pcl_base = check_port(pcl_base)
         if abs(self.pci_base - self.pcl_base) < max(self.PCI_SIZE, self.PCL_SIZE):
             raise ValueError(f"pci_base 0x{pci_base:X} and pcl_base 0x{pcl_base:X} overlap")
+        if latch not in LATCH_MODES:
+            raise ValueError(f"latch must be one of {LATCH_MODES}, got {latch!r}")
         self.q_home = self.plant.q if q_home is None else np.array(q_home, dtype=np.float64)
         self.journal: list[JournalEntry] = []
         self.unsafe_events: list[UnsafeEvent] = []
         self.applied_volts = np.zeros(3)
         self._time = self.plant.time
         self._bits = self.params.dac_bits
+        self._writes = 0
+        # wiring
+        self.encoder_sign = _triple("encoder_sign", encoder_sign, (1, -1))
+        self.encoder_map = _triple("encoder_map", encoder_map, (0, 1, 2))
+        self.encoder_scale = [float(x) for x in _triple("encoder_scale", encoder_scale)]
+        self.dac_map = _triple("dac_map", dac_map, (0, 1, 2))
+        if sorted(self.dac_map) != [0, 1, 2]:
+            raise ValueError(f"dac_map must be a permutation of 0, 1, 2, got {self.dac_map}")
+        self.motor_sign = _triple("motor_sign", motor_sign, (1, -1))
+        self.amplifiers_enabled = bool(amplifiers_enabled)
         # PCI-1720
         codes = np.asarray(power_on_codes, dtype=np.int64)
         if codes.shape != (4,) or (codes < 0).any() or (codes >= 1 << self._bits).any():
             raise ValueError(f"power_on_codes must be four codes in [0, {(1 << self._bits) - 1}]")
         self._out_codes = [int(c) for c in codes]   # what the DACs output
-        self._buf_codes = list(self._out_codes)      # written, not yet strobed
+        self._buf_codes = list(self._out_codes)      # written, not yet output
         self._range = check_value(power_on_range)
         self._sync = 0
-        self._zeroed = [False] * 4
+        self._board_id = int(board_id) & 0x0F
+        self._commanded = [False] * 4                # a code written on +-10 V: driver's now
+        self._open_event: list[UnsafeEvent | None] = [None] * 4
+        self._event_writes = [0] * 4
         # PCL-833
-        self._offset = np.broadcast_to(np.asarray(initial_counts, dtype=np.int64), (3,)).copy()
+        self.latch = latch
+        self.drift_per_read = [int(x) for x in _triple("drift_per_read", drift_per_read)]
+        start = np.broadcast_to(np.asarray(initial_counts, dtype=np.int64), (3,))
+        self._acc = [int(x) for x in start]          # count at the last reset / mode change
+        self._ref = self._position_counts()          # x4 position count at that time
+        self._mode = [0, 0, 0]
         self._frozen: list[int | None] = [None, None, None]
         self._reset_held = 0
         self._latch = [0, 0, 0]
         self.pcl_registers: dict[int, int] = {}
+        self._check_unsafe()
 
     # --- clock and plant --------------------------------------------------------------------
     def clock(self) -> float:
         """Simulated time [s]."""
         return self._time
 
+    def amplifier_inputs(self) -> NDArray[np.float64]:
+        """The three amplifiers' input voltages [V] now: the DAC outputs through the wiring
+        (``dac_map``, ``motor_sign``) and the enable chain."""
+        out = np.zeros(3)
+        if self.amplifiers_enabled:
+            dac = self.output_volts
+            for n in range(3):
+                out[self.dac_map[n]] = self.motor_sign[n] * dac[n]
+        return out
+
     def advance(self, dt: float | None = None) -> None:
-        """Hold the present DAC outputs on the plant for ``dt`` [s] (default one control period;
-        a whole number of control periods)."""
+        """Hold the present amplifier inputs on the plant for ``dt`` [s] (default one control
+        period; a whole number of control periods)."""
         period = self.params.control_period
         n = 1 if dt is None else round(dt / period)
         if n < 1 or abs(n * period - (period if dt is None else dt)) > 1e-9:
             raise ValueError(f"dt = {dt} s is not a whole number of control periods ({period} s)")
-        v = self.output_volts[:3]
+        v = self.amplifier_inputs()
         self.applied_volts = v
         for _ in range(n):
             self.plant.step(v)
             self._time += period
+        for event in self._open_event:
+            if event is not None:
+                event.held_s = self._time - event.time_s
 
     # --- DAC state --------------------------------------------------------------------------
     def channel_range(self, n: int) -> int:
@@ -120,20 +196,30 @@ class CardEmulator(PortIO):
 
     @property
     def dac_codes(self) -> NDArray[np.int64]:
-        """The four codes the DACs output now (latched)."""
+        """The four codes the DACs output now."""
         return np.array(self._out_codes, dtype=np.int64)
 
-    def _latch_channel(self, n: int) -> None:
+    def _output_channel(self, n: int) -> None:
         self._out_codes[n] = self._buf_codes[n]
-        if self._out_codes[n] == sensors.dac_zero_code(self.params):
-            self._zeroed[n] = True
+        if self.channel_range(n) == BIPOLAR_10V:
+            self._commanded[n] = True
 
     def _check_unsafe(self) -> None:
+        """Open, extend or close each channel's start-up transient after a register write."""
         for n in range(4):
-            if self.channel_range(n) >= 2 and not self._zeroed[n]:
-                v = self._volts(n)
-                if abs(v) > UNSAFE_VOLTS:
-                    self.unsafe_events.append(UnsafeEvent(self._time, n, v))
+            event = self._open_event[n]
+            v = self._volts(n)
+            if event is not None:
+                if self._commanded[n] or abs(v) <= UNSAFE_VOLTS:
+                    event.writes = self._writes - self._event_writes[n]
+                    event.held_s = self._time - event.time_s
+                    self._open_event[n] = None
+                continue
+            if not self._commanded[n] and abs(v) > UNSAFE_VOLTS:
+                event = UnsafeEvent(self._time, n, v)
+                self.unsafe_events.append(event)
+                self._open_event[n] = event
+                self._event_writes[n] = self._writes
 
     def _write_pci(self, off: int, value: int) -> None:
         if off < 8:
@@ -145,35 +231,64 @@ class CardEmulator(PortIO):
                 code = (code & 0x0FF) | (value & 0x0F) << 8
             self._buf_codes[n] = code
             if off % 2 == 1 and not self._sync & 1:
-                self._latch_channel(n)  # non-synchronized mode: the high byte updates
+                self._output_channel(n)  # immediate mode: the high byte updates the output
         elif off == 0x08:
             self._range = value
         elif off == 0x09:
-            for n in range(4):
-                self._latch_channel(n)
+            if self._sync & 1:
+                for n in range(4):
+                    self._output_channel(n)
         elif off == 0x0F:
             self._sync = value
         self._check_unsafe()
 
+    def _read_pci(self, off: int) -> int:
+        if off == 0x08:
+            return self._range
+        if off == 0x14:
+            return self._board_id
+        return 0x00
+
     # --- encoder state ----------------------------------------------------------------------
+    def _position_counts(self) -> list[int]:
+        """Each encoder channel's x4 count of its slider's motion from q_home (wiring in)."""
+        res = self.params.encoder_resolution
+        q = self.plant.q
+        out = []
+        for c in range(3):
+            s = self.encoder_map[c]
+            x = (q[s] - self.q_home[s]) / res * self.encoder_scale[c]
+            out.append(self.encoder_sign[c] * int(np.floor(x + 1e-9)))
+        return out
+
     def counts(self) -> NDArray[np.int64]:
-        """The continuous counts the counters hold now, int64 (3,)."""
-        c = sensors.position_to_counts(self.params, self.plant.q, self.q_home) + self._offset
+        """The counts the counters hold now (not wrapped), int64 (3,)."""
+        pos = self._position_counts()
+        c = np.zeros(3, dtype=np.int64)
         for ch in range(3):
             frozen = self._frozen[ch]
+            factor = COUNT_FACTOR.get(self._mode[ch] & 0x07, 0.0)
+            live = self._acc[ch] + int(np.floor((pos[ch] - self._ref[ch]) * factor))
             if self._reset_held >> ch & 1:
                 c[ch] = 0
             elif frozen is not None:
                 c[ch] = frozen
+            else:
+                c[ch] = live
         return c
 
     def registers(self) -> NDArray[np.int64]:
         """The 24-bit register values now (wrapped counts)."""
         return sensors.wrap_counts(self.params, self.counts())
 
+    def _rebase(self, ch: int) -> None:
+        """Keep channel ch's count where it is from now on (before its mode or origin changes)."""
+        self._acc[ch] = int(self.counts()[ch])
+        self._ref[ch] = self._position_counts()[ch]
+
     def glitch_encoder(self, channel: int, delta_counts: int) -> None:
         """Fault: channel's count jumps by ``delta_counts``."""
-        self._offset[channel] += int(delta_counts)
+        self._acc[channel] += int(delta_counts)
         frozen = self._frozen[channel]
         if frozen is not None:
             self._frozen[channel] = frozen + int(delta_counts)
@@ -188,23 +303,30 @@ class CardEmulator(PortIO):
 
     def _write_pcl(self, off: int, value: int) -> None:
         self.pcl_registers[off] = value
-        if off == 0x07:
-            pos = sensors.position_to_counts(self.params, self.plant.q, self.q_home)
+        if off in (0, 1, 2):
+            self._rebase(off)
+            self._mode[off] = value
+        elif off == 0x07:
             for ch in range(3):
                 if value >> ch & 1 or self._reset_held >> ch & 1:
-                    self._offset[ch] = -pos[ch]
+                    self._acc[ch] = 0
+                    self._ref[ch] = self._position_counts()[ch]
                     if self._frozen[ch] is not None:
                         self._frozen[ch] = 0
             self._reset_held = value & 0x07
 
     def _read_pcl(self, off: int) -> int:
-        if off in (2, 6, 10):
-            ch = (off - 2) // 4
-            self._latch[ch] = int(self.registers()[ch])
-            return self._latch[ch] >> 16 & 0xFF
-        if off in (0, 1, 4, 5, 8, 9):
+        if off in (0, 1, 2, 4, 5, 6, 8, 9, 10):
             ch, byte = off // 4, off % 4
-            return self._latch[ch] >> (8 * byte) & 0xFF
+            if self.latch == "top":
+                if byte == 2:
+                    self._latch[ch] = int(self.registers()[ch])
+                value = self._latch[ch]
+            else:
+                value = int(self.registers()[ch])
+            if self.drift_per_read[ch]:
+                self.glitch_encoder(ch, self.drift_per_read[ch])
+            return value >> (8 * byte) & 0xFF
         return 0x00  # overflow and general status: nothing to report
 
     # --- PortIO -----------------------------------------------------------------------------
@@ -213,11 +335,12 @@ class CardEmulator(PortIO):
         if self.pcl_base <= p < self.pcl_base + self.PCL_SIZE:
             return self._read_pcl(p - self.pcl_base)
         if self.pci_base <= p < self.pci_base + self.PCI_SIZE:
-            return 0x00
+            return self._read_pci(p - self.pci_base)
         return 0xFF
 
     def write8(self, port: int, value: int) -> None:
         p, v = check_port(port), check_value(value)
+        self._writes += 1
         if self.pci_base <= p < self.pci_base + self.PCI_SIZE:
             self.journal.append(JournalEntry(self._time, self.PCI_NAME, p - self.pci_base, v))
             self._write_pci(p - self.pci_base, v)
@@ -225,8 +348,8 @@ class CardEmulator(PortIO):
             self.journal.append(JournalEntry(self._time, self.PCL_NAME, p - self.pcl_base, v))
             self._write_pcl(p - self.pcl_base, v)
         else:
-            raise ValueError(f"write to port 0x{p:X}: not on the emulated PCI-1720 "
-                             f"(0x{self.pci_base:X}) or PCL-833 (0x{self.pcl_base:X})")
+            self.journal.append(JournalEntry(self._time, "unmapped", p, v))
+            self._check_unsafe()
 
     def close(self) -> None:
         pass

@@ -1,4 +1,5 @@
-"""The 10 ms control loop: encoders -> observation -> policy -> safety -> DAC.
+"""The 10 ms control loop: encoders -> observation -> policy -> safety -> DAC, from the lower
+stops and back onto them.
 
 One process, one loop (TriFinger's robot_interfaces in spirit: driver, real-time backend,
 safety and logging as separate pieces, the simulated driver behind the same interface as the
@@ -7,36 +8,65 @@ real one):
 * a :class:`Backend` gives encoder counts and positions, takes volts, keeps time and waits for
   the next deadline (:mod:`hw_bridge.backends`: the real card drivers on the register-level
   emulator, or on the real cards);
-* the observation comes from :class:`prs3_env.observation.ObservationBuilder`, the very builder
-  of the environments, with the layout the policy carries (``policy.obs_layout``);
-* every command passes through :class:`hw_bridge.safety.SafetyLayer`;
-* every cycle goes to :class:`hw_bridge.cycle_log.CycleLog`;
-* every exit path (normal end, exception, SIGINT, SIGTERM) writes 0 V to all channels.
+* a run has three parts, all in one schedule of 10 ms cycles: ``rise`` (the platform rests on
+  its lower stops, where the encoders are homed, and is lifted to the reference's first pose:
+  :mod:`hw_bridge.rise`), ``run`` (the policy) and ``stop`` (every way out lands the
+  platform: :mod:`hw_bridge.stopping`; a controlled stop for a completed run, SIGINT,
+  SIGTERM, SIGHUP, SIGQUIT, a policy that raises, returns NaN, overruns or hangs, a soft
+  limit, late cycles; a sensing stop for encoder faults). 0x800 goes to all four DAC channels
+  only once the platform rests;
+* the policy is asked through a runner (:mod:`hw_bridge.policy_worker`): in a worker process
+  with a deadline the loop enforces, so a hung policy cannot block it; its observation comes
+  from :class:`prs3_env.observation.ObservationBuilder` with the layout the policy carries;
+* every policy command passes through :class:`hw_bridge.safety.SafetyLayer`;
+* every cycle, stop included, goes to :class:`hw_bridge.cycle_log.CycleLog`;
+* a watchdog (:mod:`hw_bridge.supervisor`) gets a heartbeat every cycle and lands the platform
+  itself if the loop stops beating (a hang, a crash, SIGKILL).
 
 Time comes from the backend's clock (:mod:`hw_bridge.realtime`), so a test can inject a
-:class:`~hw_bridge.realtime.ManualClock`. A crash of the interpreter or a SIGKILL leaves the
-DAC at its last output: a hardware emergency stop on the amplifiers' enable chain is required.
+:class:`~hw_bridge.realtime.ManualClock`; the motions count periods, not seconds of the host.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hw_bridge.cards import CardError
 from hw_bridge.cycle_log import CycleLog
+from hw_bridge.motion import (
+    MotionConfig,
+    ServoMotion,
+    brake_deceleration,
+    model_for,
+    rest_pose,
+    rest_positions,
+)
+from hw_bridge.observer import SliderObserver
+from hw_bridge.policy_worker import InlineRunner, PolicyAnswer, PolicyRunner
 from hw_bridge.realtime import Clock
+from hw_bridge.rise import Rise
 from hw_bridge.safety import SafetyConfig, SafetyLayer
+from hw_bridge.stopping import CONTROLLED, SENSING, ControlledStop, SensingStop, largest_speed
 from prs3_env.observation import ObservationBuilder
 from prs3_env.policy import Policy
 from prs3_env.references import Reference, sample_reference
 from prs3_env.robot import kinematics, sensors
+from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
+
+#: where a run starts: resting on the lower stops (the real robot), or at the reference's
+#: first pose (a platform held there, e.g. on the emulator)
+START_REST, START_POSE = "rest", "pose"
+#: the signals that end a run with a controlled stop
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
 class Backend(Protocol):
@@ -57,26 +87,58 @@ class Backend(Protocol):
 
     def write(self, volts: NDArray) -> NDArray: ...    # returns the DAC codes written
 
-    def zero(self) -> None: ...                        # 0 V on every channel
+    def zero(self) -> None: ...                        # 0x800 on all four channels
 
-    def now(self) -> float: ...                        # [s]
+    def now(self) -> float: ...                        # [s], the deadlines' time base
+
+    def elapsed(self) -> float: ...                    # [s] on the pacing clock, same base
 
     def wait_until(self, deadline: float) -> float: ...  # returns lateness [s]
+
+    def encoder_state(self) -> tuple[NDArray, NDArray, NDArray]: ...  # raw, counts, origin
 
     def close(self) -> None: ...
 
 
+class Watchdog(Protocol):
+    """What the loop tells the process that watches it (:mod:`hw_bridge.supervisor`)."""
+
+    def beat(self, mode: str, cycle: int, raw: NDArray, counts: NDArray, q_offset: NDArray,
+             q: NDArray, qd: NDArray, volts: NDArray) -> None: ...
+
+    def abandon(self) -> None: ...     # the loop gives the cards up: take over now
+
+    def finish(self) -> None: ...      # the platform rests, 0 V written: nothing to do
+
+
 @dataclass
 class RunSummary:
-    """The end of a run: why it ended, how long, and the loop's timing statistics."""
+    """The end of a run: why it ended, how it was stopped, and the loop's timing statistics.
+
+    cycles: every cycle, rise and stop included; run_cycles: the policy's; ended: "completed"
+    or the reason of the stop; stop_kind: "controlled" or "sensing"; landed: the stop saw the
+    platform come to rest on its stops; brake_speed_m_s: largest slider speed over the stop's
+    first period (the brake: a zero-order hold stops a slider within one period, over which it
+    covers half its initial speed); stop_max_speed_m_s: largest slider speed from the end of
+    the brake until the platform rests (both from the logged positions); lateness_ms: of the
+    wake-ups; write_lateness_ms: of the DAC writes against their cycle's deadline.
+    """
 
     cycles: int
+    run_cycles: int
     duration_s: float
-    ended: str                      # "completed", or the reason it stopped
+    ended: str
+    stop_kind: str = ""
+    landed: bool = False
+    brake_speed_m_s: float = 0.0
+    stop_max_speed_m_s: float = 0.0
     lateness_ms: dict[str, float] = field(default_factory=dict)
+    write_lateness_ms: dict[str, float] = field(default_factory=dict)
     compute_ms: dict[str, float] = field(default_factory=dict)
     missed_deadlines: int = 0
+    late_cycles: int = 0
     rms_error_m: list[float] = field(default_factory=list)
+    ignored_signals: list[str] = field(default_factory=list)
     log_path: str | None = None
 
 
@@ -88,128 +150,407 @@ def _stats(values_s: list[float]) -> dict[str, float]:
             "max": float(v.max())}
 
 
-def run(policy: Policy, backend: Backend, reference: Reference, *,
+def _one(slider: int | None) -> tuple[int, ...]:
+    return () if slider is None else (slider,)
+
+
+def _runner_of(policy: Policy | PolicyRunner, clock: Clock) -> PolicyRunner:
+    if isinstance(policy, Policy):
+        return InlineRunner(policy, clock)
+    return policy
+
+
+class _Run:
+    """The state of one run (see :func:`run`)."""
+
+    def __init__(self, policy: Policy | PolicyRunner, backend: Backend, reference: Reference,
+                 duration: float | None, safety: SafetyConfig | None,
+                 motion: MotionConfig | None, model: DynamicModel | None,
+                 log_path: str | Path | None, dry_run: bool, start: str, max_late_cycles: int,
+                 late_threshold: float, watchdog: Watchdog | None) -> None:
+        if start not in (START_REST, START_POSE):
+            raise ValueError(f"start must be {START_REST!r} or {START_POSE!r}, got {start!r}")
+        self.backend = backend
+        self.params = params = backend.params
+        self.dt = dt = params.control_period
+        self.duration = reference.duration if duration is None else min(duration,
+                                                                        reference.duration)
+        self.n = int(math.floor(self.duration / dt + 1e-9))
+        self.samples = sample_reference(params, reference, np.arange(self.n + 1) * dt)
+        self.model = model_for(params, model)
+        motion = motion or MotionConfig()
+        limit = (safety or SafetyConfig()).max_volts
+        # the operator's clamp holds for the bridge's own rise and landing too (not the brake)
+        self.motion_config = dataclasses.replace(
+            motion, motion_volts=min(motion.motion_volts, limit))
+        self.runner = _runner_of(policy, backend.clock)
+        self.builder = ObservationBuilder(params, self.runner.obs_layout)
+        s = self.samples
+        self.builder.set_reference(s.q, s.qd, s.qdd, s.pose)
+        self.guard = SafetyLayer(params, safety, self.model,
+                                 brake_deceleration(self.model, self.motion_config))
+        self.logger = CycleLog(log_path)
+        self.log_path = log_path
+        self.tracker = SliderObserver(self.model, self.motion_config.observer_alpha,
+                                      self.motion_config.observer_beta)
+        self.forward = kinematics.ForwardSolver(params)
+        self.dry_run, self.start = dry_run, start
+        self.max_late_cycles, self.late_threshold = max_late_cycles, late_threshold
+        self.watchdog = watchdog
+        self.signals: list[str] = []
+        self.ignored: list[str] = []
+        self.mode = "run"
+        self.mover: ServoMotion | None = None
+        self.stop: ServoMotion | None = None
+        self.suspect: tuple[int, ...] = ()  # sliders whose encoders a sensing stop suspects
+        self.ended = ""
+        self.k = 0                       # reference row of the policy's next cycle
+        self.cycle = 0
+        self.applied = np.zeros(3)       # what the DAC holds [V]
+        self.late_row = 0
+        self.missed = 0
+        self.late = 0
+        self.lateness: list[float] = []
+        self.write_late: list[float] = []
+        self.compute: list[float] = []
+        self.errors: list[NDArray] = []
+        self.stop_rows: list[tuple[float, NDArray]] = []
+        self.gravity = np.zeros(3)
+        self.pose = np.array(params.home_pose)
+
+    # --- signals ---------------------------------------------------------------------------
+    def _on_signal(self, signum: int, frame: Any) -> None:  # noqa: ARG002
+        name = signal.Signals(signum).name
+        if self.mode == "stop":
+            self.ignored.append(name)  # a stop is under way: it lands the platform anyway
+        else:
+            self.signals.append(name)
+
+    def install_signals(self) -> dict[int, Any]:
+        previous: dict[int, Any] = {}
+        for sig in STOP_SIGNALS:
+            try:
+                previous[sig] = signal.signal(sig, self._on_signal)
+            except ValueError:  # not the main thread: signals stay with the caller
+                pass
+        return previous
+
+    # --- the stop --------------------------------------------------------------------------
+    def begin_stop(self, kind: str, reason: str, q: NDArray, qd_good: NDArray,
+                   suspect: tuple[int, ...] = ()) -> None:
+        cfg, model = self.motion_config, self.model
+        self.ended = self.ended or reason
+        if kind == SENSING:
+            q_good = self.guard.q_good if self.guard.q_good is not None else q
+            self.stop = SensingStop(model, cfg, q_good, self.guard.qd_good, self.applied, reason)
+            self.suspect = suspect
+        else:
+            self.stop = ControlledStop(model, cfg, q, self.tracker.qd, self.applied, reason)
+        self.mode = "stop"
+
+    def _switch_to_sensing(self, reason: str, q: NDArray, qd_good: NDArray,
+                           suspect: tuple[int, ...] = ()) -> None:
+        assert self.stop is not None
+        self.ended = f"{self.ended}; then {reason}"
+        q_good = self.guard.q_good if self.guard.q_good is not None else q
+        self.stop = SensingStop(self.model, self.motion_config, q_good, self.guard.qd_good,
+                                self.applied, reason)
+        self.suspect = suspect
+
+    # --- one cycle -------------------------------------------------------------------------
+    def read(self, q_last: NDArray) -> tuple[NDArray, NDArray, str]:
+        try:
+            counts, q = self.backend.read()
+            return counts, q, ""
+        except CardError as exc:
+            return self.backend.encoder_state()[1], q_last, f"encoder read failed: {exc}"
+
+    def estimate(self, q: NDArray) -> tuple[NDArray | None, NDArray]:
+        """Forward kinematics (None when it fails) and the observer's update; returns the
+        pose and the velocity estimate of before this update (the last good one)."""
+        qd_before = self.tracker.qd.copy()
+        try:
+            pose: NDArray | None = self.forward.solve(q)
+        except kinematics.KinematicsError:
+            pose = None
+        if self.cycle > 0:
+            self.tracker.update(q, self.applied, self.gravity)
+        if pose is not None:
+            self.pose = pose
+        self.gravity = self.model.gravity(q, self.pose)
+        return pose, qd_before
+
+    def policy_cycle(self, q: NDArray, pose: NDArray | None) -> tuple[NDArray, NDArray, float]:
+        """The policy's command through the safety layer: (volts, desired, compute time)."""
+        b, guard = self.builder, self.guard
+        try:
+            obs = b.observe(q, self.k, self.applied,
+                            first=self.start == START_POSE and self.cycle == 0)
+            pose = b.pose
+        except kinematics.KinematicsError:
+            pose = None
+        if self.late_row:
+            # the last cycle came late: hold the last safe command instead of computing a new
+            # one from a stale measurement (bounded by max_late_cycles)
+            desired = guard.last.copy()
+            verdict = guard.check(q, b.qd, pose, desired)
+            spent = 0.0
+        else:
+            budget = self.dt * self.late_threshold if self.backend.paced else None
+            answer: PolicyAnswer = self.runner.ask(obs, budget)
+            spent = answer.spent
+            if answer.action is None:
+                desired = np.full(3, np.nan)
+                verdict = guard.stop(CONTROLLED, answer.error)
+            else:
+                desired = np.asarray(answer.action, dtype=float)
+                verdict = guard.check(q, b.qd, pose, desired)
+                # a deadline exists only when the loop is paced by the wall clock; in
+                # simulated time the host's stalls are not the robot's
+                if (self.backend.paced and spent > self.dt * self.late_threshold
+                        and verdict.running):
+                    verdict = guard.stop(CONTROLLED, f"policy overran: {spent * 1e3:.1f} ms of "
+                                                     f"the {self.dt * 1e3:.0f} ms period")
+        self.compute.append(spent)
+        if not verdict.running:
+            return np.zeros(3), desired, spent
+        self.errors.append(q - self.samples.q[self.k])
+        return verdict.volts, desired, spent
+
+    def command(self, q: NDArray, pose: NDArray | None,
+                qd_good: NDArray) -> tuple[NDArray, NDArray, NDArray, float, str]:
+        """This cycle's volts, desired volts, reference, compute time and phase label."""
+        nan3 = np.full(3, np.nan)
+        if self.mode in ("rise", "run"):
+            if self.signals:
+                self.begin_stop(CONTROLLED, f"signal {self.signals[0]}", q, qd_good)
+            elif self.late_row > self.max_late_cycles:
+                self.begin_stop(CONTROLLED, f"{self.late_row} late cycles in a row", q, qd_good)
+            elif self.mode == "run" and self.k >= self.n:
+                self.begin_stop(CONTROLLED, "completed", q, qd_good)
+        if self.mode == "rise":
+            assert self.mover is not None
+            fault = self.guard.sensors(q, self.tracker.qd, pose)
+            if fault is not None:
+                self.begin_stop(SENSING, fault.reason, q, qd_good, fault.suspect)
+            else:
+                volts = self.mover.step(q)
+                self.guard.last = volts
+                if self.mover.failed:
+                    self.guard.qd_good = np.zeros(3)  # the sensors or the drive are suspect
+                    self.begin_stop(SENSING, f"rise failed: {self.mover.failed}", q, qd_good,
+                                    _one(self.mover.failed_slider))
+                else:
+                    if self.mover.done:
+                        self.mode = "run"
+                        self.guard.start(q, volts)
+                        self.builder.reset(q, self.pose)
+                    return volts, volts, nan3, 0.0, f"rise:{self.mover.phase}"
+        if self.mode == "run":
+            volts, desired, spent = self.policy_cycle(q, pose)
+            if self.guard.verdict is None:
+                row = self.samples.q[self.k]
+                self.k += 1
+                return volts, desired, row, spent, "run:hold" if self.late_row else "run"
+            verdict = self.guard.verdict
+            self.begin_stop(verdict.stop, verdict.reason, q, qd_good, verdict.suspect)
+            return self.stop_command(q, pose, qd_good, desired, spent)
+        return self.stop_command(q, pose, qd_good, nan3, 0.0)
+
+    def stop_command(self, q: NDArray, pose: NDArray | None, qd_good: NDArray,
+                     desired: NDArray, spent: float) -> tuple[NDArray, NDArray, NDArray, float,
+                                                             str]:
+        assert self.stop is not None
+        if self.stop.kind == CONTROLLED:
+            fault = self.guard.sensors(q, self.tracker.qd, pose)
+            if fault is not None:
+                self._switch_to_sensing(fault.reason, q, qd_good, fault.suspect)
+        volts = self.stop.step(q)
+        if self.stop.failed and self.stop.kind == CONTROLLED:
+            self.guard.qd_good = np.zeros(3)
+            self._switch_to_sensing(f"controlled stop failed: {self.stop.failed}", q, qd_good,
+                                    _one(self.stop.failed_slider))
+            volts = self.stop.step(q)
+        self.guard.last = volts
+        ref = getattr(self.stop, "q_ref", np.full(3, np.nan))
+        return volts, desired if np.isfinite(desired).any() else volts, np.asarray(ref), \
+            spent, f"stop:{self.stop.phase}"
+
+    def execute(self) -> None:
+        backend, params, dt = self.backend, self.params, self.dt
+        home = rest_positions(params) if self.start == START_REST else self.samples.q[0]
+        backend.start(home)
+        counts, q = backend.read()
+        guess = rest_pose(params) if self.start == START_REST else self.samples.pose[0]
+        self.forward.reset(guess)
+        self.builder.reset(q, guess)
+        self.runner.start(self.builder.observe(q, 0, np.zeros(3), first=True))
+        self.tracker.reset(q)
+        if self.dry_run or self.start == START_POSE:
+            self.mode = "run"
+            self.guard.start(q)
+        else:
+            self.mode = "rise"
+            self.mover = Rise(self.model, self.motion_config, q, self.samples.q[0])
+        self.builder.reset(q, guess)
+        t0 = backend.now()
+        wake_late = 0.0
+        while True:
+            if self.cycle > 0:
+                counts, q, read_fault = self.read(q)
+            else:
+                read_fault = ""
+            pose, qd_good = self.estimate(q)
+            if read_fault and self.mode != "stop":
+                self.begin_stop(SENSING, read_fault, q, qd_good)
+            elif read_fault and self.stop is not None and self.stop.kind == CONTROLLED:
+                self._switch_to_sensing(read_fault, q, qd_good)
+            volts, desired, ref, spent, phase = self.command(q, pose, qd_good)
+            out = np.zeros(3) if self.dry_run else volts
+            codes = backend.write(out)
+            self.write_late.append(backend.elapsed() - (t0 + self.cycle * dt))
+            self.applied = sensors.dac_output(params, out)
+            t = self.cycle * dt + wake_late
+            qd_log = self.builder.qd if self.mode == "run" else self.tracker.qd
+            self.logger.add([self.cycle, t, *counts.tolist(), *np.asarray(codes).tolist(),
+                             *q.tolist(), *qd_log.tolist(), *ref.tolist(), *desired.tolist(),
+                             *self.applied.tolist(), wake_late, self.write_late[-1], spent,
+                             phase.split(":")[0], phase], counts, np.asarray(codes))
+            if self.mode == "stop":
+                self.stop_rows.append((t, q.copy()))
+            if self.watchdog is not None:
+                raw, cts, origin = backend.encoder_state()
+                self.watchdog.beat(self.mode, self.cycle, raw, cts, origin, q,
+                                   self.tracker.qd, self.applied)
+            if self.stop is not None and self.stop.done:
+                break
+            self.cycle += 1
+            wake_late = backend.wait_until(t0 + self.cycle * dt)
+            self.lateness.append(wake_late)
+            if self.mode == "run" and wake_late > dt * self.late_threshold:
+                self.missed += 1
+                self.late += 1
+                self.late_row += 1
+            else:
+                self.late_row = 0
+            if self.write_late[-1] > dt * self.late_threshold and self.mode == "run":
+                self.missed += 1
+        backend.zero()  # the platform rests on its stops: 0x800 on all four channels
+        if self.watchdog is not None:
+            self.watchdog.finish()
+
+    def summary(self) -> RunSummary:
+        stop = self.stop
+        rows = self.stop_rows
+        brake = largest_speed([r[0] for r in rows[:2]], [r[1] for r in rows[:2]])
+        after = largest_speed([r[0] for r in rows[1:]], [r[1] for r in rows[1:]])
+        err = np.array(self.errors) if self.errors else np.zeros((1, 3))
+        return RunSummary(
+            cycles=self.cycle + 1, run_cycles=len(self.errors),
+            duration_s=(self.cycle + 1) * self.dt, ended=self.ended,
+            stop_kind="" if stop is None else stop.kind,
+            landed=bool(getattr(stop, "rest_detected", False)),
+            brake_speed_m_s=brake, stop_max_speed_m_s=after,
+            lateness_ms=_stats(self.lateness), write_lateness_ms=_stats(self.write_late),
+            compute_ms=_stats(self.compute), missed_deadlines=self.missed,
+            late_cycles=self.late, rms_error_m=np.sqrt(np.mean(err**2, axis=0)).tolist(),
+            ignored_signals=list(self.ignored),
+            log_path=None if self.log_path is None else str(self.log_path))
+
+
+def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *,
         duration: float | None = None, safety: SafetyConfig | None = None,
-        log_path: str | Path | None = None, dry_run: bool = False, max_late_cycles: int = 3,
-        late_threshold: float = 0.5) -> RunSummary:
+        motion: MotionConfig | None = None, model: DynamicModel | None = None,
+        log_path: str | Path | None = None, dry_run: bool = False, start: str = START_REST,
+        max_late_cycles: int = 3, late_threshold: float = 0.5,
+        watchdog: Watchdog | None = None) -> RunSummary:
     """Run ``policy`` on ``backend`` along ``reference`` for ``duration`` s (default: all of it).
 
-    The robot must be at the reference's initial pose (homing). A cycle later than
-    ``late_threshold`` periods repeats the last safe command; after ``max_late_cycles`` late
-    cycles in a row the run stops; on a paced backend (``backend.paced``), a policy that
-    computes longer than ``late_threshold`` periods stops the run too. ``dry_run``: everything
-    but the DAC, which receives 0 V.
+    ``start``: "rest" (the platform rests on its lower stops, where the encoders are homed; it
+    rises to the reference's first pose first) or "pose" (it is at the reference's first pose,
+    homed there). ``policy``: a :class:`~prs3_env.policy.Policy` (called in this thread) or a
+    runner (:class:`hw_bridge.policy_worker.ProcessRunner`: in a worker, behind a deadline).
+    A cycle later than ``late_threshold`` periods repeats the last safe command; after
+    ``max_late_cycles`` late cycles in a row the run stops; on a paced backend, a policy that
+    computes longer than ``late_threshold`` periods stops the run too. Every stop lands the
+    platform (``motion``: its settings; ``model``: the dynamic model of the hold, default
+    :func:`hw_bridge.motion.model_for`), then writes 0x800 on all four channels. ``dry_run``:
+    everything but the DAC, which receives 0 V throughout (the amplifiers must be disabled:
+    0 V lets the platform fall); no rise and no landing. ``watchdog``: gets a heartbeat every
+    cycle.
     """
-    params = backend.params
-    dt = params.control_period
-    duration = reference.duration if duration is None else min(duration, reference.duration)
-    n = int(math.floor(duration / dt + 1e-9))
-    samples = sample_reference(params, reference, np.arange(n + 1) * dt)
-    builder = ObservationBuilder(params, policy.obs_layout)
-    builder.set_reference(samples.q, samples.qd, samples.qdd, samples.pose)
-    guard = SafetyLayer(params, safety)
-    logger = CycleLog(log_path)
-    stop_request: list[str] = []
-    previous = {}
-
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop_request.append(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            previous[sig] = signal.signal(sig, on_signal)
-        except ValueError:  # not the main thread: signals stay with the caller
-            pass
-    paced, clock = backend.paced, backend.clock
-    lateness: list[float] = []
-    compute: list[float] = []
-    errors: list[NDArray[np.float64]] = []
-    action: NDArray[np.float32 | np.float64]  # the policy's float32, or float64 when held
-    ended, late_row, missed = "completed", 0, 0
-    last_safe = np.zeros(3)
-    k = 0
+    state = _Run(policy, backend, reference, duration, safety, motion, model, log_path, dry_run,
+                 start, max_late_cycles, late_threshold, watchdog)
+    if dry_run:
+        return _dry_run(state)
+    previous = state.install_signals()
     try:
-        backend.start(samples.q[0])
+        state.execute()
+    except BaseException:
+        # the loop cannot go on: the watchdog lands the platform; without one, 0 V is all
+        # that is left
+        if watchdog is not None:
+            watchdog.abandon()
+        else:
+            try:
+                backend.zero()
+            except Exception:  # noqa: BLE001 - the original error matters more
+                pass
+        raise
+    finally:
+        state.logger.close()
+        if log_path is not None:
+            home = rest_positions(state.params) if state.start == START_REST else \
+                state.samples.q[0]
+            state.logger.save_run_log(state.params, home, Path(log_path).with_suffix(".npz"))
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        state.runner.close()
+        backend.close()
+    return state.summary()
+
+
+def _dry_run(state: _Run) -> RunSummary:
+    """The policy on the encoders of a platform resting with its amplifiers disabled, 0 V to
+    the DAC every cycle."""
+    backend, dt = state.backend, state.dt
+    previous = state.install_signals()
+    try:
+        backend.start(rest_positions(state.params))
         counts, q = backend.read()
-        builder.reset(q, samples.pose[0])
-        obs = builder.observe(q, 0, last_safe, first=True)
-        # warm-up: the first call of a policy may compile or load kernels (hundreds of ms);
-        # do it before the clock starts, then forget its state
-        policy.predict(obs, deterministic=True)
-        if hasattr(policy, "reset"):
-            policy.reset()
+        state.builder.reset(q, rest_pose(state.params))
+        state.runner.start(state.builder.observe(q, 0, np.zeros(3), first=True))
+        state.guard.start(q)
         t0 = backend.now()
-        for k in range(n):
-            if stop_request:
-                guard.fault(f"signal {stop_request[0]}")
-                ended = f"signal {stop_request[0]}"
+        for k in range(state.n):
+            if state.signals:
+                state.ended = f"signal {state.signals[0]}"
                 break
             if k > 0:
                 counts, q = backend.read()
-                try:
-                    obs = builder.observe(q, k, last_safe)
-                    pose = builder.pose
-                except kinematics.KinematicsError:
-                    pose = None
-            else:
-                pose = builder.pose
-            start = clock.now()
-            if late_row:
-                # the last cycle came late: hold the last safe command instead of computing a
-                # new one from a stale measurement (bounded by max_late_cycles below)
-                action = last_safe.copy()
-                verdict = guard.check(q, builder.qd, pose, action)
-            else:
-                try:
-                    action, _ = policy.predict(obs, deterministic=True)
-                    verdict = guard.check(q, builder.qd, pose, action)
-                except Exception as exc:  # the policy's own failure stops the run safely
-                    action = np.full(3, np.nan)
-                    verdict = guard.fault(f"policy raised {type(exc).__name__}: {exc}")
-            spent = clock.now() - start
-            # a deadline exists only when the loop is paced by the wall clock (the real cards,
-            # or the emulator with realtime=True); in simulated time the host's stalls are not
-            # the robot's
-            if paced and spent > dt * late_threshold and verdict.mode == "run":
-                verdict = guard.fault(f"policy overran: {spent * 1e3:.1f} ms of the "
-                                      f"{dt * 1e3:.0f} ms period")
-            compute.append(spent)
-            volts = np.zeros(3) if dry_run else verdict.volts
-            codes = backend.write(volts)
-            last_safe = sensors.dac_output(params, volts)
-            errors.append(q - samples.q[k])
-            logger.add([k, backend.now() - t0, *counts.tolist(), *np.asarray(codes).tolist(),
-                        *q.tolist(), *builder.qd.tolist(), *samples.q[k].tolist(),
-                        *np.asarray(action, dtype=float).tolist(), *last_safe.tolist(),
-                        lateness[-1] if lateness else 0.0, spent, verdict.mode],
-                       counts, np.asarray(codes))
-            if verdict.mode == "stopped":
-                ended = verdict.reason
+            state.k = k
+            obs = state.builder.observe(q, k, np.zeros(3), first=k == 0)
+            answer = state.runner.ask(obs, dt * state.late_threshold if backend.paced else None)
+            state.compute.append(answer.spent)
+            desired = np.full(3, np.nan) if answer.action is None else np.asarray(answer.action,
+                                                                                  dtype=float)
+            codes = backend.write(np.zeros(3))
+            state.write_late.append(backend.elapsed() - (t0 + k * dt))
+            state.logger.add([k, k * dt, *counts.tolist(), *codes.tolist(), *q.tolist(),
+                              *state.builder.qd.tolist(), *state.samples.q[k].tolist(),
+                              *desired.tolist(), 0.0, 0.0, 0.0, 0.0, state.write_late[-1],
+                              answer.spent, "dry_run", "dry_run"], counts, codes)
+            if answer.action is None:
+                state.ended = answer.error
                 break
-            late = backend.wait_until(t0 + (k + 1) * dt)
-            lateness.append(late)
-            if late > dt * late_threshold:
-                missed += 1
-                late_row += 1
-                if late_row > max_late_cycles:
-                    ended = f"{late_row} late cycles in a row"
-                    break
-            else:
-                late_row = 0
-    except Exception as exc:
-        ended = f"error: {type(exc).__name__}: {exc}"
-        raise
+            state.cycle = k
+            state.lateness.append(backend.wait_until(t0 + (k + 1) * dt))
+        state.ended = state.ended or "completed"
     finally:
-        backend.zero()  # every exit path: 0 V on every channel
-        logger.close()
-        if log_path is not None:
-            logger.save_run_log(params, samples.q[0], Path(log_path).with_suffix(".npz"))
+        backend.zero()
+        state.logger.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        state.runner.close()
         backend.close()
-    err = np.array(errors) if errors else np.zeros((1, 3))
-    return RunSummary(cycles=len(compute), duration_s=len(compute) * dt, ended=ended,
-                      lateness_ms=_stats(lateness), compute_ms=_stats(compute),
-                      missed_deadlines=missed,
-                      rms_error_m=np.sqrt(np.mean(err**2, axis=0)).tolist(),
-                      log_path=None if log_path is None else str(log_path))
+    return state.summary()

@@ -6,8 +6,9 @@ process settings a real-time loop asks the kernel for.
   median 0.2 us late, where a plain sleep is 56 us late);
 * :class:`ManualClock`: a clock that moves only when told to: tests and simulated-time
   rehearsals inject it so that no verdict depends on how fast the host is;
-* :func:`realtime_setup`: SCHED_FIFO, CPU affinity, mlockall and a frozen garbage collector,
-  each where allowed, reporting what could not be done.
+* :func:`realtime_setup`: SCHED_FIFO, the loop pinned to one CPU (by default the highest the
+  process may use), mlockall and a frozen garbage collector, each where allowed, reporting
+  what could not be done. ``prs3 deploy`` calls it for every paced run.
 """
 
 from __future__ import annotations
@@ -72,27 +73,65 @@ class ManualClock:
         return late
 
 
-def realtime_setup(priority: int = 80, cpu: int | None = None) -> list[str]:
-    """SCHED_FIFO, CPU affinity, mlockall and a frozen garbage collector, each where allowed;
-    returns what could not be done (the loop runs anyway)."""
-    missing = []
-    try:
+class RealtimeSystem(Protocol):
+    """The kernel calls :func:`realtime_setup` makes (injected in tests)."""
+
+    def set_fifo(self, priority: int) -> None: ...
+
+    def pin(self, cpu: int) -> None: ...
+
+    def lock_memory(self) -> None: ...
+
+    def cpus(self) -> set[int]: ...
+
+
+class LinuxSystem:
+    """:class:`RealtimeSystem` of this process: ``sched_setscheduler``, ``sched_setaffinity``,
+    ``mlockall`` through libc."""
+
+    def set_fifo(self, priority: int) -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError, AttributeError):
-        missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
-    if cpu is not None:
-        try:
-            os.sched_setaffinity(0, {cpu})
-        except OSError:
-            missing.append(f"CPU affinity to core {cpu}")
-    try:
+
+    def pin(self, cpu: int) -> None:
+        os.sched_setaffinity(0, {cpu})
+
+    def lock_memory(self) -> None:
         import ctypes
 
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
-            missing.append("mlockall (needs CAP_IPC_LOCK)")
-    except OSError:
-        missing.append("mlockall")
+            raise OSError(ctypes.get_errno(), "mlockall failed")
+
+    def cpus(self) -> set[int]:
+        return set(os.sched_getaffinity(0))
+
+
+def default_loop_cpu(system: RealtimeSystem | None = None) -> int:
+    """The CPU the loop is pinned to by default: the highest this process may run on (the
+    kernel puts most of its own work and interrupts on the low ones)."""
+    return max((system or LinuxSystem()).cpus())
+
+
+def realtime_setup(priority: int = 80, cpu: int | None = None,
+                   system: RealtimeSystem | None = None) -> list[str]:
+    """SCHED_FIFO at ``priority``, pinned to ``cpu`` (default: :func:`default_loop_cpu`),
+    mlockall and a frozen garbage collector, each where allowed; returns what could not be
+    done (the loop runs anyway)."""
+    sysm = system or LinuxSystem()
+    missing = []
+    try:
+        sysm.set_fifo(priority)
+    except (PermissionError, OSError, AttributeError):
+        missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
+    target = default_loop_cpu(sysm) if cpu is None else cpu
+    try:
+        sysm.pin(target)
+    except (OSError, ValueError):
+        missing.append(f"CPU affinity to core {target}")
+    try:
+        sysm.lock_memory()
+    except (OSError, AttributeError):
+        missing.append("mlockall (needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK)")
     gc.collect()
     gc.freeze()
     return missing

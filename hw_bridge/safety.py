@@ -1,26 +1,32 @@
-"""The safety layer between a policy and the DAC: every command passes through it.
+"""The safety layer between a policy and the DAC: every policy command passes through it.
 
-It clamps and slew-limits the voltages, watches the sensors and the policy, and decides when the
-run must stop. Two kinds of stop:
+It clamps and slew-limits the policy's voltages and decides, cycle by cycle, when the run must
+end and how (:mod:`hw_bridge.stopping`). It never raises: it reports a :class:`Verdict`.
 
-* a **controlled stop** (soft limits: slider near its end stops, too fast, rod near its joint
-  limit): the policy is replaced by a braking law, gravity compensation from the robot file and
-  damping, ``V = (G(q) - Kd qd) / (N/V)``, which brings the platform to rest and holds it, for
-  ``stop_time`` seconds; then 0 V;
-* an **immediate stop** (the sensors or the policy cannot be trusted: encoder jump, stuck
-  encoder, policy exception, NaN, wrong shape, overrun): 0 V at once.
+* **Controlled stop** (the sensors are trusted; the loop lands the platform closed loop):
+  a slider that could not stop before its soft limit (``position_margin`` inside each end
+  stop) at its present speed, counting the loop's latency and the brake's deceleration; a
+  slider faster than ``max_speed``; a rod near its joint limit; a policy command of the
+  wrong shape or not finite.
+* **Sensing stop** (the encoders cannot be trusted; the loop lands the platform open loop
+  from the last good state): an encoder jump (more than ``max_jump`` in one period), an
+  encoder that does not follow the drive (:class:`MotionCheck`: stuck, or moving against the
+  force), forward kinematics that fail on the encoder positions.
 
-It never raises: it reports a :class:`Verdict`.
+Policy exceptions, overruns, signals and late cycles are the loop's to report
+(:meth:`SafetyLayer.stop`). The slew limit applies to the policy's commands only: the stops'
+brakes are not slowed by it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from hw_bridge.stopping import CONTROLLED, SENSING, stopping_distance
 from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
@@ -30,12 +36,17 @@ from prs3_env.robot.params import RobotParams
 class SafetyConfig:
     """Limits of a run (SI units). Defaults are cautious for a first run on the robot.
 
-    max_volts [V]: command clamp (the DAC itself saturates at +-10 V); max_slew [V/s];
-    position_margin [m]: soft limit inside each end stop; max_speed [m/s]: slider speed limit
-    (the motors' 2000 rpm give 0.33 m/s with a 10 mm lead); rod_margin [rad]: soft limit inside
-    the rod joint limits; max_jump [m]: largest credible slider move in one period;
-    stuck_volts [V], stuck_cycles: a slider that does not move under that command for that many
-    periods has a stuck encoder; stop_time [s]: length of a controlled stop; brake_kd [N s/m].
+    max_volts [V]: the policy's command clamp (the DAC itself saturates at +-10 V);
+    max_slew [V/s]: the policy's slew limit; position_margin [m]: soft limit inside each end
+    stop; max_speed [m/s]: slider speed limit (the motors' 2000 rpm give 0.33 m/s with a 10 mm
+    lead); rod_margin [rad]: soft limit inside the rod joint limits; max_jump [m]: largest
+    credible slider move in one period; latency [s]: measurement-to-command delay of the
+    loop counted in the stopping distance (the velocity estimate's lag plus a late cycle);
+    stuck_distance [m]: expected travel under the drive after which an encoder that has not
+    followed is stuck or inverted; force_margin: share of the nominal drive force
+    (force_per_volt) the motion check counts on; friction_margin: multiple of the robot
+    file's breakaway friction it allows for; mass_margin: multiple of the model's effective
+    mass it allows for.
     """
 
     max_volts: float = 3.0
@@ -44,112 +55,248 @@ class SafetyConfig:
     max_speed: float = 0.3
     rod_margin: float = 0.05
     max_jump: float = 0.01
-    stuck_volts: float = 2.0
-    stuck_cycles: int = 50
-    stop_time: float = 0.5
-    brake_kd: float = 2500.0
+    latency: float = 0.02
+    stuck_distance: float = 0.0002
+    force_margin: float = 0.5
+    friction_margin: float = 2.0
+    mass_margin: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("max_volts", "max_slew", "position_margin", "max_speed", "rod_margin",
-                     "max_jump", "stuck_volts", "stop_time", "brake_kd"):
-            value = getattr(self, name)
+        for f in fields(self):
+            value = getattr(self, f.name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"SafetyConfig.{name} must be a positive number, got {value!r}")
-        if self.stuck_cycles < 1:
-            raise ValueError("SafetyConfig.stuck_cycles must be at least 1")
+                raise ValueError(f"SafetyConfig.{f.name} must be a positive number, got "
+                                 f"{value!r}")
+        if self.force_margin > 1.0:
+            raise ValueError(f"SafetyConfig.force_margin must lie in (0, 1], got "
+                             f"{self.force_margin}")
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """What the safety layer lets through: ``volts`` [V] to write, ``mode`` ("run",
-    "controlled_stop", "stopped"), and ``reason`` ("" while running)."""
+    """What the safety layer lets through: ``volts`` [V] to write while ``stop`` is "" (run
+    on); otherwise ``stop`` is the kind of stop ("controlled" or "sensing"), ``reason`` says
+    why and ``suspect`` lists the sliders whose encoders a sensing stop must not trust (empty:
+    all of them)."""
 
     volts: NDArray
-    mode: str
-    reason: str
+    stop: str = ""
+    reason: str = ""
+    suspect: tuple[int, ...] = ()
+
+    @property
+    def running(self) -> bool:
+        return not self.stop
+
+
+class MotionCheck:
+    """Does each encoder follow what its drive does? Stuck and inverted encoders.
+
+    Per slider, while the drive pushes one way by more than can be resisted (the force's
+    uncertainty, ``friction_margin`` times the breakaway friction, 10 % of the gravity force),
+    it integrates the least travel that push adds to the motion the slider had when the push
+    began: ``E = a_min t^2 / 2`` with the excess force on ``mass_margin`` times the effective
+    mass. The encoder's travel beyond the coasting ``v0 t`` (v0 from the velocity estimate)
+    must then be at least ``E``. Once ``E`` exceeds ``stuck_distance``, an encoder whose excess
+    travel is below ``E / 2`` does not follow: stuck if it has not moved, inverted otherwise
+    (the motion and the estimate both come from it, so both are mirrored). The estimate's lag
+    only ever adds to the excess travel of a correct encoder, and the expectation is a lower
+    bound whatever the model gets wrong within its margins. A slider pushed onto its end stop
+    is not expected to move, nor one moving faster than two thirds of the motors' rated speed
+    (the back-EMF takes the torque away near it).
+    """
+
+    def __init__(self, model: DynamicModel, config: SafetyConfig) -> None:
+        self.model = model
+        self.params = model.params
+        self.config = config
+        self.dt = self.params.control_period
+        self.mass = config.mass_margin * np.diag(
+            model.mass_matrix(np.full(3, self.params.home_slider_position)))
+        self.top_speed = self.params.motor_max_speed / self.params.screw_ratio * 2.0 / 3.0
+        self._sign = np.zeros(3)
+        self._q0 = np.zeros(3)
+        self._v0 = np.zeros(3)
+        self._t = np.zeros(3)
+        self._e = np.zeros(3)   # least travel the push adds to coasting [m]
+        self._w = np.zeros(3)   # least velocity it adds [m/s]
+        self._v_model = np.zeros(3)  # velocity the nominal model predicts from the commands
+
+    def reset(self) -> None:
+        self._sign[:] = 0.0
+
+    def check(self, q_prev: NDArray, qd_prev: NDArray, volts: NDArray, gravity: NDArray,
+              q: NDArray) -> tuple[str, int]:
+        """After a period in which ``volts`` [V] drove the sliders from q_prev [m] (velocity
+        estimate qd_prev [m/s], gravity force [N]) to the encoder positions q [m]: ("", -1) or
+        the fault and its slider."""
+        cfg, p = self.config, self.params
+        drive = self.model.volts_to_force(volts)
+        net = drive - gravity
+        resist = ((1.0 - cfg.force_margin) * np.abs(drive)
+                  + cfg.friction_margin * p.static_friction + 0.1 * np.abs(gravity))
+        excess = np.maximum(np.abs(net) - resist, 0.0)
+        sign = np.where(excess > 0.0, np.sign(net), 0.0)
+        near = 0.001  # a slider pushed onto its end stop cannot move
+        sign = np.where((sign < 0) & (q_prev < p.slider_min + near), 0.0, sign)
+        sign = np.where((sign > 0) & (q_prev > p.slider_max - near), 0.0, sign)
+        sign = np.where(np.abs(qd_prev) > self.top_speed, 0.0, sign)
+        fresh = sign != self._sign
+        self._q0 = np.where(fresh, q_prev, self._q0)
+        self._v0 = np.where(fresh, qd_prev, self._v0)
+        self._t = np.where(fresh, 0.0, self._t)
+        self._e = np.where(fresh, 0.0, self._e)
+        self._w = np.where(fresh, 0.0, self._w)
+        self._v_model = np.where(fresh | (sign == 0.0), qd_prev, self._v_model)
+        self._sign = sign
+        nominal = (net - self.model.friction(self._v_model)) * self.config.mass_margin / self.mass
+        self._v_model = self._v_model + nominal * self.dt
+        accel = excess / self.mass
+        # the least acceleration integrated twice (exact for a piecewise-constant one)
+        self._e = self._e + self._w * self.dt + 0.5 * accel * self.dt**2
+        self._w = self._w + accel * self.dt
+        self._t = self._t + self.dt
+        moved = q - self._q0
+        beyond = sign * (moved - self._v0 * self._t)
+        one_count = p.encoder_resolution
+        for i in range(3):
+            following = beyond[i] >= 0.5 * self._e[i]
+            if sign[i] == 0.0 or self._e[i] <= cfg.stuck_distance or following:
+                continue
+            direction = "upward" if sign[i] > 0 else "downward"
+            if abs(moved[i]) <= 2 * one_count:
+                return (f"stuck encoder: slider {i} did not move although a net {direction} "
+                        f"drive force should have moved it at least {self._e[i] * 1e3:.2f} mm "
+                        f"(command {volts[i]:+.2f} V)"), i
+            return (f"inverted encoder or drive: slider {i} moved {moved[i] * 1e3:+.2f} mm "
+                    f"under a net {direction} drive force that should have added at least "
+                    f"{self._e[i] * 1e3:.2f} mm {direction} (command {volts[i]:+.2f} V)"), i
+        return "", -1
+
+    def velocity_from_commands(self) -> NDArray:
+        """Slider velocities [m/s] the nominal model predicts from the commands since each
+        push began (from the estimate then): what an open-loop brake can go by once an encoder
+        is found faulty."""
+        return self._v_model.copy()
 
 
 class SafetyLayer:
-    """Per-run state of the safety checks (one per run: create, then :meth:`check` per cycle)."""
+    """Per-run state of the safety checks (one per run: create, then :meth:`check` per cycle).
+
+    ``model``: the dynamic model for gravity and masses (default: the robot file's own);
+    ``brake_decel`` [m/s^2]: the deceleration the controlled stop's brake counts on (see
+    :func:`hw_bridge.motion.brake_deceleration`; default 20 m/s^2).
+    """
 
     def __init__(self, params: RobotParams, config: SafetyConfig | None = None,
-                 model: DynamicModel | None = None) -> None:
+                 model: DynamicModel | None = None,
+                 brake_decel: ArrayLike | None = None) -> None:
         self.params = params
         self.config = config or SafetyConfig()
-        #: the gravity of the braking law (default: the robot file's own model)
         self.model = model if model is not None else DynamicModel.from_params(params)
+        self.brake_decel = (np.full(3, 20.0) if brake_decel is None
+                            else np.broadcast_to(np.asarray(brake_decel, dtype=float),
+                                                 (3,)).copy())
         self.dt = params.control_period
-        self.mode = "run"
-        self.reason = ""
-        self._last = np.zeros(3)
+        self.motion = MotionCheck(self.model, self.config)
+        self.last = np.zeros(3)           # the last command let through [V]
+        self.q_good: NDArray | None = None  # the last encoder positions found consistent [m]
+        self.qd_good = np.zeros(3)
         self._q_prev: NDArray | None = None
-        self._stuck = np.zeros(3, dtype=int)
-        self._stop_left = 0
+        self._gravity_prev = np.zeros(3)
+        self.verdict: Verdict | None = None  # the stop, once decided
 
-    def _stop(self, reason: str) -> Verdict:
-        self.mode, self.reason = "stopped", reason
-        self._last = np.zeros(3)
-        return Verdict(np.zeros(3), self.mode, reason)
+    def start(self, q: ArrayLike, volts: ArrayLike | None = None) -> None:
+        """The policy takes over at encoder positions q [m] from the command ``volts`` [V]
+        (the last of the rise; the slew limit starts from it)."""
+        self._q_prev = np.array(q, dtype=float)
+        self.q_good = self._q_prev.copy()
+        self.last = np.zeros(3) if volts is None else np.array(volts, dtype=float)
+        self._gravity_prev = self._gravity(self._q_prev, None)
+        self.motion.reset()
 
-    def fault(self, reason: str) -> Verdict:
-        """An immediate stop from outside the checks (policy error, overrun, signal)."""
-        return self._stop(reason)
+    def _gravity(self, q: NDArray, pose: NDArray | None) -> NDArray:
+        try:
+            return self.model.gravity(q, pose)
+        except kinematics.KinematicsError:
+            return self._gravity_prev
+
+    def stop(self, kind: str, reason: str, suspect: tuple[int, ...] = ()) -> Verdict:
+        """A stop decided here or by the loop (policy error, overrun, signal, late cycles)."""
+        if kind not in (CONTROLLED, SENSING):
+            raise ValueError(f"stop kind must be {CONTROLLED!r} or {SENSING!r}, got {kind!r}")
+        if self.verdict is None:
+            self.verdict = Verdict(self.last.copy(), kind, reason, suspect)
+        return self.verdict
+
+    def sensors(self, q: NDArray, qd: NDArray, pose: NDArray | None) -> Verdict | None:
+        """The encoder checks alone (every cycle, also while the platform is being stopped):
+        None, or the sensing stop they call for."""
+        cfg = self.config
+        if self._q_prev is None:
+            self.start(q)
+        assert self._q_prev is not None
+        q_prev = self._q_prev
+        jump = np.abs(q - q_prev)
+        if np.any(jump > cfg.max_jump):
+            i = int(np.argmax(jump))
+            return Verdict(self.last.copy(), SENSING,
+                           f"encoder jump: slider {i} moved {jump[i] * 1e3:.2f} mm in one period "
+                           f"(limit {cfg.max_jump * 1e3:.1f} mm)", (i,))
+        if pose is None:
+            return Verdict(self.last.copy(), SENSING,
+                           "forward kinematics failed on the encoder positions")
+        fault, slider = self.motion.check(q_prev, self.qd_good, self.last, self._gravity_prev, q)
+        if fault:
+            # the velocity estimate came from the faulty encoder too: brake by the commands'
+            self.qd_good = self.motion.velocity_from_commands()
+            return Verdict(self.last.copy(), SENSING, fault, (slider,))
+        self._q_prev = q.copy()
+        self.q_good, self.qd_good = q.copy(), np.array(qd, dtype=float)
+        self._gravity_prev = self._gravity(q, pose)
+        return None
 
     def check(self, q: NDArray, qd: NDArray, pose: NDArray | None,
               action: object) -> Verdict:
         """Filter the policy's ``action`` given measured slider positions q [m], velocity
         estimate qd [m/s] and the pose from forward kinematics (None if it failed)."""
-        cfg, p = self.config, self.params
-        if self.mode == "stopped":
-            return Verdict(np.zeros(3), self.mode, self.reason)
-        # sensors first: a jump or a stuck encoder makes every other number untrustworthy
-        if self._q_prev is not None:
-            jump = np.abs(q - self._q_prev)
-            if np.any(jump > cfg.max_jump):
-                i = int(np.argmax(jump))
-                return self._stop(f"encoder jump: slider {i} moved {jump[i] * 1e3:.2f} mm in "
-                                  f"one period (limit {cfg.max_jump * 1e3:.1f} mm)")
-            still = (jump == 0.0) & (np.abs(self._last) >= cfg.stuck_volts)
-            self._stuck = np.where(still, self._stuck + 1, 0)
-            if np.any(self._stuck >= cfg.stuck_cycles):
-                i = int(np.argmax(self._stuck))
-                return self._stop(f"stuck encoder: slider {i} did not move for "
-                                  f"{self._stuck[i]} periods under {self._last[i]:.2f} V")
-        self._q_prev = q.copy()
-        if pose is None:
-            return self._stop("forward kinematics failed on the encoder positions")
-        if self.mode == "run":
-            reason = self._soft_limit(q, qd, pose)
-            if reason:
-                self.mode, self.reason = "controlled_stop", reason
-                self._stop_left = max(int(round(cfg.stop_time / self.dt)), 1)
-        if self.mode == "controlled_stop":
-            if self._stop_left <= 0:
-                return self._stop(self.reason)
-            self._stop_left -= 1
-            gravity = self.model.gravity(q, pose)
-            desired = (gravity - cfg.brake_kd * qd) / p.force_per_volt
-        else:
-            desired = np.asarray(action, dtype=float)
-            if desired.shape != (3,):
-                return self._stop(f"policy returned shape {desired.shape}, expected (3,)")
-            if not np.all(np.isfinite(desired)):
-                return self._stop(f"policy returned a non-finite command {desired.tolist()}")
+        if self.verdict is not None:
+            return self.verdict
+        fault = self.sensors(q, qd, pose)
+        if fault is not None:
+            return self.stop(fault.stop, fault.reason, fault.suspect)
+        assert pose is not None
+        reason = self._soft_limit(q, qd, pose)
+        if reason:
+            return self.stop(CONTROLLED, reason)
+        desired = np.asarray(action, dtype=float)
+        if desired.shape != (3,):
+            return self.stop(CONTROLLED, f"policy returned shape {desired.shape}, expected (3,)")
+        if not np.all(np.isfinite(desired)):
+            return self.stop(CONTROLLED, f"policy returned a non-finite command "
+                                         f"{desired.tolist()}")
+        cfg = self.config
         volts = np.clip(desired, -cfg.max_volts, cfg.max_volts)
         step = cfg.max_slew * self.dt
-        volts = np.clip(volts, self._last - step, self._last + step)
-        self._last = volts
-        return Verdict(volts, self.mode, self.reason)
+        volts = np.clip(volts, self.last - step, self.last + step)
+        self.last = volts
+        return Verdict(volts)
 
     def _soft_limit(self, q: NDArray, qd: NDArray, pose: NDArray) -> str:
         cfg, p = self.config, self.params
-        lo, hi = p.slider_min + cfg.position_margin, p.slider_max - cfg.position_margin
+        travel = stopping_distance(qd, self.brake_decel, self.dt, cfg.latency)
         for i in range(3):
-            if not lo <= q[i] <= hi:
-                return f"slider {i} at {q[i]:.4f} m is within {cfg.position_margin * 1e3:.0f} " \
-                       "mm of an end stop"
             if abs(qd[i]) > cfg.max_speed:
-                return f"slider {i} moves at {qd[i]:.3f} m/s (limit {cfg.max_speed} m/s)"
+                return f"slider {i} moves at {qd[i]:+.3f} m/s (limit {cfg.max_speed} m/s)"
+            if qd[i] < 0.0:
+                room, end = q[i] - p.slider_min, "lower"
+            else:
+                room, end = p.slider_max - q[i], "upper"
+            if room < cfg.position_margin + travel[i]:
+                return (f"slider {i} at {q[i]:.4f} m, moving at {qd[i]:+.3f} m/s, is "
+                        f"{room * 1e3:.1f} mm from its {end} end stop: it needs "
+                        f"{travel[i] * 1e3:.1f} mm to stop and a {cfg.position_margin * 1e3:.0f}"
+                        " mm margin")
         psi = kinematics.rod_elevations(p, pose)
         for i in range(3):
             if not (p.rod_elevation_min + cfg.rod_margin <= psi[i]

@@ -7,6 +7,7 @@ the robot model, the observation pipeline, the policy and the bridge.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 
 from prs3_cli.common import load_robot
@@ -29,8 +30,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--journal", help="emulated backend: register-write journal (CSV)")
     dep.add_argument("--robot", help="robot file (TOML)")
     dep.add_argument("--max-volts", type=float, default=3.0, help="command clamp [V]")
+    dep.add_argument("--start", choices=("rest", "pose"), default="rest",
+                     help="rest: the platform rests on its lower stops (homed there) and rises "
+                          "to the reference's first pose; pose: it is held at that pose")
+    dep.add_argument("--lower-speed", type=float, default=0.010,
+                     help="slider speed of the landing that ends every run [m/s]")
+    dep.add_argument("--rise-speed", type=float, default=0.010,
+                     help="slider speed of the rise off the lower stops [m/s]")
     dep.add_argument("--realtime", action="store_true", help="pace the emulator by the clock")
-    dep.add_argument("--dry-run", action="store_true", help="compute commands, write 0 V")
+    dep.add_argument("--cpu", type=int, default=None,
+                     help="paced runs: the CPU the loop is pinned to (default: the last one)")
+    dep.add_argument("--in-process", action="store_true",
+                     help="call the policy in the loop's own process (no deadline can stop a "
+                          "policy that hangs; for trusted policies)")
+    dep.add_argument("--hang-timeout", type=float, default=2.0,
+                     help="simulated time: seconds of wall clock after which a policy that "
+                          "has not answered is taken as hung")
+    dep.add_argument("--dry-run", action="store_true",
+                     help="compute commands, write 0 V (needs --amplifiers-disabled: 0 V lets a "
+                          "powered robot fall)")
+    dep.add_argument("--amplifiers-disabled", action="store_true",
+                     help="confirm that the amplifiers' enable chain is open (for --dry-run)")
     dep.add_argument("--yes", action="store_true", help="answer the confirmation prompt")
     dep.add_argument("--pci-resource", help="devport: PCI-1720 resource file (sysfs)")
     dep.add_argument("--pcl-base", type=lambda x: int(x, 0), default=0x300,
@@ -49,62 +69,120 @@ def reference_of(spec: str, params: RobotParams) -> Reference:
     return SampledTable.from_csv(spec)
 
 
+def _say(text: str, stream=None) -> None:  # noqa: ANN001
+    """Print, unless the terminal is gone (SIGHUP: an SSH session that dropped)."""
+    try:
+        print(text, file=stream or sys.stdout, flush=True)
+    except OSError:
+        pass
+
+
+def _confirm_dry_run(args: argparse.Namespace) -> bool:
+    if args.amplifiers_disabled:
+        return True
+    if args.yes:
+        _say("prs3 deploy: --dry-run writes 0 V, which lets a powered robot fall: it needs "
+             "--amplifiers-disabled (--yes does not answer this)", sys.stderr)
+        return False
+    answer = input("Dry run: the DAC gets 0 V throughout, and 0 V lets a powered robot fall. "
+                   "Is the amplifiers' enable chain open (amplifiers disabled)? Type "
+                   "'disabled' to start: ")
+    return answer.strip().lower() == "disabled"
+
+
 def run(args: argparse.Namespace) -> int:
     from agents.resolve import make_policy
     from hw_bridge.loop import Backend
     from hw_bridge.loop import run as run_loop
-    from hw_bridge.realtime import realtime_setup
+    from hw_bridge.motion import MotionConfig
+    from hw_bridge.policy_worker import PolicyRunner, ProcessRunner, WorkerError
+    from hw_bridge.realtime import default_loop_cpu, realtime_setup
     from hw_bridge.safety import SafetyConfig
-    from prs3_env.policy import PolicyError
+    from prs3_env.policy import Policy, PolicyError
 
     params = load_robot(args.robot)
     reference = reference_of(args.reference, params)
+    if args.dry_run and not _confirm_dry_run(args):
+        _say("prs3 deploy: not started", sys.stderr)
+        return 1
     try:
-        policy = make_policy(args.policy, params)
-    except PolicyError as exc:
-        print(f"prs3 deploy: {exc}", file=sys.stderr)
+        safety = SafetyConfig(max_volts=args.max_volts)
+        motion = MotionConfig(lower_speed=args.lower_speed, rise_speed=args.rise_speed)
+    except ValueError as exc:
+        _say(f"prs3 deploy: {exc}", sys.stderr)
         return 2
-    safety = SafetyConfig(max_volts=args.max_volts)
     emulator = None
     backend: Backend
     if args.backend == "emulated":
         from hw_bridge.backends import EmulatedBackend
         from hw_bridge.emulator import CardEmulator
+        from hw_bridge.motion import rest_pose
         from prs3_env.sim.plant import Plant
 
         plant = Plant(params)
-        plant.reset(reference.initial_pose())  # the robot homed at the reference's start
-        emulator = CardEmulator(plant)
+        # the robot rests on its lower stops, or is held at the reference's start
+        plant.reset(rest_pose(params) if args.start == "rest" else reference.initial_pose())
+        emulator = CardEmulator(plant, amplifiers_enabled=not args.dry_run)
         backend = EmulatedBackend(params, emulator, realtime=args.realtime)
     else:
         from hw_bridge.backends import PortBackend, SplitPortIO
+        from hw_bridge.cards import check_isa_base
         from hw_bridge.ports import DevPortIO, SysfsResourceIO
 
         if not args.pci_resource:
-            print("prs3 deploy: --backend devport needs --pci-resource (the PCI-1720's BAR2 "
-                  "resource file in /sys/bus/pci/devices/...)", file=sys.stderr)
+            _say("prs3 deploy: --backend devport needs --pci-resource (the PCI-1720's BAR2 "
+                 "resource file in /sys/bus/pci/devices/...)", sys.stderr)
+            return 2
+        try:
+            check_isa_base(args.pcl_base)
+        except ValueError as exc:
+            _say(f"prs3 deploy: --pcl-base: {exc}", sys.stderr)
             return 2
         io = SplitPortIO(SysfsResourceIO(args.pci_resource), DevPortIO(), args.pcl_base)
-        if not args.yes:
-            answer = input(f"The robot will move for {args.duration or reference.duration} s "
-                           f"under {args.policy}, commands clamped at {args.max_volts} V. Is "
-                           "the emergency stop in reach? Type 'yes' to start: ")
+        if not args.yes and not args.dry_run:
+            answer = input(f"The robot will rise off its lower stops, run for "
+                           f"{args.duration or reference.duration} s under {args.policy} "
+                           f"(commands clamped at {args.max_volts} V) and land. Is the "
+                           "emergency stop in reach? Type 'yes' to start: ")
             if answer.strip().lower() != "yes":
-                print("prs3 deploy: not started", file=sys.stderr)
+                _say("prs3 deploy: not started", sys.stderr)
                 return 1
-        for item in realtime_setup():
-            print(f"prs3 deploy: running without {item}", file=sys.stderr)
         backend = PortBackend(params, io, 0, args.pcl_base)
+    paced = backend.paced
+    policy: Policy | PolicyRunner
+    try:
+        if args.in_process:
+            policy = make_policy(args.policy, params)
+        else:
+            make_policy(args.policy, params)  # a bad spec fails here, with its message
+            policy = ProcessRunner(functools.partial(make_policy, args.policy, params), params,
+                                   backend.clock, hang_timeout=args.hang_timeout)
+    except (PolicyError, WorkerError) as exc:
+        _say(f"prs3 deploy: {exc}", sys.stderr)
+        return 2
+    if paced:
+        cpu = default_loop_cpu() if args.cpu is None else args.cpu
+        for item in realtime_setup(cpu=cpu):
+            _say(f"prs3 deploy: running without {item}", sys.stderr)
     summary = run_loop(policy, backend, reference, duration=args.duration, safety=safety,
-                       log_path=args.log, dry_run=args.dry_run)
+                       motion=motion, log_path=args.log, dry_run=args.dry_run,
+                       start=args.start)
     if args.journal and emulator is not None:
         from hw_bridge.ports import journal_to_csv
 
         journal_to_csv(emulator.journal, args.journal)
-    print(f"{summary.cycles} cycles ({summary.duration_s:.2f} s): {summary.ended}")
-    print(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
-          f"lateness {summary.lateness_ms} ms; compute {summary.compute_ms} ms; "
-          f"missed deadlines {summary.missed_deadlines}")
+    _say(f"{summary.cycles} cycles ({summary.duration_s:.2f} s), {summary.run_cycles} under "
+         f"the policy: {summary.ended}")
+    if summary.stop_kind:
+        _say(f"{summary.stop_kind} stop: {'landed on the lower stops' if summary.landed else ''}"
+             f"{'' if summary.landed else 'rest not confirmed by the encoders'}; largest slider "
+             f"speed {summary.brake_speed_m_s * 1e3:.1f} mm/s over the brake's period, "
+             f"{summary.stop_max_speed_m_s * 1e3:.1f} mm/s after it")
+    _say(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
+         f"lateness {summary.lateness_ms} ms; DAC write {summary.write_lateness_ms} ms; "
+         f"compute {summary.compute_ms} ms; missed deadlines {summary.missed_deadlines}")
+    if summary.ignored_signals:
+        _say(f"signals during the landing (it went on): {', '.join(summary.ignored_signals)}")
     if args.log:
-        print(f"log: {args.log}")
+        _say(f"log: {args.log}")
     return 0 if summary.ended == "completed" else 3

@@ -169,18 +169,22 @@ sys.meta_path.insert(0, Block())
 
 def test_deploy_on_the_ports_runs_without_mujoco_or_gymnasium(tmp_path):
     """``prs3 deploy --backend devport`` with a baseline, where importing MuJoCo, Gymnasium or
-    torch fails: the cards are files standing for the PCI-1720's BAR and ``/dev/port`` (all
-    zeros: the encoders read 0 and the robot holds), the loop paced by the wall clock."""
+    torch fails: the cards are files standing for the PCI-1720's BAR (its range register
+    reading back +-10 V) and ``/dev/port`` (all zeros: the encoders read 0), the loop paced by
+    the wall clock. Files do not move like a robot, so it is a dry run (the amplifiers
+    disabled): the policy in its worker process, 0 V to the DAC."""
     bar, ports = tmp_path / "resource2", tmp_path / "port"
-    bar.write_bytes(bytes(0x20))
+    registers = bytearray(0x20)
+    registers[0x08] = 0xFF  # a file reads back what was written: the range, too
+    bar.write_bytes(bytes(registers))
     ports.write_bytes(bytes(0x400))
     code = BLOCKER + f'''
 import hw_bridge.ports as ports
 ports.DevPortIO.__init__.__defaults__ = ({str(ports)!r},)
 from prs3_cli.main import main
 code = main(["deploy", "--policy", "pd_g", "--backend", "devport", "--pci-resource",
-             {str(bar)!r}, "--reference", "hold", "--duration", "0.2", "--yes",
-             "--log", {str(tmp_path / "run.csv")!r}])
+             {str(bar)!r}, "--reference", "hold", "--duration", "0.2", "--dry-run",
+             "--amplifiers-disabled", "--log", {str(tmp_path / "run.csv")!r}])
 assert code == 0, code
 assert not [m for m in ("mujoco", "gymnasium", "torch") if m in sys.modules]
 '''

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hw_bridge import ports
-from hw_bridge.cards import PCI1720, PCL833
+from hw_bridge.cards import PCI1720, PCL833, CardError, TornReadError, check_isa_base
 from hw_bridge.emulator import CardEmulator
 from hw_bridge.ports import (
     DevPortIO,
@@ -33,20 +33,19 @@ def emu(robot) -> CardEmulator:
     return CardEmulator(Plant(robot), pci_base=PCI, pcl_base=PCL)
 
 
-class StrobeSpy:
-    """Forwards to the emulator and records its DAC outputs just before each strobe write."""
+class WriteSpy:
+    """Forwards to the emulator and records its DAC outputs after every write."""
 
     def __init__(self, emu: CardEmulator) -> None:
         self.emu = emu
-        self.before_strobe: list[np.ndarray] = []
+        self.after_write: list[np.ndarray] = []
 
     def read8(self, port: int) -> int:
         return self.emu.read8(port)
 
     def write8(self, port: int, value: int) -> None:
-        if port == PCI + 0x09:
-            self.before_strobe.append(self.emu.output_volts)
         self.emu.write8(port, value)
+        self.after_write.append(self.emu.output_volts)
 
     def close(self) -> None:
         pass
@@ -54,46 +53,80 @@ class StrobeSpy:
 
 # --- PCI-1720 ----------------------------------------------------------------------------------
 
-def test_dac_writes_decode_to_dac_output_after_the_strobe_only(robot, emu):
-    spy = StrobeSpy(emu)
+def test_dac_writes_update_each_channel_at_its_high_byte_without_a_strobe(robot, emu):
+    spy = WriteSpy(emu)
     dac = PCI1720(spy, PCI, robot)
     dac.safe_start()
     np.testing.assert_array_equal(emu.output_volts, np.zeros(4))
     volts = np.array([1.234, -7.77, 9.9999])
+    n_before = len(spy.after_write)
     codes = dac.write_volts(volts)
     np.testing.assert_array_equal(codes, sensors.volts_to_dac_code(robot, volts))
-    # just before the strobe the outputs still held the previous 0 V
-    np.testing.assert_array_equal(spy.before_strobe[-1], np.zeros(4))
     expected = sensors.dac_output(robot, volts)
+    steps = spy.after_write[n_before:]
+    # immediate mode: a channel's output changes at its high-byte write, not at its low byte
+    assert steps[0][0] == 0.0 and steps[1][0] == expected[0] and steps[1][1] == 0.0
+    assert steps[3][1] == expected[1] and steps[5][2] == expected[2]
     np.testing.assert_array_equal(emu.output_volts[:3], expected)  # exact
     assert emu.output_volts[3] == 0.0
     emu.advance()
     np.testing.assert_array_equal(emu.applied_volts, expected)
     np.testing.assert_array_equal(emu.plant.data.ctrl[:3], expected)
-    # exactly 6 code bytes + 1 strobe per command; channel 3 untouched
-    cmd = emu.journal[-7:]
-    assert [e.offset for e in cmd] == [0, 1, 2, 3, 4, 5, 9]
+    # exactly 6 code bytes per command, no strobe; channel 3 untouched
+    cmd = emu.journal[-6:]
+    assert [e.offset for e in cmd] == [0, 1, 2, 3, 4, 5]
     assert all(e.card == "pci1720" for e in cmd)
+    assert not any(e.offset == PCI1720.STROBE for e in emu.journal)
     dac.zero()
     np.testing.assert_array_equal(emu.output_volts, np.zeros(4))
 
 
-def test_safe_start_is_safe_and_naive_order_is_not(robot):
+def test_safe_start_from_power_on_limits_the_transient_to_one_write_per_channel(robot):
+    # power-on as documented: every channel on 0-5 V at code 0, i.e. 0 V out
     emu = CardEmulator(Plant(robot))
-    dac = PCI1720(emu, 0xE000, robot)
-    dac.safe_start()
-    assert emu.unsafe_events == []
+    assert emu.unsafe_events == [] and emu.read8(0xE000 + 0x08) == 0x00
+    report = PCI1720(emu, 0xE000, robot).safe_start()
+    assert (report.range_before, report.range_after) == (0x00, 0xFF)
     assert [emu.channel_range(n) for n in range(4)] == [3, 3, 3, 3]
-    assert emu.journal[0][1:] == ("pci1720", 0x0F, 0x01)   # synchronized mode first
-    assert emu.journal[-1][1:] == ("pci1720", 0x08, 0xFF)  # range selected last
-    # naive: range first, then the zero codes: power-on code 0 is -10 V on +-10 V
+    np.testing.assert_array_equal(emu.output_volts, np.zeros(4))
+    assert emu.journal[0][1:] == ("pci1720", 0x0F, 0x00)   # immediate mode first
+    # code 0x800 on 0-5 V is +2.5 V until the very next write selects +-10 V: one register
+    # write per channel and no simulated time; never negative, never more
+    assert [e.channel for e in emu.unsafe_events] == [0, 1, 2, 3]
+    assert all(e.volts == 2.5 and e.writes == 1 and e.held_s == 0.0
+               for e in emu.unsafe_events)
+    # a hot reset that kept +-10 V (JP5) and some output goes straight to 0 V at the first
+    # high-byte write of each channel, with nothing worse on the way
+    hot = CardEmulator(Plant(robot), power_on_range=0xFF,
+                       power_on_codes=(0x900, 0x700, 0x800, 0x800))
+    held = {e.channel: e.volts for e in hot.unsafe_events}
+    assert set(held) == {0, 1}
+    PCI1720(hot, 0xE000, robot).safe_start()
+    np.testing.assert_array_equal(hot.output_volts, np.zeros(4))
+    assert {e.channel: e.volts for e in hot.unsafe_events} == held   # no new transient
+    # naive order: the range first, while the codes are 0: -10 V on every channel
     naive = CardEmulator(Plant(robot))
     naive.write8(0xE000 + 0x08, 0xFF)
-    assert len(naive.unsafe_events) == 4
     assert {e.channel for e in naive.unsafe_events} == {0, 1, 2, 3}
     assert all(e.volts == -10.0 for e in naive.unsafe_events)
     PCI1720(naive, 0xE000, robot).zero()
     np.testing.assert_array_equal(naive.output_volts, np.zeros(4))
+    assert all(e.writes is not None and e.writes >= 2 for e in naive.unsafe_events)
+
+
+def test_safe_start_refuses_a_card_whose_range_does_not_read_back(robot):
+    class NoCard:
+        def read8(self, port):
+            return 0x00  # a register that never takes what is written
+
+        def write8(self, port, value):
+            pass
+
+        def close(self):
+            pass
+
+    with pytest.raises(CardError, match="range register reads 0x00"):
+        PCI1720(NoCard(), 0, robot).safe_start()
 
 
 def test_write_codes_checks_its_input(robot, emu):
@@ -160,36 +193,84 @@ def test_24_bit_wrap_keeps_counts_continuous(robot):
     assert steps.min() >= 0 and steps.max() < 10
 
 
-def test_top_byte_first_gives_untorn_values(robot, emu):
-    enc = PCL833(emu, PCL, robot)
+def test_counters_are_read_top_low_middle_and_twice(robot, emu):
+    class ReadSpy(WriteSpy):
+        def __init__(self, emu):
+            super().__init__(emu)
+            self.reads: list[int] = []
+
+        def read8(self, port):
+            self.reads.append(port - PCL)
+            return self.emu.read8(port)
+
+    spy = ReadSpy(emu)
+    enc = PCL833(spy, PCL, robot)
+    enc.configure()
+    enc.read_raw()
+    assert spy.reads == [2, 0, 1, 2, 0, 1, 6, 4, 5, 6, 4, 5, 10, 8, 9, 10, 8, 9]
+
+
+@pytest.mark.parametrize("latch", ["none", "top"])
+def test_a_count_changing_between_byte_reads_is_caught_with_or_without_a_latch(robot, latch):
+    # the slider moves 1 count during every byte read, across the 0x00FFFF -> 0x010000 carry
+    emu = CardEmulator(Plant(robot), latch=latch, drift_per_read=(1, 0, 0))
+    enc = PCL833(emu, 0x300, robot)
     enc.configure()
     enc.reset_counters()
-    emu.glitch_encoder(0, 0x00FFFF)
-    assert enc.read_raw()[0] == 0x00FFFF
-    emu.glitch_encoder(0, 1)  # the count changes to 0x010000 after that latch
-
-    def naive_low_first(ch: int) -> int:
-        b = PCL + 4 * ch
-        low, mid, top = emu.read8(b), emu.read8(b + 1), emu.read8(b + 2)
-        return top << 16 | mid << 8 | low
-
-    assert naive_low_first(0) == 0x01FFFF  # torn: neither the old nor the new value
-    assert enc.read_raw()[0] == 0x010000
-
-
-def test_count_changing_between_byte_reads_is_latched_at_the_top_byte(robot, emu):
-    class Moving(StrobeSpy):
-        def read8(self, port: int) -> int:
-            value = self.emu.read8(port)
-            self.emu.glitch_encoder(0, 0x10101)  # every byte read moves the count
-            return value
-
-    enc = PCL833(Moving(emu), PCL, robot)
+    emu.glitch_encoder(0, 0x00FFFF - int(emu.counts()[0]))
+    raw = int(enc.read_raw()[0])
+    truth = int(emu.counts()[0])
+    assert truth - 24 <= raw <= truth  # within the reads' own motion of the true count
+    if latch == "none":
+        emu.glitch_encoder(0, 0x00FFFF - int(emu.counts()[0]))
+        top, low, mid = emu.read8(0x302), emu.read8(0x300), emu.read8(0x301)
+        assert abs((top << 16 | mid << 8 | low) - 0x010000) > 0x8000  # one read alone tears
+    wild = CardEmulator(Plant(robot), latch=latch, drift_per_read=(5000, 0, 0))
+    enc = PCL833(wild, 0x300, robot)
     enc.configure()
-    emu.glitch_encoder(0, 0x12FFFF)
-    before = int(emu.registers()[0])
-    raw = enc.read_raw()
-    assert raw[0] == before  # the value latched by the top-byte read
+    with pytest.raises(TornReadError, match="counter 0 gave 4 disagreeing values"):
+        enc.read_raw()
+
+
+def test_an_absent_card_reads_0xff_everywhere_and_writes_vanish(robot, emu):
+    absent = PCL833(emu, 0x2A0, robot)
+    assert absent.probe() == [0xFF] * 16
+    absent.configure()
+    absent.reset_counters()           # written to nothing: journaled as unmapped
+    assert absent.read_raw().tolist() == [0xFFFFFF] * 3
+    assert {e.card for e in emu.journal} == {"unmapped"}
+    present = PCL833(emu, PCL, robot)
+    assert present.probe() != [0xFF] * 16
+    present.configure()
+    present.reset_counters()
+    assert present.read_raw().tolist() == [0, 0, 0]
+
+
+def test_counters_count_only_in_the_quadrature_mode_they_are_given(robot, emu):
+    enc = PCL833(emu, PCL, robot)
+    q0 = emu.plant.q
+    z0 = robot.home_pose[0]
+    emu.plant.reset((z0 + 1e-3, 0.0, 0.0))      # 1 mm up: 400 counts at x4
+    assert emu.registers().tolist() == [0, 0, 0]  # power-on mode 0: not counting
+    emu.write8(PCL + 1, 1)                        # channel 1 in x1
+    emu.write8(PCL + 2, 2)                        # channel 2 in x2
+    enc.io.write8(PCL + 0, PCL833.MODE_X4)
+    emu.plant.reset((z0 + 2e-3, 0.0, 0.0))      # 1 mm more
+    moved = sensors.position_to_counts(robot, emu.plant.q, q0) - \
+        sensors.position_to_counts(robot, np.array(q0) + 1e-3, q0)
+    c = emu.counts()
+    assert abs(c[0] - moved[0]) <= 1 and abs(c[1] - moved[1] / 4) <= 1
+    assert abs(c[2] - moved[2] / 2) <= 1 and c[0] > 350
+
+
+def test_pcl_base_must_be_an_aligned_isa_block():
+    assert check_isa_base(0x300) == 0x300
+    with pytest.raises(ValueError, match="not a multiple of 0x10"):
+        check_isa_base(0x2A8)
+    with pytest.raises(ValueError, match="outside the ISA I/O range"):
+        check_isa_base(0xE000)
+    with pytest.raises(ValueError, match="outside the ISA I/O range"):
+        check_isa_base(0x80)
 
 
 def test_encoder_faults(robot, emu):
@@ -222,7 +303,8 @@ def test_gravity_voltage_through_the_drivers_holds_the_robot(robot, emu):
     assert np.abs(emu.plant.q - q0).max() < 1e-4
     assert np.abs(q_read - q0).max() < 1e-4
     dac.zero()
-    assert emu.unsafe_events == []
+    # nothing but the start-up's one-write transients (test_safe_start_...)
+    assert all(e.writes == 1 and e.held_s == 0.0 for e in emu.unsafe_events)
     # without the gravity voltage the robot does sink (the test can fail)
     emu.advance(0.5)
     assert (emu.plant.q - q0).max() < -1e-4
@@ -298,8 +380,9 @@ def test_journal_csv_round_trip(robot, emu):
     emu.advance()
     dac.write_volts([1.0, 2.0, 3.0])
     assert rec.journal == emu.journal  # the wrapper sees what the emulator decodes
-    assert rec.journal[-1] == JournalEntry(0.01, "pci1720", 9, 0)
-    assert len(rec.journal) == 1 + 9 + 1 + 8 + 7
+    assert rec.journal[-1] == JournalEntry(0.01, "pci1720", 5,
+                                           int(sensors.volts_to_dac_code(robot, 3.0)) >> 8)
+    assert len(rec.journal) == 1 + 4 + 8 + 8 + 6
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "journal.csv")
         journal_to_csv(rec.journal, path)

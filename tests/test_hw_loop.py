@@ -1,9 +1,11 @@
-"""The real-time loop with the real drivers on the card emulator: tracking, faults, exits."""
+"""The real-time loop with the real drivers on the card emulator: tracking, and every way out
+ending with the platform landed on its lower stops and 0x800 on all four DAC channels."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import os
 import signal
 
@@ -17,34 +19,59 @@ from experiments.harness import Task, evaluate
 from experiments.standard import tracking_reference
 from hw_bridge.backends import EmulatedBackend
 from hw_bridge.emulator import CardEmulator
-from hw_bridge.loop import run
+from hw_bridge.loop import START_POSE, START_REST, run
+from hw_bridge.motion import MotionConfig, rest_pose
 from hw_bridge.realtime import ManualClock
 from hw_bridge.safety import SafetyConfig
+from hw_bridge.stopping import largest_speed
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import Plant
 
 P = RobotParams.default()
 REF = dataclasses.replace(tracking_reference(P), duration=3.0)
 LOOSE = SafetyConfig(max_volts=10.0, max_slew=1e4)
+LANDING_SPEED = 0.03  # [m/s]: the issue's bound on any slider once the brake is over
 
 
-def emulated(reference=REF, realtime=False, clock=None):
+def emulated(reference=REF, realtime=False, clock=None, start=START_POSE, **emulator_options):
     plant = Plant(P)
-    plant.reset(reference.initial_pose())
-    emulator = CardEmulator(plant)
+    plant.reset(rest_pose(P) if start == START_REST else reference.initial_pose())
+    emulator = CardEmulator(plant, **emulator_options)
     return emulator, EmulatedBackend(P, emulator, realtime=realtime, clock=clock)
 
 
-def last_dac_writes_are_zero(emulator) -> bool:
-    """The journal ends with 0x800 on all four channels, latched by a strobe."""
-    pci = [e for e in emulator.journal if e.card == "pci1720"]
-    strobe = max(i for i, e in enumerate(pci) if e.offset == 0x09)
-    codes = {}
-    for e in pci[:strobe]:
-        if e.offset < 8:
-            codes[e.offset] = e.value
-    return (all(codes[2 * n] == 0x00 and codes[2 * n + 1] == 0x08 for n in range(4))
-            and np.allclose(emulator.output_volts, 0.0))
+def read_log(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def final_dac_codes(emulator) -> dict[int, int]:
+    """The last code written to each of the four channels, from the journal."""
+    low, high = {}, {}
+    for e in emulator.journal:
+        if e.card == "pci1720" and e.offset < 8:
+            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
+    return {n: high[n] << 8 | low[n] for n in range(4)}
+
+
+def assert_landed(emulator, rows, summary):
+    """The done-when of issue 12, from the run log's t and q0..q2 and the emulated cards."""
+    stop = [r for r in rows if r["mode"] == "stop"]
+    assert stop, "no stop phase in the log"
+    t = [float(r["t"]) for r in stop]
+    q = [[float(r[f"q{i}"]) for i in range(3)] for r in stop]
+    # the first logged period of the stop is the brake (a zero-order hold stops a slider
+    # within one period); from its end on, no slider is faster than 0.03 m/s
+    assert largest_speed(t[1:], q[1:]) < LANDING_SPEED
+    assert summary.stop_max_speed_m_s < LANDING_SPEED and summary.landed
+    # resting on the lower stops, in the log and in the simulated robot
+    assert max(q[-1]) < P.slider_min + 0.5e-3
+    assert emulator.plant.q.max() < P.slider_min + 1e-4
+    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert np.array_equal(emulator.dac_codes, [0x800] * 4)
+    q_end = emulator.plant.q
+    emulator.advance(0.5)  # at 0 V it stays where it is: on its stops
+    assert np.abs(emulator.plant.q - q_end).max() < 1e-5
 
 
 def policy_for(name):
@@ -59,18 +86,20 @@ def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path)
     for name, make in (("paden_panja", lambda: policy_for("paden_panja")),
                        ("agent", agents.load)):
         emulator, backend = emulated()
-        summary = run(make(), backend, REF, safety=LOOSE, log_path=tmp_path / f"{name}.csv")
-        assert summary.ended == "completed" and summary.cycles == 300
+        summary = run(make(), backend, REF, safety=LOOSE, log_path=tmp_path / f"{name}.csv",
+                      start=START_POSE)
+        assert summary.ended == "completed" and summary.run_cycles == 300
         env_result = evaluate(str(PRETRAINED) if name == "agent" else name,
                               Task("t", "PRS3-Track-v0", REF), keep_trace=False)
         bridge = np.sqrt(np.mean(np.square(summary.rms_error_m)))
         sim = np.sqrt(np.mean(np.square(env_result.metrics["rms_error_m"])))
         assert bridge == pytest.approx(sim, rel=0.1, abs=2e-5), name
-        assert last_dac_writes_are_zero(emulator)
-        assert not emulator.unsafe_events
-        with open(tmp_path / f"{name}.csv") as fh:
-            rows = list(csv.DictReader(fh))
-        assert len(rows) == 300 and float(rows[-1]["t"]) == pytest.approx(2.99)
+        rows = read_log(tmp_path / f"{name}.csv")
+        assert_landed(emulator, rows, summary)
+        assert all(e.writes == 1 and e.held_s == 0.0 for e in emulator.unsafe_events)
+        run_rows = [r for r in rows if r["mode"] == "run"]
+        assert len(run_rows) == 300 and float(run_rows[-1]["t"]) == pytest.approx(2.99)
+        assert len(rows) == summary.cycles  # the log goes on until the platform rests
         # the encoders wrapped below their homing position and the loop did not notice
         assert any(int(r["count0"]) < 0 for r in rows)
         # the identification's format, beside the CSV, and a plot
@@ -78,8 +107,28 @@ def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path)
         from prs3_env.robot.run_log import RunLog
 
         log = RunLog.load(tmp_path / f"{name}.npz", P.control_period)
-        assert log.n_samples == 300 and log.source == "bridge"
+        assert log.n_samples == summary.cycles and log.source == "bridge"
         assert plot_run(tmp_path / f"{name}.csv").stat().st_size > 10_000
+
+
+def test_a_run_from_the_lower_stops_rises_runs_and_lands(tmp_path):
+    emulator, backend = emulated(start=START_REST)
+    summary = run(policy_for("paden_panja"), backend, dataclasses.replace(REF, duration=1.0),
+                  safety=LOOSE, log_path=tmp_path / "run.csv", start=START_REST,
+                  motion=MotionConfig(rise_speed=0.02))
+    rows = read_log(tmp_path / "run.csv")
+    assert summary.ended == "completed" and summary.run_cycles == 100
+    rise = [r for r in rows if r["mode"] == "rise"]
+    assert rise[0]["phase"] == "rise:liftoff" and len(rise) > 600
+    # homed on the stops, lifted at the rise's speed to the reference's first pose
+    assert float(rise[0]["q0"]) == pytest.approx(P.slider_min, abs=3e-6)
+    t = [float(r["t"]) for r in rise]
+    q = [[float(r[f"q{i}"]) for i in range(3)] for r in rise]
+    assert largest_speed(t, q) < 0.02 * 1.2
+    first = [r for r in rows if r["mode"] == "run"][0]
+    q_start = REF.initial_pose()
+    assert abs(float(first["q0"]) - float(first["q_ref0"])) < 0.5e-3, q_start
+    assert_landed(emulator, rows, summary)
 
 
 class Faulty:
@@ -92,6 +141,7 @@ class Faulty:
 
     def reset(self):
         self.inner.reset()
+        self.calls = 0
 
     def predict(self, obs, **kwargs):
         self.calls += 1
@@ -102,84 +152,216 @@ class Faulty:
                 return np.array([np.nan, 0.0, 0.0], dtype=np.float32), None
             if self.kind == "slow":
                 self.clock.advance(0.008)
-            if self.kind in ("sigint", "sigterm") and self.calls == self.after + 1:
-                os.kill(os.getpid(), signal.SIGINT if self.kind == "sigint" else signal.SIGTERM)
+            if self.kind == "up":  # drives every slider up hard (a runaway policy)
+                return np.full(3, 10.0, dtype=np.float32), None
+            if self.kind.startswith("sig") and self.calls == self.after + 1:
+                os.kill(os.getpid(), getattr(signal, self.kind.upper()))
         return self.inner.predict(obs)
 
 
 @pytest.mark.parametrize("kind, reason", [("raise", "policy raised RuntimeError"),
                                           ("nan", "non-finite"), ("slow", "overran"),
                                           ("sigint", "signal SIGINT"),
-                                          ("sigterm", "signal SIGTERM")])
-def test_faults_stop_the_run_with_zero_volts_and_a_readable_log(kind, reason, tmp_path):
+                                          ("sigterm", "signal SIGTERM"),
+                                          ("sighup", "signal SIGHUP"),
+                                          ("sigquit", "signal SIGQUIT")])
+def test_every_fault_lands_the_platform_then_writes_0x800(kind, reason, tmp_path):
     # an overrun is a fault only against a paced clock: pace that run by a manual clock, on
     # which the slow policy spends 8 ms (no verdict depends on how fast the host is)
     clock = ManualClock() if kind == "slow" else None
     emulator, backend = emulated(realtime=kind == "slow", clock=clock)
     log = tmp_path / "run.csv"
-    summary = run(Faulty(kind, clock=clock), backend, REF, safety=LOOSE, log_path=log)
-    assert reason in summary.ended
-    assert 50 <= summary.cycles <= 53
-    assert last_dac_writes_are_zero(emulator)
-    with open(log) as fh:
-        rows = list(csv.DictReader(fh))
-    assert len(rows) == summary.cycles  # every cycle up to the stop is in the log
+    summary = run(Faulty(kind, clock=clock), backend, REF, safety=LOOSE, log_path=log,
+                  start=START_POSE)
+    assert reason in summary.ended and summary.stop_kind == "controlled"
+    assert 50 <= summary.run_cycles <= 52
+    rows = read_log(log)
+    assert len(rows) == summary.cycles  # every cycle up to the rest is in the log
+    assert_landed(emulator, rows, summary)
 
 
-def test_encoder_glitch_stops_at_once(tmp_path):
+def test_a_hung_policy_in_its_worker_cannot_block_the_loop(tmp_path):
+    """The policy spins forever (holding its interpreter's lock) after 50 answers: the loop,
+    in simulated time, gives up on it after the hang timeout and lands the platform."""
+    from agents.resolve import make_policy
+    from hw_bridge.policy_worker import ProcessRunner
+
     emulator, backend = emulated()
+    runner = ProcessRunner(functools.partial(make_policy, "hw_test_policies:hang_after_50", P),
+                           P, backend.clock, hang_timeout=2.0)
+    worker = runner.process
+    log = tmp_path / "run.csv"
+    summary = run(runner, backend, REF, safety=LOOSE, log_path=log, start=START_POSE)
+    assert "policy did not answer" in summary.ended and summary.run_cycles == 50
+    assert not worker.is_alive()  # killed, not waited for
+    assert_landed(emulator, read_log(log), summary)
 
-    class Glitching:
-        def __init__(self):
-            self.inner, self.calls = policy_for("paden_panja"), 0
-            self.obs_layout = self.inner.obs_layout
 
-        def reset(self):
-            self.inner.reset()
+def test_a_policy_raising_in_its_worker_is_a_controlled_stop(tmp_path):
+    from agents.resolve import make_policy
+    from hw_bridge.policy_worker import ProcessRunner
 
+    emulator, backend = emulated()
+    runner = ProcessRunner(functools.partial(make_policy, "hw_test_policies:raise_after_50", P),
+                           P, backend.clock)
+    summary = run(runner, backend, REF, safety=LOOSE, log_path=tmp_path / "run.csv",
+                  start=START_POSE)
+    assert "boom in the worker" in summary.ended and summary.run_cycles == 50
+    assert_landed(emulator, read_log(tmp_path / "run.csv"), summary)
+
+
+def test_a_runaway_policy_trips_the_soft_limit_early_enough_and_brakes_unslowed(tmp_path):
+    emulator, backend = emulated()
+    slow_slew = SafetyConfig(max_volts=10.0, max_slew=100.0)  # 1 V per period for the policy
+    top = []
+    original = emulator.advance
+
+    def advance(dt=None):
+        original(dt)
+        top.append(emulator.plant.q.max())
+
+    emulator.advance = advance
+    summary = run(Faulty("up", after=20), backend, REF, safety=slow_slew,
+                  log_path=tmp_path / "run.csv", start=START_POSE)
+    assert "upper end stop" in summary.ended or "m/s" in summary.ended
+    # never within the 10 mm margin of the upper stop
+    assert max(top) < P.slider_max - 0.01
+    rows = read_log(tmp_path / "run.csv")
+    first = next(i for i, r in enumerate(rows) if r["mode"] == "stop")
+    v0 = [float(rows[first - 1][f"v_applied{i}"]) for i in range(3)]
+    v1 = [float(rows[first][f"v_applied{i}"]) for i in range(3)]
+    # the brake is not slowed by the 1 V-per-period slew limit
+    assert max(abs(a - b) for a, b in zip(v0, v1, strict=True)) > 2.0
+    assert_landed(emulator, rows, summary)
+
+
+def test_encoder_glitch_is_a_sensing_stop_open_loop(tmp_path):
+    emulator, backend = emulated()
+    speeds = []
+    original = emulator.advance
+
+    def advance(dt=None):
+        original(dt)
+        speeds.append(np.abs(emulator.plant.qd).max())
+
+    emulator.advance = advance
+
+    class Glitching(Faulty):
         def predict(self, obs, **kw):
             self.calls += 1
             if self.calls == 40:
                 emulator.glitch_encoder(1, 20_000)  # 50 mm in one period
             return self.inner.predict(obs)
 
-    summary = run(Glitching(), backend, REF, safety=LOOSE)
-    assert "encoder jump: slider 1" in summary.ended
-    assert last_dac_writes_are_zero(emulator)
+    summary = run(Glitching("none"), backend, REF, safety=LOOSE, log_path=tmp_path / "r.csv",
+                  start=START_POSE)
+    assert "encoder jump: slider 1" in summary.ended and summary.stop_kind == "sensing"
+    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    # open loop from the last good pose: lowered, more slowly than a fall at 0 V (0.17 m/s);
+    # how slowly depends on how well the model knows the friction (docs/hardware.md)
+    stop_start = summary.run_cycles + 1
+    assert max(speeds[stop_start + 1:]) < 0.1
+    emulator.advance(2.0)
+    assert emulator.plant.q.max() < P.slider_min + 1e-4
+
+
+def test_a_frozen_encoder_under_a_one_volt_clamp_is_found_within_millimetres(tmp_path):
+    emulator, backend = emulated()
+    truth = []
+    original = emulator.advance
+
+    def advance(dt=None):
+        original(dt)
+        truth.append(emulator.plant.q.copy())
+
+    emulator.advance = advance
+
+    class Freezing(Faulty):
+        def predict(self, obs, **kw):
+            self.calls += 1
+            if self.calls == 30:
+                emulator.freeze_encoder(0)
+            return self.inner.predict(obs)
+
+    summary = run(Freezing("none"), backend, REF, safety=SafetyConfig(max_volts=1.0),
+                  log_path=tmp_path / "r.csv", start=START_POSE)
+    assert "stuck encoder: slider 0" in summary.ended and summary.stop_kind == "sensing"
+    frozen_at = truth[28][0]
+    travel = max(abs(q[0] - frozen_at) for q in truth[29:summary.run_cycles + 1])
+    assert travel < 0.01  # the old check (2 V for 50 periods) let it run 143 mm
+    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+
+
+def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path):
+    emulator, backend = emulated(start=START_REST, encoder_sign=(-1, 1, 1))
+    top = []
+    original = emulator.advance
+
+    def advance(dt=None):
+        original(dt)
+        top.append(emulator.plant.q[0])
+
+    emulator.advance = advance
+    summary = run(policy_for("paden_panja"), backend, REF, safety=SafetyConfig(max_volts=1.0),
+                  log_path=tmp_path / "r.csv", start=START_REST)
+    assert summary.stop_kind == "sensing" and summary.run_cycles == 0
+    assert "inverted" in summary.ended or "rise failed" in summary.ended
+    # found within 5 mm of indicated travel, braked open loop: it rose 13 mm (the old loop let
+    # it run 101 mm)
+    assert max(top) - P.slider_min < 0.02
+    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
 
 
 def test_dry_run_writes_zero_volts_throughout():
-    emulator, backend = emulated(dataclasses.replace(REF, duration=0.5))
-    run(policy_for("paden_panja"), backend, dataclasses.replace(REF, duration=0.5),
-        dry_run=True)
+    emulator, backend = emulated(dataclasses.replace(REF, duration=0.5), start=START_REST,
+                                 amplifiers_enabled=False)
+    summary = run(policy_for("paden_panja"), backend, dataclasses.replace(REF, duration=0.5),
+                  dry_run=True)
     writes = [e for e in emulator.journal if e.card == "pci1720" and e.offset < 8]
     assert {(e.offset, e.value) for e in writes} <= {(2 * n, 0x00) for n in range(4)} | {
         (2 * n + 1, 0x08) for n in range(4)}
+    assert summary.ended == "completed" and summary.cycles == 50
 
 
-def test_deploy_command_on_the_emulator(tmp_path):
-    from prs3_cli.main import main
+class Counting(Faulty):
+    def __init__(self):
+        super().__init__("none")
 
-    journal = tmp_path / "journal.csv"
-    code = main(["deploy", "--policy", "paden_panja", "--backend", "emulated", "--duration",
-                 "1.0", "--log", str(tmp_path / "log.csv"), "--journal", str(journal)])
-    assert code == 0
-    from hw_bridge.ports import journal_from_csv
-
-    entries = journal_from_csv(journal)
-    assert entries[-1].card == "pci1720" and entries[-1].offset == 0x09  # the final strobe
+    def predict(self, obs, **kw):
+        self.calls += 1
+        return self.inner.predict(obs)
 
 
-def test_late_cycles_hold_the_last_command_then_stop():
+def test_late_cycles_hold_the_last_command_then_land():
     emulator, backend = emulated()
+    late_from, late_to = 60, 63  # the 60th to 63rd waits (ending cycles 59..62) come back late
 
     class LateBackend(EmulatedBackend):
+        cycle = 0
+
         def wait_until(self, deadline):
             super().wait_until(deadline)
-            return 0.008 if emulator.clock() > 0.5 else 0.0  # every cycle late after 0.5 s
+            LateBackend.cycle += 1
+            if late_from <= LateBackend.cycle <= late_to or LateBackend.cycle in (30, 31):
+                return 0.008
+            return 0.0
 
     late = LateBackend(P, emulator)
-    summary = run(policy_for("paden_panja"), late, REF, safety=LOOSE, max_late_cycles=3)
-    assert summary.ended == "4 late cycles in a row"
-    assert summary.missed_deadlines == 4
-    assert last_dac_writes_are_zero(emulator)
+    policy = Counting()
+    codes = []
+    original = late.write
+
+    def write(volts):
+        c = original(volts)
+        codes.append(c.copy())
+        return c
+
+    late.write = write
+    summary = run(policy, late, REF, safety=LOOSE, max_late_cycles=3, start=START_POSE)
+    assert summary.ended == "4 late cycles in a row" and summary.late_cycles == 6
+    # the cycles after a late wake hold the last command: identical codes, no policy call
+    for k in (30, 31, 60, 61, 62):
+        assert np.array_equal(codes[k], codes[k - 1]), k
+    assert not np.array_equal(codes[29], codes[28])
+    assert summary.run_cycles == 63 and policy.calls == summary.run_cycles - 5
+    assert np.array_equal(emulator.dac_codes, [0x800] * 4)

@@ -1,0 +1,205 @@
+"""The bridge's own motions of the platform (the rise off the lower stops, the controlled stop,
+the landing), and what they share: their settings and a servo on observer estimates.
+
+The robot is vertical and back-drivable: at 0 V its current-mode amplifiers give no torque and
+the platform falls onto its lower stops. So the bridge never simply "lets go": it starts from
+the platform resting on its lower stops, lifts it to the reference's first pose, hands it to
+the policy, and on every way out takes it back, holds it against gravity and lowers it onto
+its stops slowly before writing 0 V (:mod:`hw_bridge.rise`, :mod:`hw_bridge.stopping`).
+
+A :class:`ServoMotion` is driven once per control period by :meth:`~ServoMotion.step` with the
+encoder positions and returns the voltages to write; it counts its own time in periods, so it
+behaves the same in simulated and in wall-clock time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hw_bridge.observer import SliderObserver
+from hw_bridge.servo import ServoGains, SliderServo
+from prs3_env.robot import kinematics, sensors
+from prs3_env.robot.dynamics import DynamicModel
+from prs3_env.robot.params import RobotParams
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Settings of the bridge's own motions (SI units).
+
+    lower_speed, rise_speed [m/s]: peak slider speed of the landing and of the rise;
+    accel [m/s^2]: their acceleration; hold_time [s]: hold against gravity after the brake
+    and before handing over to the policy; brake_volts [V]: the brake's command clamp (the
+    amplifier's +-10 V input: braking to rest within one 10 ms period from 0.15 m/s takes about
+    2 V, from 0.3 m/s about 4 V); motion_volts [V]: the clamp of the hold, rise and landing;
+    overtravel [m]: how far below the lower stops the landing's reference ends (it presses the
+    sliders onto them); max_overtravel [m]: how far below the robot file's stops it may creep
+    when a slider has not come to rest; rest_speed [m/s], rest_time [s]: a slider slower than
+    that for that long, pressed below its reference or at its stop, rests; release_time [s]:
+    ramp of the command to 0 V once resting; liftoff_time [s]: ramp of the gravity
+    feed-forward before the rise; max_error [m]: tracking error that aborts a motion (the
+    sensors or the drive cannot be trusted); sensing_margin, sensing_release_time [s]: the
+    open-loop landing after a sensing fault (the planned descent's time times the margin,
+    then a slow ramp to 0 V: a platform that friction still holds up starts to slide only as
+    the ramp goes down, and slowly);
+    observer_alpha, observer_beta: the observer's gains; gains: the servo's.
+    """
+
+    lower_speed: float = 0.010
+    rise_speed: float = 0.010
+    accel: float = 0.05
+    hold_time: float = 0.3
+    brake_volts: float = 10.0
+    motion_volts: float = 3.0
+    overtravel: float = 0.003
+    max_overtravel: float = 0.02
+    rest_speed: float = 0.002
+    rest_time: float = 0.2
+    release_time: float = 0.5
+    liftoff_time: float = 0.5
+    max_error: float = 0.005
+    sensing_margin: float = 1.5
+    sensing_release_time: float = 20.0
+    observer_alpha: float = 0.5
+    observer_beta: float = 0.3
+    gains: ServoGains = field(default_factory=ServoGains)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "gains":
+                continue
+            value = getattr(self, f.name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"MotionConfig.{f.name} must be a positive number, got "
+                                 f"{value!r}")
+        if self.motion_volts > self.brake_volts:
+            raise ValueError(f"MotionConfig.motion_volts ({self.motion_volts} V) exceeds "
+                             f"brake_volts ({self.brake_volts} V)")
+        if self.lower_speed > 0.03:
+            raise ValueError(f"MotionConfig.lower_speed = {self.lower_speed} m/s: a landing "
+                             "faster than 0.03 m/s is not a controlled one")
+
+
+def model_for(params: RobotParams, model: DynamicModel | None = None) -> DynamicModel:
+    """The dynamic model the bridge's motions use: ``model`` if given; the bundled identified
+    model when ``params`` is the bundled robot file; else the robot file's own model."""
+    if model is not None:
+        return model
+    bundled = DynamicModel.default()
+    if bundled.params.file_hash() == params.file_hash():
+        return bundled
+    return DynamicModel.from_params(params)
+
+
+def rest_positions(params: RobotParams) -> NDArray[np.float64]:
+    """Slider positions [m] of the platform resting on its lower stops (the robot file's)."""
+    return np.full(3, params.slider_min)
+
+
+def rest_pose(params: RobotParams) -> NDArray[np.float64]:
+    """Task pose (z [m], roll, pitch [rad]) of the platform resting on its lower stops."""
+    radial = params.base_radius - params.platform_radius
+    # a hair above the stops so that the stroke check of the inverse kinematics accepts it
+    return np.array([params.slider_min + 1e-9 + math.sqrt(params.rod_length**2 - radial**2),
+                     0.0, 0.0])
+
+
+def brake_deceleration(model: DynamicModel, config: MotionConfig,
+                       q: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Deceleration [m/s^2] per slider the brake counts on: 80 % of what ``brake_volts`` gives
+    against gravity at slider positions q (default home) on the model's effective mass."""
+    params = model.params
+    qa = np.full(3, params.home_slider_position) if q is None else np.asarray(q, dtype=float)
+    force = float(model.volts_to_force(config.brake_volts))
+    gravity = np.abs(model.gravity(qa))
+    mass = np.diag(model.mass_matrix(qa))
+    return 0.8 * np.maximum(force - gravity, 0.0) / mass
+
+
+class ServoMotion:
+    """One of the bridge's motions: observer, servo and gravity model, stepped once a period.
+
+    Start it with the measured positions q [m], the velocity estimate qd [m/s] and the
+    voltages [V] the DAC holds now; then call :meth:`step` once per period (the first call
+    in the same period, with the same positions). ``phase`` names what it is doing,
+    ``done`` says it has finished, ``failed`` why it gave up ("" while it has not).
+    """
+
+    #: what kind of motion (the stops: "controlled" or "sensing")
+    kind = "motion"
+
+    def __init__(self, model: DynamicModel, config: MotionConfig, q: ArrayLike, qd: ArrayLike,
+                 volts: ArrayLike) -> None:
+        self.model = model
+        self.params = model.params
+        self.config = config
+        self.dt = self.params.control_period
+        q0 = np.array(q, dtype=float)
+        self.observer = SliderObserver(model, config.observer_alpha, config.observer_beta)
+        self.observer.reset(q0, qd)
+        self.servo = SliderServo(self.observer.mass, config.gains, self.dt)
+        self.forward = kinematics.ForwardSolver(self.params)
+        self.forward.reset()
+        self.pose = self._solve(q0, np.array(self.params.home_pose))
+        self.gravity = model.gravity(q0, self.pose)
+        self.volts = sensors.dac_output(self.params, np.asarray(volts, dtype=float))
+        self.q_hat, self.qd_hat = self.observer.q.copy(), self.observer.qd.copy()
+        self.phase = ""
+        self.done = False
+        self.failed = ""
+        self.failed_slider: int | None = None
+        self.periods = 0            # periods stepped so far
+        self._phase_start = 0
+
+    # --- bookkeeping -------------------------------------------------------------------------
+    def _solve(self, q: NDArray, fallback: NDArray) -> NDArray:
+        try:
+            return self.forward.solve(q)
+        except kinematics.KinematicsError:
+            return fallback
+
+    @property
+    def phase_time(self) -> float:
+        """Time [s] since the present phase began."""
+        return (self.periods - self._phase_start) * self.dt
+
+    def _enter(self, phase: str) -> None:
+        self.phase = phase
+        self._phase_start = self.periods
+
+    def _estimate(self, q_measured: NDArray) -> None:
+        """Update the observer with the new positions (not in the first period)."""
+        if self.periods > 0:
+            self.q_hat, self.qd_hat = self.observer.update(q_measured, self.volts, self.gravity)
+            self.pose = self._solve(q_measured, self.pose)
+            self.gravity = self.model.gravity(q_measured, self.pose)
+
+    def _servo_volts(self, q_ref: NDArray, qd_ref: NDArray, qdd_ref: NDArray, clamp: float,
+                     feedforward: float = 1.0) -> NDArray:
+        force = self.servo.force(self.q_hat, self.qd_hat, q_ref, qd_ref, qdd_ref, self.gravity,
+                                 feedforward)
+        return np.clip(self.model.force_to_volts(force), -clamp, clamp)
+
+    def _check_error(self, q_ref: NDArray) -> None:
+        err = q_ref - self.q_hat
+        worst = int(np.argmax(np.abs(err)))
+        if abs(err[worst]) > self.config.max_error:
+            self.failed_slider = worst
+            self.failed = (f"slider {worst} is {err[worst] * 1e3:+.1f} mm from the "
+                           f"{self.phase} reference (limit {self.config.max_error * 1e3:.0f} mm)")
+
+    def step(self, q_measured: ArrayLike) -> NDArray[np.float64]:
+        """Voltages [V] to write this period, for the encoder positions q [m] read now."""
+        q = np.asarray(q_measured, dtype=float)
+        self._estimate(q)
+        volts = np.zeros(3) if self.done else self._advance(q)
+        self.volts = sensors.dac_output(self.params, volts)
+        self.periods += 1
+        return volts
+
+    def _advance(self, q: NDArray) -> NDArray:
+        raise NotImplementedError

@@ -1,0 +1,67 @@
+"""``prs3 deploy`` end to end on the emulated cards: the walkthrough's rehearsal lands the
+platform; a dry run refuses to start unless the amplifiers are confirmed disabled."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from hw_bridge.ports import journal_from_csv
+from hw_bridge.stopping import largest_speed
+from prs3_cli.main import main
+from prs3_env.robot.params import RobotParams
+
+P = RobotParams.default()
+
+
+def last_codes(journal) -> dict[int, int]:
+    low, high = {}, {}
+    for e in journal:
+        if e.card == "pci1720" and e.offset < 8:
+            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
+    return {n: high[n] << 8 | low[n] for n in range(4)}
+
+
+def test_deploy_rehearsal_rises_from_the_stops_runs_and_lands(tmp_path, capsys):
+    journal, log = tmp_path / "journal.csv", tmp_path / "log.csv"
+    code = main(["deploy", "--policy", "paden_panja", "--backend", "emulated", "--duration",
+                 "1.0", "--rise-speed", "0.02", "--log", str(log), "--journal", str(journal)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "100 under the policy: completed" in out and "landed on the lower stops" in out
+    with open(log) as fh:
+        rows = list(csv.DictReader(fh))
+    modes = [r["mode"] for r in rows]
+    assert modes[0] == "rise" and modes.count("run") == 100 and modes[-1] == "stop"
+    stop = [r for r in rows if r["mode"] == "stop"]
+    t = [float(r["t"]) for r in stop][1:]
+    q = [[float(r[f"q{i}"]) for i in range(3)] for r in stop][1:]
+    assert largest_speed(t, q) < 0.03 and max(q[-1]) < P.slider_min + 0.5e-3
+    entries = journal_from_csv(journal)
+    assert last_codes(entries) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    # immediate mode, and never the synchronized strobe
+    assert not any(e.card == "pci1720" and e.offset == 0x09 for e in entries)
+
+
+def test_dry_run_refuses_to_start_unless_the_amplifiers_are_confirmed_disabled(
+        tmp_path, capsys, monkeypatch):
+    args = ["deploy", "--policy", "pd_g", "--backend", "emulated", "--duration", "0.3",
+            "--dry-run", "--journal", str(tmp_path / "j.csv")]
+    assert main([*args, "--yes"]) == 1
+    assert "--amplifiers-disabled" in capsys.readouterr().err
+    answers = iter(["yes"])
+    monkeypatch.setattr("builtins.input", lambda prompt: next(answers))
+    assert main(args) == 1  # "yes" is not "disabled"
+    assert not (tmp_path / "j.csv").exists()
+    assert main([*args, "--amplifiers-disabled", "--in-process"]) == 0
+    entries = journal_from_csv(tmp_path / "j.csv")
+    assert {(e.offset, e.value) for e in entries if e.card == "pci1720" and e.offset < 8} <= {
+        (2 * n, 0x00) for n in range(4)} | {(2 * n + 1, 0x08) for n in range(4)}
+
+
+@pytest.mark.parametrize("option, value, words", [("--lower-speed", "0.05", "lower_speed"),
+                                                  ("--max-volts", "-1", "max_volts")])
+def test_deploy_names_a_bad_setting(option, value, words, capsys):
+    assert main(["deploy", "--policy", "pd_g", option, value]) == 2
+    assert words in capsys.readouterr().err

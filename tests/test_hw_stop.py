@@ -1,0 +1,128 @@
+"""The bridge's own motions on the simulated robot, without the cards: the controlled stop
+lands the platform whatever the model gets wrong, the rise lifts it off its stops, the joint
+moves keep their speed, the observer follows a brake that a filtered difference cannot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hw_bridge.motion import MotionConfig, model_for, rest_pose, rest_positions
+from hw_bridge.observer import SliderObserver
+from hw_bridge.rise import Rise
+from hw_bridge.servo import JointMove
+from hw_bridge.stopping import ControlledStop, largest_speed
+from prs3_env.observation import VelocityEstimator
+from prs3_env.robot import sensors
+from prs3_env.robot.params import RobotParams
+from prs3_env.sim.mjcf import SimOptions
+from prs3_env.sim.plant import Plant, PlantPerturbation
+
+P = RobotParams.default()
+MODEL = model_for(P)
+DT = P.control_period
+
+
+def encoders(plant, origin):
+    return sensors.counts_to_position(P, sensors.position_to_counts(P, plant.q, origin), origin)
+
+
+def test_joint_move_is_synchronised_and_keeps_its_speed():
+    move = JointMove([0.20, 0.15, 0.10], [0.05, 0.05, 0.05], speed=0.01, accel=0.05)
+    assert move.duration == pytest.approx(0.15 / 0.01 + 0.01 / 0.05)
+    t = np.arange(0.0, move.duration + 0.1, DT)
+    q = np.array([move.sample(x)[0] for x in t])
+    assert largest_speed(t, q) <= 0.01 + 1e-9
+    np.testing.assert_allclose(q[-1], [0.05, 0.05, 0.05])
+    # a straight line in slider space: the three ways shrink in proportion
+    frac = (q - q[-1]) / (q[0] - q[-1])
+    np.testing.assert_allclose(frac[:, 0], frac[:, 1], atol=1e-12)
+    with pytest.raises(ValueError, match="speed > 0"):
+        JointMove([0, 0, 0], [1, 1, 1], 0.0, 1.0)
+
+
+@pytest.mark.parametrize("friction, mass, friction_scale, gain", [
+    ("coulomb", 1.0, 1.0, 1.0), ("stribeck", 1.0, 1.0, 1.0), ("stribeck", 1.3, 2.0, 0.8),
+    ("stribeck", 0.7, 0.5, 1.2)])
+def test_controlled_stop_lands_a_moving_platform_whatever_the_model_gets_wrong(
+        friction, mass, friction_scale, gain):
+    plant = Plant(P, SimOptions(friction=friction))
+    plant.perturb(PlantPerturbation(mass_scale=mass, friction_scale=friction_scale,
+                                    gain_scale=gain))
+    plant.reset(P.home_pose, [0.09, 0.4, 0.2])   # sliders moving at up to 0.15 m/s
+    origin = plant.q
+    q0, qd0 = encoders(plant, origin), plant.qd
+    hold = MODEL.force_to_volts(MODEL.gravity(q0))
+    stop = ControlledStop(MODEL, MotionConfig(), q0, qd0, hold)
+    t, q, truth = [0.0], [q0], []
+    while not stop.done and len(t) < 3000:
+        plant.step(sensors.dac_output(P, stop.step(encoders(plant, origin))))
+        t.append(len(t) * DT)
+        q.append(encoders(plant, origin))
+        truth.append(plant.qd)
+    assert stop.done and stop.rest_detected and not stop.failed
+    # one period of brake (half the initial speed on average, a little more when the drive is
+    # weaker than the model: 20 % weaker leaves a fifth of it), then never faster than 0.03
+    # m/s (10 mm/s nominal)
+    assert largest_speed(t[:2], q[:2]) <= (0.5 + 0.5 * (1.0 - min(gain, 1.0))) * \
+        np.abs(qd0).max() + 0.005
+    assert largest_speed(t[1:], q[1:]) < 0.03
+    assert np.abs(truth[1:]).max() < 0.03
+    assert plant.q.max() < P.slider_min + 1e-4           # resting on the lower stops
+    for _ in range(50):
+        plant.step(np.zeros(3))
+    assert plant.q.max() < P.slider_min + 1e-4           # and it stays there at 0 V
+
+
+def test_the_brake_needs_no_more_than_the_brake_clamp_from_the_speed_limit():
+    plant = Plant(P)
+    plant.reset(P.home_pose, [0.3, 0.0, 0.0])             # every slider at 0.3 m/s
+    origin = plant.q
+    stop = ControlledStop(MODEL, MotionConfig(), encoders(plant, origin), plant.qd,
+                          MODEL.force_to_volts(MODEL.gravity(plant.q)))
+    first = stop.step(encoders(plant, origin))
+    assert np.abs(first).max() < MotionConfig().brake_volts
+    plant.step(sensors.dac_output(P, first))
+    plant.step(sensors.dac_output(P, stop.step(encoders(plant, origin))))
+    assert np.abs(plant.qd).max() < 0.03                  # at rest after the brake
+
+
+def test_rise_lifts_the_platform_off_its_stops_to_the_first_pose():
+    plant = Plant(P, SimOptions(friction="stribeck"))
+    plant.reset(rest_pose(P))
+    for _ in range(20):
+        plant.step(np.zeros(3))                             # resting at 0 V
+    origin = rest_positions(P)
+    target = np.full(3, P.home_slider_position) + [0.01, -0.005, 0.0]
+    rise = Rise(MODEL, MotionConfig(rise_speed=0.02), encoders(plant, origin), target)
+    t, q = [], []
+    while not rise.done:
+        plant.step(sensors.dac_output(P, rise.step(encoders(plant, origin))))
+        t.append(len(t) * DT)
+        q.append(plant.q)
+    assert not rise.failed
+    assert largest_speed(t, q) < 0.02 * 1.2
+    np.testing.assert_allclose(plant.q, target, atol=0.5e-3)
+    with pytest.raises(ValueError, match="outside the stroke"):
+        Rise(MODEL, MotionConfig(), origin, [0.5, 0.1, 0.1])
+
+
+def test_observer_follows_a_one_period_brake_that_the_filtered_difference_lags():
+    plant = Plant(P)
+    plant.reset(P.home_pose, [0.15, 0.0, 0.0])
+    origin = plant.q
+    observer = SliderObserver(MODEL)
+    filtered = VelocityEstimator(DT)
+    q0 = encoders(plant, origin)
+    observer.reset(q0, plant.qd)
+    filtered.reset(q0, plant.qd)
+    g = MODEL.gravity(plant.q)
+    brake = MODEL.force_to_volts(g + np.diag(MODEL.mass_matrix(plant.q)) * (-plant.qd / DT))
+    volts = sensors.dac_output(P, brake)
+    plant.step(volts)
+    q1 = encoders(plant, origin)
+    _, v_obs = observer.update(q1, volts, g)
+    v_filt = filtered.update(q1)
+    assert np.abs(plant.qd).max() < 0.01                 # the brake stopped it
+    assert np.abs(v_obs - plant.qd).max() < 0.02
+    assert np.abs(v_filt - plant.qd).max() > 0.05         # still thinks it moves
