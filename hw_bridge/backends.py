@@ -126,6 +126,12 @@ class EmulatedBackend(CardBackend):
             return self.clock.sleep_until(self._clock0 + deadline)
         return 0.0
 
+    def zero(self) -> None:
+        super().zero()
+        flush = getattr(self.emulator, "flush", None)  # a card server's client batches writes
+        if flush is not None:
+            flush()
+
     def close(self) -> None:
         """The emulator stays open (its journal is read after the run)."""
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import sys
 
 from prs3_cli.common import load_robot
@@ -28,6 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                                                   "reference's)")
     dep.add_argument("--log", help="per-cycle CSV log")
     dep.add_argument("--journal", help="emulated backend: register-write journal (CSV)")
+    dep.add_argument("--emulator-state",
+                     help="emulated backend: the cards' and the plant's final state (JSON)")
     dep.add_argument("--robot", help="robot file (TOML)")
     dep.add_argument("--max-volts", type=float, default=3.0, help="command clamp [V]")
     dep.add_argument("--start", choices=("rest", "pose"), default="rest",
@@ -43,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--in-process", action="store_true",
                      help="call the policy in the loop's own process (no deadline can stop a "
                           "policy that hangs; for trusted policies)")
+    dep.add_argument("--watchdog-timeout", type=float, default=None,
+                     help="seconds without a heartbeat before the supervisor takes over "
+                          "(default 0.05 when paced, 5 in simulated time)")
     dep.add_argument("--hang-timeout", type=float, default=2.0,
                      help="simulated time: seconds of wall clock after which a policy that "
                           "has not answered is taken as hung")
@@ -98,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from hw_bridge.policy_worker import PolicyRunner, ProcessRunner, WorkerError
     from hw_bridge.realtime import default_loop_cpu, realtime_setup
     from hw_bridge.safety import SafetyConfig
+    from hw_bridge.supervisor import CardAccess, Supervisor
     from prs3_env.policy import Policy, PolicyError
 
     params = load_robot(args.robot)
@@ -111,19 +118,23 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         _say(f"prs3 deploy: {exc}", sys.stderr)
         return 2
-    emulator = None
+    cards = server = None
     backend: Backend
     if args.backend == "emulated":
         from hw_bridge.backends import EmulatedBackend
-        from hw_bridge.emulator import CardEmulator
+        from hw_bridge.card_server import EmulatorSpec, RemoteCards, start_card_server
         from hw_bridge.motion import rest_pose
-        from prs3_env.sim.plant import Plant
 
-        plant = Plant(params)
-        # the robot rests on its lower stops, or is held at the reference's start
-        plant.reset(rest_pose(params) if args.start == "rest" else reference.initial_pose())
-        emulator = CardEmulator(plant, amplifiers_enabled=not args.dry_run)
-        backend = EmulatedBackend(params, emulator, realtime=args.realtime)
+        # the robot rests on its lower stops, or is held at the reference's start; its cards
+        # are served by a process of their own, as real cards outlive the loop
+        pose = rest_pose(params) if args.start == "rest" else reference.initial_pose()
+        z, roll, pitch = (float(x) for x in pose)
+        spec = EmulatorSpec(params.to_toml_string(), (z, roll, pitch),
+                            {"amplifiers_enabled": not args.dry_run})
+        server, address = start_card_server(spec, args.journal, args.emulator_state)
+        cards = RemoteCards(address)
+        access = CardAccess(args.realtime, server=address)
+        backend = EmulatedBackend(params, cards, realtime=args.realtime)
     else:
         from hw_bridge.backends import PortBackend, SplitPortIO
         from hw_bridge.cards import check_isa_base
@@ -148,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
                 _say("prs3 deploy: not started", sys.stderr)
                 return 1
         backend = PortBackend(params, io, 0, args.pcl_base)
+        access = CardAccess(True, pci_resource=args.pci_resource, pcl_base=args.pcl_base)
     paced = backend.paced
     policy: Policy | PolicyRunner
     try:
@@ -160,17 +172,27 @@ def run(args: argparse.Namespace) -> int:
     except (PolicyError, WorkerError) as exc:
         _say(f"prs3 deploy: {exc}", sys.stderr)
         return 2
+    cpu = default_loop_cpu() if args.cpu is None else args.cpu
+    watchdog = None
+    if not args.dry_run:
+        # the supervisor on another CPU than the loop's, where there is one
+        others = sorted(set(os.sched_getaffinity(0)) - {cpu}) if paced else []
+        watchdog = Supervisor(params, access, motion, safety, args.log,
+                              timeout=args.watchdog_timeout,
+                              cpu=others[0] if others else None)
     if paced:
-        cpu = default_loop_cpu() if args.cpu is None else args.cpu
         for item in realtime_setup(cpu=cpu):
             _say(f"prs3 deploy: running without {item}", sys.stderr)
-    summary = run_loop(policy, backend, reference, duration=args.duration, safety=safety,
-                       motion=motion, log_path=args.log, dry_run=args.dry_run,
-                       start=args.start)
-    if args.journal and emulator is not None:
-        from hw_bridge.ports import journal_to_csv
-
-        journal_to_csv(emulator.journal, args.journal)
+    try:
+        summary = run_loop(policy, backend, reference, duration=args.duration, safety=safety,
+                           motion=motion, log_path=args.log, dry_run=args.dry_run,
+                           start=args.start, watchdog=watchdog)
+    finally:
+        if watchdog is not None:
+            watchdog.close()
+        if cards is not None and server is not None:
+            cards.shutdown()   # the server writes the journal and the final state
+            server.join(60.0)
     _say(f"{summary.cycles} cycles ({summary.duration_s:.2f} s), {summary.run_cycles} under "
          f"the policy: {summary.ended}")
     if summary.stop_kind:

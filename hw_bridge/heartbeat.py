@@ -1,0 +1,120 @@
+"""The loop's heartbeat: a small shared-memory record the supervisor reads from another process.
+
+Every cycle, after its DAC write, the loop writes its mode, cycle, the encoders' register
+values and continuous counts with their homing origin, the slider positions, the velocity
+estimate and the voltages the DAC holds: everything the supervisor needs to take the cards
+over and land the platform. The record lives in a memory-mapped file (``/dev/shm`` where it
+exists) and is written under a sequence lock (odd while a write is in progress), so a reader
+never sees half a beat.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: the loop's modes as the heartbeat stores them
+MODES = ("starting", "rise", "run", "stop", "done", "abandoned")
+_FORMAT = "<QBxxxxxxxqdq" + "3q3q3d3d3d3d"
+_SIZE = struct.calcsize(_FORMAT)
+
+
+@dataclass(frozen=True)
+class Beat:
+    """One heartbeat: seq (increments every beat), mode, cycle, wall [s] (monotonic clock of the
+    beat), pid of the loop, raw (register values), counts (continuous), q_offset [m], q [m],
+    qd [m/s], volts [V]."""
+
+    seq: int
+    mode: str
+    cycle: int
+    wall: float
+    pid: int
+    raw: NDArray[np.int64]
+    counts: NDArray[np.int64]
+    q_offset: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    volts: NDArray[np.float64]
+
+
+def heartbeat_path() -> Path:
+    """A fresh file for a heartbeat (in /dev/shm when it exists)."""
+    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+    fd, name = tempfile.mkstemp(prefix="prs3-heartbeat-", dir=folder)
+    os.close(fd)
+    return Path(name)
+
+
+class Heartbeat:
+    """The shared record at ``path`` (created at its size if needed)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            if os.fstat(fd).st_size < _SIZE:
+                os.ftruncate(fd, _SIZE)
+            self._map = mmap.mmap(fd, _SIZE)
+        finally:
+            os.close(fd)
+        self._seq = self._raw_seq()
+        self._last = (0, 0, np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3),
+                      np.zeros(3), np.zeros(3), np.zeros(3))
+
+    def _raw_seq(self) -> int:
+        return struct.unpack_from("<Q", self._map, 0)[0]
+
+    # --- the loop's side -----------------------------------------------------------------
+    def beat(self, mode: str, cycle: int, raw: ArrayLike, counts: ArrayLike,
+             q_offset: ArrayLike, q: ArrayLike, qd: ArrayLike, volts: ArrayLike) -> None:
+        """Write one beat (the loop, after each DAC write)."""
+        values = (np.asarray(raw, dtype=np.int64), np.asarray(counts, dtype=np.int64),
+                  np.asarray(q_offset, dtype=float), np.asarray(q, dtype=float),
+                  np.asarray(qd, dtype=float), np.asarray(volts, dtype=float))
+        self._last = (MODES.index(mode), int(cycle), *values)
+        self._write(*self._last)
+
+    def _write(self, mode: int, cycle: int, raw: NDArray, counts: NDArray, q_offset: NDArray,
+               q: NDArray, qd: NDArray, volts: NDArray) -> None:
+        seq = self._seq + 1 | 1                         # odd: a write is in progress
+        struct.pack_into("<Q", self._map, 0, seq)
+        struct.pack_into(_FORMAT, self._map, 0, seq, mode, cycle, time.monotonic(), os.getpid(),
+                         *raw.tolist(), *counts.tolist(), *q_offset.tolist(), *q.tolist(),
+                         *qd.tolist(), *volts.tolist())
+        self._seq = seq + 1                             # even: complete
+        struct.pack_into("<Q", self._map, 0, self._seq)
+
+    def set_mode(self, mode: str) -> None:
+        """Beat again with the last values and a new mode ("done", "abandoned")."""
+        self._last = (MODES.index(mode), *self._last[1:])
+        self._write(*self._last)
+
+    # --- the supervisor's side -----------------------------------------------------------
+    def read(self, attempts: int = 100) -> Beat | None:
+        """The last complete beat (None before the first one)."""
+        for _ in range(attempts):
+            seq0 = self._raw_seq()
+            if seq0 % 2:
+                continue
+            fields = struct.unpack_from(_FORMAT, self._map, 0)
+            if self._raw_seq() != seq0:
+                continue
+            if seq0 == 0:
+                return None
+            seq, mode, cycle, wall, pid, *rest = fields
+            arr = [np.array(rest[i:i + 3]) for i in range(0, 18, 3)]
+            return Beat(seq, MODES[mode], cycle, wall, pid, arr[0].astype(np.int64),
+                        arr[1].astype(np.int64), arr[2], arr[3], arr[4], arr[5])
+        raise RuntimeError(f"{self.path}: no consistent heartbeat in {attempts} reads")
+
+    def close(self) -> None:
+        self._map.close()

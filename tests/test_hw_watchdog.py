@@ -1,0 +1,138 @@
+"""The watchdog outside the loop: ``prs3 deploy`` on the emulated cards, served by a process of
+their own, with the loop's process killed (SIGKILL), stopped (a hang) or hung up on (SIGHUP).
+
+Each test waits for the run to be under way and for the landing to end; the waits only bound
+how long a test may take (the landing itself runs in simulated time, so its verdict does not
+depend on how fast the host is).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hw_bridge.ports import journal_from_csv
+from hw_bridge.stopping import largest_speed
+from prs3_env.robot.params import RobotParams
+
+ROOT = Path(__file__).resolve().parents[1]
+P = RobotParams.default()
+WAIT = 240.0  # [s] of wall clock: bounds a test's duration only
+
+
+def launch(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, dict[str, Path]]:
+    paths = {name: tmp_path / name for name in ("run.csv", "journal.csv", "state.json")}
+    cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
+           "--backend", "emulated", "--start", "pose", "--duration", "8",
+           "--log", str(paths["run.csv"]), "--journal", str(paths["journal.csv"]),
+           "--emulator-state", str(paths["state.json"]), *extra]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    return proc, paths
+
+
+def rows_of(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def wait_for(predicate, what: str) -> None:
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > WAIT:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def last_codes(journal) -> dict[int, int]:
+    low, high = {}, {}
+    for e in journal:
+        if e.card == "pci1720" and e.offset < 8:
+            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
+    return {n: high[n] << 8 | low[n] for n in range(4)}
+
+
+def assert_cards_at_rest(paths: dict[str, Path]) -> None:
+    wait_for(lambda: paths["state.json"].exists(), "the card server's final state")
+    state = json.loads(paths["state.json"].read_text())
+    assert state["dac_codes"] == [0x800] * 4 and state["output_volts"] == [0.0] * 4
+    assert max(state["q"]) < P.slider_min + 1e-4       # resting on the lower stops
+    assert max(abs(v) for v in state["qd"]) < 1e-3
+    assert last_codes(journal_from_csv(paths["journal.csv"])) == {0: 0x800, 1: 0x800,
+                                                                  2: 0x800, 3: 0x800}
+
+
+def assert_landing_log(rows: list[dict[str, str]]) -> None:
+    t = [float(r["t"]) for r in rows][1:]
+    q = [[float(r[f"q{i}"]) for i in range(3)] for r in rows][1:]
+    assert largest_speed(t, q) < 0.03                  # after the brake's period
+    assert max(q[-1]) < P.slider_min + 0.5e-3
+
+
+def kill_all(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(30)
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path):
+    proc, paths = launch(tmp_path)
+    try:
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(30) == -signal.SIGKILL
+        report = tmp_path / "run.supervisor.json"
+        wait_for(report.exists, "the supervisor's report")
+        outcome = json.loads(report.read_text())
+        assert "ended without landing" in outcome["why"]
+        assert outcome["stop_kind"] == "controlled" and outcome["landed"]
+        assert outcome["stop_max_speed_m_s"] < 0.03
+        assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
+        assert_cards_at_rest(paths)
+    finally:
+        kill_all(proc)
+
+
+@pytest.mark.slow
+def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
+    proc, paths = launch(tmp_path, "--watchdog-timeout", "2")
+    try:
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        os.kill(proc.pid, signal.SIGSTOP)   # the loop hangs: no more heartbeats
+        report = tmp_path / "run.supervisor.json"
+        wait_for(report.exists, "the supervisor's report")
+        assert proc.wait(30) == -signal.SIGKILL  # the supervisor killed it first
+        outcome = json.loads(report.read_text())
+        assert "the loop hangs" in outcome["why"] and outcome["landed"]
+        assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
+        assert_cards_at_rest(paths)
+    finally:
+        kill_all(proc)
+
+
+@pytest.mark.slow
+def test_sighup_lands_the_platform_and_the_run_log_goes_on_to_the_rest(tmp_path):
+    proc, paths = launch(tmp_path)
+    try:
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        os.kill(proc.pid, signal.SIGHUP)
+        assert proc.wait(WAIT) == 3, proc.stderr.read() if proc.stderr else ""
+        rows = rows_of(paths["run.csv"])
+        stop = [r for r in rows if r["mode"] == "stop"]
+        assert stop and stop[-1]["phase"] in ("stop:release", "stop:done")
+        assert_landing_log(stop)
+        assert not (tmp_path / "run.supervisor.json").exists()  # the loop landed it itself
+        assert_cards_at_rest(paths)
+    finally:
+        kill_all(proc)
