@@ -91,11 +91,14 @@ class EmulatedBackend(CardBackend):
     """The drivers on :class:`hw_bridge.emulator.CardEmulator` (in this process, or served by
     :mod:`hw_bridge.card_server`): simulated time (each wait advances the plant by one control
     period), or paced by ``clock`` (``realtime``: a hardware-in-the-loop rehearsal of the
-    timing; a :class:`~hw_bridge.realtime.ManualClock` makes that rehearsal deterministic)."""
+    timing; a :class:`~hw_bridge.realtime.ManualClock` makes that rehearsal deterministic).
+    ``pcl_base``: where the driver looks for the PCL-833 (default: where the emulator has it;
+    another base rehearses a wrong address)."""
 
     def __init__(self, params: RobotParams, emulator, realtime: bool = False,
-                 clock: Clock | None = None) -> None:
-        super().__init__(params, emulator, emulator.pci_base, emulator.pcl_base, clock)
+                 clock: Clock | None = None, pcl_base: int | None = None) -> None:
+        super().__init__(params, emulator, emulator.pci_base,
+                         emulator.pcl_base if pcl_base is None else pcl_base, clock)
         self.emulator = emulator
         self.paced = realtime
         self._clock0: float | None = None

@@ -57,6 +57,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "powered robot fall)")
     dep.add_argument("--amplifiers-disabled", action="store_true",
                      help="confirm that the amplifiers' enable chain is open (for --dry-run)")
+    dep.add_argument("--hardware", help="the hardware file `prs3 commission` wrote (required "
+                                        "on the real cards unless --force)")
+    dep.add_argument("--force", action="store_true",
+                     help="run on the real cards without a passed hardware file")
     dep.add_argument("--yes", action="store_true", help="answer the confirmation prompt")
     dep.add_argument("--pci-resource", help="devport: PCI-1720 resource file (sysfs)")
     dep.add_argument("--pcl-base", type=lambda x: int(x, 0), default=0x300,
@@ -96,6 +100,26 @@ def _confirm_dry_run(args: argparse.Namespace) -> bool:
     return answer.strip().lower() == "disabled"
 
 
+def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
+    """Why the run may not start for want of a commissioned hardware file ("" if it may)."""
+    from hw_bridge.hardware_file import HardwareFileError, HardwareReport
+
+    real = args.backend != "emulated"
+    if args.hardware:
+        try:
+            report = HardwareReport.load(args.hardware)
+            report.check_for(params, args.pcl_base, args.pci_resource if real else None)
+        except HardwareFileError as exc:
+            return f"--hardware {args.hardware}: {exc}" + (" (--force runs anyway)" if real
+                                                           else "")
+        return ""
+    if real and not args.dry_run and not args.force:
+        return ("the real cards need the hardware file of `prs3 commission` (--hardware FILE): "
+                "wiring, encoder signs and the cards' addresses checked before the first run "
+                "(--force runs without it)")
+    return ""
+
+
 def run(args: argparse.Namespace) -> int:
     from agents.resolve import make_policy
     from hw_bridge.loop import Backend
@@ -112,6 +136,10 @@ def run(args: argparse.Namespace) -> int:
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
         return 1
+    problem = _hardware_problem(args, params)
+    if problem and not (args.force and args.backend != "emulated"):
+        _say(f"prs3 deploy: {problem}", sys.stderr)
+        return 2
     try:
         safety = SafetyConfig(max_volts=args.max_volts)
         motion = MotionConfig(lower_speed=args.lower_speed, rise_speed=args.rise_speed)

@@ -8,10 +8,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from prs3_cli import bench, compare, deploy, identify, robot, simulate, train
+from prs3_cli import bench, commission, compare, deploy, identify, robot, simulate, train
 from prs3_env.robot.params import RobotParamsError
 
-COMMANDS = (robot, simulate, bench, identify, compare, train, deploy)
+COMMANDS = (robot, simulate, bench, identify, compare, train, commission, deploy)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,136 @@
+"""``prs3 commission``: probe the cards, jog each axis at most 1 V, write the hardware file that
+``prs3 deploy`` needs (``hw_bridge.commission``).
+
+On the emulator, wiring faults can be staged (an inverted encoder, swapped DAC channels, a
+drive wired the wrong way round, the PCL-833's switches at another base) to see each reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+
+from prs3_cli.common import load_robot
+
+BACKENDS = ("emulated", "devport")
+
+
+def _int(text: str) -> int:
+    return int(text, 0)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    com = sub.add_parser("commission", help="check the cards and the drives' wiring, measure "
+                                            "each axis, write the hardware file")
+    com.add_argument("--out", required=True, help="the hardware file to write (TOML)")
+    com.add_argument("--backend", choices=BACKENDS, default="emulated")
+    com.add_argument("--robot", help="robot file (TOML)")
+    com.add_argument("--pcl-base", type=_int, default=0x300,
+                     help="PCL-833 base I/O address (its switches), ISA range 0x100-0x3F0")
+    com.add_argument("--pci-resource", help="devport: the PCI-1720's BAR 2 resource file "
+                                            "(default: the one sysfs lists for 13fe:1720)")
+    com.add_argument("--sysfs", default="/sys/bus/pci/devices",
+                     help="devport: where to look for PCI devices")
+    com.add_argument("--max-volts", type=float, default=1.0, help="jog clamp [V] (at most 1)")
+    com.add_argument("--no-ruler", action="store_true",
+                     help="devport: do not ask for dial-gauge readings (counts per mm unchecked)")
+    com.add_argument("--yes", action="store_true", help="answer the confirmation prompt")
+    fault = com.add_argument_group("emulated wiring faults (rehearsals)")
+    fault.add_argument("--card-at", type=_int, default=0x300,
+                       help="where the emulated PCL-833's switches put it")
+    fault.add_argument("--invert-encoder", type=int, action="append", default=[],
+                       metavar="CHANNEL", help="an encoder counting the wrong way")
+    fault.add_argument("--invert-drive", type=int, action="append", default=[],
+                       metavar="CHANNEL", help="a drive wired the wrong way round")
+    fault.add_argument("--swap-dac", type=int, nargs=2, metavar=("A", "B"),
+                       help="DAC channels A and B cabled to each other's amplifier")
+    fault.add_argument("--encoder-scale", type=float, default=1.0,
+                       help="the emulated encoders' counts per metre times this")
+    com.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hw_bridge.backends import CardBackend, EmulatedBackend, PortBackend, SplitPortIO
+    from hw_bridge.commission import (
+        CommissionError,
+        JogSettings,
+        NoRuler,
+        OperatorRuler,
+        PlantRuler,
+        Ruler,
+        probe_pci1720,
+        run_commissioning,
+        write_emulated_sysfs,
+    )
+    from hw_bridge.motion import rest_pose
+    from hw_bridge.ports import PortOpenError
+
+    params = load_robot(args.robot)
+    if not 0.0 < args.max_volts <= 1.0:
+        print("prs3 commission: --max-volts must lie in (0, 1] V", file=sys.stderr)
+        return 2
+    settings = JogSettings(max_volts=args.max_volts)
+    sysfs = args.sysfs
+    backend: CardBackend
+    ruler: Ruler
+    if args.backend == "emulated":
+        from hw_bridge.emulator import CardEmulator
+        from prs3_env.sim.plant import Plant
+
+        plant = Plant(params)
+        plant.reset(rest_pose(params))   # at power-on the platform rests on its lower stops
+        dac_map = [0, 1, 2]
+        if args.swap_dac:
+            a, b = args.swap_dac
+            dac_map[a], dac_map[b] = dac_map[b], dac_map[a]
+        emulator = CardEmulator(
+            plant, pcl_base=args.card_at,
+            encoder_sign=[-1 if c in args.invert_encoder else 1 for c in range(3)],
+            motor_sign=[-1 if c in args.invert_drive else 1 for c in range(3)],
+            dac_map=dac_map, encoder_scale=args.encoder_scale)
+        backend = EmulatedBackend(params, emulator, pcl_base=args.pcl_base)
+        sysfs = write_emulated_sysfs(tempfile.mkdtemp(prefix="prs3-sysfs-"), emulator.pci_base)
+        ruler = PlantRuler(plant)
+    try:
+        pci, pci_problem = probe_pci1720(sysfs), ""
+    except CommissionError as exc:
+        pci, pci_problem = None, str(exc)
+    if args.backend == "devport":
+        from hw_bridge.ports import DevPortIO, SysfsResourceIO
+
+        resource = args.pci_resource or (pci.resource if pci is not None else None)
+        if resource is None:
+            print(f"prs3 commission: {pci_problem}", file=sys.stderr)
+            return 4
+        if not args.yes:
+            answer = input("The platform must rest on its lower stops, the emergency stop in "
+                           f"reach: each axis will be jogged with at most {args.max_volts} V. "
+                           "Type 'yes' to start: ")
+            if answer.strip().lower() != "yes":
+                print("prs3 commission: not started", file=sys.stderr)
+                return 1
+        try:
+            io = SplitPortIO(SysfsResourceIO(resource), DevPortIO(), args.pcl_base)
+        except PortOpenError as exc:
+            print(f"prs3 commission: {exc}", file=sys.stderr)
+            return 2
+        backend = PortBackend(params, io, 0, args.pcl_base)
+        ruler = NoRuler() if args.no_ruler else OperatorRuler()
+    report = run_commissioning(backend, params, ruler, pci, pci_problem, settings,
+                               args.backend, log=lambda text: print(f"  {text}"))
+    report.save(args.out)
+    if pci is not None:
+        print(f"PCI-1720 at {pci.bdf}, I/O BAR 0x{pci.bar2[0]:X}-0x{pci.bar2[1]:X}; range "
+              f"reads back 0x{report.pci_range_readback:02X}, board ID {report.pci_board_id}")
+    for axis in report.axes:
+        print(f"axis {axis.dac_channel}: encoder channel {axis.encoder_channel}, sign "
+              f"{axis.encoder_sign:+d}, breakaway {axis.breakaway_volts:+.3f} V, gravity "
+              f"{axis.gravity_volts:+.4f} V (model {axis.model_gravity_volts:+.4f} V), friction "
+              f"{axis.friction_volts:.4f} V at {axis.jog_speed * 1e3:.0f} mm/s, "
+              f"{axis.counts_per_mm:.1f} counts/mm (robot file {axis.expected_counts_per_mm:.1f})"
+              f": {'ok' if axis.passed else 'FAILED'}")
+    for problem in report.problems:
+        print(f"problem: {problem}")
+    print(f"hardware file: {args.out} ({'passed' if report.passed else 'FAILED'})")
+    return 0 if report.passed else 4

@@ -1,0 +1,95 @@
+"""``prs3 commission`` on the emulated cards: a sound robot passes with its gravity, friction
+and encoder scale measured; each staged wiring fault is reported as such; deploy needs the
+file on the real cards."""
+
+from __future__ import annotations
+
+import pytest
+
+from hw_bridge.commission import CommissionError, probe_pci1720, write_emulated_sysfs
+from hw_bridge.hardware_file import HardwareFileError, HardwareReport
+from hw_bridge.motion import model_for
+from prs3_cli.main import main
+from prs3_env.robot.params import RobotParams
+
+P = RobotParams.default()
+
+
+def commission(tmp_path, *extra):
+    out = tmp_path / "hardware.toml"
+    code = main(["commission", "--out", str(out), *extra])
+    return code, HardwareReport.load(out)
+
+
+def test_a_sound_robot_passes_with_its_gravity_friction_and_scale_measured(tmp_path, capsys):
+    code, report = commission(tmp_path)
+    assert code == 0 and report.passed, capsys.readouterr().out
+    assert report.pci_vendor == 0x13FE and report.pci_device == 0x1720
+    assert report.pci_range_readback == 0xFF and report.pcl_base == 0x300
+    model = model_for(P)
+    for i, axis in enumerate(report.axes):
+        assert (axis.encoder_channel, axis.encoder_sign) == (i, 1)
+        # against the physics of the emulated drive: gravity within 3 % of the model's, the
+        # friction voltage that of its Coulomb level plus viscous friction at the jog's speed
+        assert axis.gravity_volts == pytest.approx(axis.model_gravity_volts, rel=0.03)
+        friction = (P.coulomb_friction + P.viscous_friction * axis.jog_speed) / P.force_per_volt
+        assert axis.friction_volts == pytest.approx(friction, rel=0.1)
+        assert axis.counts_per_mm == pytest.approx(1e-3 / P.encoder_resolution, rel=0.005)
+        assert 0.0 < axis.breakaway_volts <= 1.0
+    report.check_for(P, 0x300)                                   # deploy accepts it
+    with pytest.raises(HardwareFileError, match="not at --pcl-base 0x310"):
+        report.check_for(P, 0x310)
+    with pytest.raises(HardwareFileError, match="another robot file"):
+        report.check_for(P.replace(platform_mass=5.0), 0x300)
+    assert model.params.file_hash() == report.robot_hash
+
+
+@pytest.mark.parametrize("fault, words", [
+    (["--invert-encoder", "0"], "axis 0: encoder 0 counted down while its slider rose"),
+    (["--pcl-base", "0x2A0"], "no PCL-833 at 0x2A0: all 16 ports read 0xFF"),
+    (["--swap-dac", "0", "1"], "DAC channel 0 moves encoder channel 1: the channels are "
+                               "swapped"),
+    (["--invert-drive", "2"], "axis 2: DAC channel 2 lifts a slider only with a negative"),
+    (["--encoder-scale", "0.5"], "200.0 counts per mm measured, the robot file gives 400.0"),
+    (["--pcl-base", "0x2A8"], "not a multiple of 0x10"),
+    (["--pcl-base", "0x3F8"], "outside the ISA I/O range"),
+])
+def test_each_wiring_fault_is_reported_as_such(tmp_path, fault, words, capsys):
+    code, report = commission(tmp_path, *fault)
+    out = capsys.readouterr().out
+    assert code == 4 and not report.passed
+    assert any(words in p for p in report.problems), report.problems
+    assert words in out
+    with pytest.raises(HardwareFileError, match="commissioning found problems"):
+        report.check_for(P, 0x300)
+
+
+def test_the_pci_probe_reads_sysfs_and_names_what_is_wrong(tmp_path):
+    root = write_emulated_sysfs(tmp_path / "ok", 0xE000)
+    dev = probe_pci1720(root)
+    assert dev.bdf == "0000:00:1e.0" and dev.bar2[:2] == (0xE000, 0xE01F)
+    assert dev.resource.endswith("0000:00:1e.0/resource2")
+    with pytest.raises(CommissionError, match="no PCI device 13fe:1720"):
+        probe_pci1720(tmp_path / "empty")
+    memory = write_emulated_sysfs(tmp_path / "mem", 0xE000)
+    res = memory / "0000:00:1e.0" / "resource"
+    lines = res.read_text().split("\n")
+    lines[2] = lines[2].rsplit(" ", 1)[0] + " 0x0000000000040200"  # a memory BAR
+    res.write_text("\n".join(lines))
+    with pytest.raises(CommissionError, match="not an I/O BAR"):
+        probe_pci1720(memory)
+    two = write_emulated_sysfs(tmp_path / "two", 0xE000)
+    write_emulated_sysfs(two, 0xD000, bdf="0000:00:1f.0")
+    with pytest.raises(CommissionError, match="2 PCI-1720 cards found"):
+        probe_pci1720(two)
+
+
+def test_deploy_on_the_real_cards_needs_a_passed_hardware_file(tmp_path, capsys):
+    args = ["deploy", "--policy", "pd_g", "--backend", "devport", "--pci-resource",
+            str(tmp_path / "resource2"), "--yes"]
+    assert main(args) == 2
+    assert "prs3 commission" in capsys.readouterr().err
+    code, _ = commission(tmp_path, "--invert-encoder", "1")
+    assert code == 4
+    assert main([*args, "--hardware", str(tmp_path / "hardware.toml")]) == 2
+    assert "encoder 1 counted down" in capsys.readouterr().err
