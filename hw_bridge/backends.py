@@ -82,9 +82,10 @@ class CardBackend:
         self.dac.zero()
 
     def close(self) -> None:
-        close = getattr(self.io, "close", None)
-        if close is not None:
-            close()
+        for part in (self.dac, self.io):
+            close = getattr(part, "close", None)
+            if close is not None and not (part is self.dac and isinstance(part, PCI1720)):
+                close()
 
 
 class EmulatedBackend(CardBackend):

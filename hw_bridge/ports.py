@@ -4,7 +4,10 @@ The drivers in :mod:`hw_bridge.cards` talk only to a :class:`PortIO`. Three sour
 
 - :class:`DevPortIO`: ``/dev/port``, where the file offset is the I/O-port number (root or
   CAP_SYS_RAWIO; refused under kernel lockdown). This is how the PCL-833 (ISA, no Linux driver)
-  is reached.
+  is reached when ``ioperm`` is not available.
+- :class:`IopermPortIO`: the ``in`` and ``out`` instructions on a block of ports the kernel
+  granted with ``ioperm`` (x86-64 Linux, CAP_SYS_RAWIO): no system call per byte.
+  :func:`open_isa_ports` takes it where it can and falls back to ``/dev/port``.
 - :class:`SysfsResourceIO`: a PCI BAR exposed by sysfs (``/sys/bus/pci/devices/<bdf>/resourceN``),
   where the file offset is the register offset inside the BAR (the PCI-1720's BAR2).
 - :class:`hw_bridge.emulator.CardEmulator`: both cards emulated at register level on the
@@ -21,10 +24,11 @@ import os
 import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import NamedTuple, Protocol, Self, runtime_checkable
+from typing import Any, NamedTuple, Protocol, Self, runtime_checkable
 
 __all__ = [
     "DevPortIO",
+    "IopermPortIO",
     "JournalEntry",
     "PortIO",
     "PortOpenError",
@@ -34,6 +38,7 @@ __all__ = [
     "check_value",
     "journal_from_csv",
     "journal_to_csv",
+    "open_isa_ports",
 ]
 
 MAX_PORT = 0xFFFF
@@ -160,6 +165,82 @@ class DevPortIO(_FilePortIO):
 
     def __init__(self, path: str | os.PathLike[str] = "/dev/port") -> None:
         super().__init__(path)
+
+
+#: x86-64 machine code: ``uint8 inb(uint16 port)`` (System V: port in edi) and
+#: ``void outb(uint16 port, uint8 value)`` (port in edi, value in esi)
+_INB = bytes([0x89, 0xFA,              # mov edx, edi
+              0xEC,                    # in al, dx
+              0x0F, 0xB6, 0xC0,        # movzx eax, al
+              0xC3])                   # ret
+_OUTB = bytes([0x89, 0xF0,             # mov eax, esi
+               0x89, 0xFA,             # mov edx, edi
+               0xEE,                   # out dx, al
+               0xC3])                  # ret
+
+
+class IopermPortIO:
+    """Ports ``base`` .. ``base + size - 1`` by the ``in``/``out`` instructions, after the kernel
+    granted them with ``ioperm`` (x86-64 Linux only; root or CAP_SYS_RAWIO).
+
+    ``libc``: the C library (injected in tests). Ports outside the granted block raise
+    ValueError naming them (the processor would fault on them). Raises :class:`PortOpenError`
+    when ``ioperm`` is refused or the machine is not x86-64.
+    """
+
+    def __init__(self, base: int, size: int = 16, libc: Any = None,
+                 machine: str | None = None) -> None:
+        import ctypes
+        import mmap
+        import platform
+
+        self.base, self.size = check_port(base), size
+        arch = machine or platform.machine()
+        if arch not in ("x86_64", "AMD64"):
+            raise PortOpenError(errno.ENOSYS, f"ioperm: the in/out instructions need x86-64, "
+                                              f"this machine is {arch}")
+        lib = libc if libc is not None else ctypes.CDLL(None, use_errno=True)
+        if lib.ioperm(ctypes.c_ulong(self.base), ctypes.c_ulong(size), 1) != 0:
+            err = ctypes.get_errno()
+            raise PortOpenError(err, f"ioperm(0x{self.base:X}, {size}) refused: "
+                                     f"{os.strerror(err)} (needs root or CAP_SYS_RAWIO)")
+        self._libc = lib
+        self._code = mmap.mmap(-1, mmap.PAGESIZE,
+                               prot=mmap.PROT_READ | mmap.PROT_WRITE | mmap.PROT_EXEC)
+        self._code.write(_INB + _OUTB)
+        address = ctypes.addressof(ctypes.c_char.from_buffer(self._code))
+        self._inb = ctypes.CFUNCTYPE(ctypes.c_uint8, ctypes.c_uint16)(address)
+        self._outb = ctypes.CFUNCTYPE(None, ctypes.c_uint16, ctypes.c_uint8)(address + len(_INB))
+
+    def _check(self, port: int) -> int:
+        p = check_port(port)
+        if not self.base <= p < self.base + self.size:
+            raise ValueError(f"port 0x{p:X} is outside the ports ioperm granted (0x{self.base:X}"
+                             f"-0x{self.base + self.size - 1:X})")
+        return p
+
+    def read8(self, port: int) -> int:
+        return int(self._inb(self._check(port)))
+
+    def write8(self, port: int, value: int) -> None:
+        self._outb(self._check(port), check_value(value))
+
+    def close(self) -> None:
+        import ctypes
+
+        if self._libc is not None:
+            self._libc.ioperm(ctypes.c_ulong(self.base), ctypes.c_ulong(self.size), 0)
+            self._libc = None
+
+
+def open_isa_ports(base: int, size: int = 16, dev_port: str = "/dev/port",
+                   libc: Any = None) -> PortIO:
+    """The ISA card's ports: ``ioperm`` where the kernel grants it, ``/dev/port`` otherwise
+    (both need root or CAP_SYS_RAWIO; the second also works on other architectures)."""
+    try:
+        return IopermPortIO(base, size, libc)
+    except PortOpenError:
+        return DevPortIO(dev_port)
 
 
 class SysfsResourceIO(_FilePortIO):

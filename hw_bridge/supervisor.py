@@ -38,7 +38,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hw_bridge.card_server import RemoteCards, ServerAddress
+from hw_bridge.access import CardAccess
+from hw_bridge.backends import EmulatedBackend
+from hw_bridge.card_server import RemoteCards
 from hw_bridge.cycle_log import CycleLog
 from hw_bridge.heartbeat import Beat, Heartbeat, heartbeat_path
 from hw_bridge.motion import MotionConfig, ServoMotion, model_for
@@ -52,29 +54,6 @@ from prs3_env.robot.params import RobotParams
 PACED_TIMEOUT = 0.05
 #: simulated time: only a hang is timed (a dead loop is seen at once); generous
 SIMULATED_TIMEOUT = 5.0
-
-
-@dataclass(frozen=True)
-class CardAccess:
-    """How another process reaches the same cards: the emulated ones through their server
-    (``server``), or the real ones (``pci_resource``, ``pcl_base``); ``paced``: deadlines on
-    the wall clock."""
-
-    paced: bool
-    server: ServerAddress | None = None
-    pci_resource: str | None = None
-    pcl_base: int = 0x300
-
-    def open(self, params: RobotParams):  # noqa: ANN201 - a loop Backend
-        from hw_bridge.backends import EmulatedBackend, PortBackend, SplitPortIO
-
-        if self.server is not None:
-            return EmulatedBackend(params, RemoteCards(self.server), realtime=self.paced)
-        from hw_bridge.ports import DevPortIO, SysfsResourceIO
-
-        assert self.pci_resource is not None
-        io = SplitPortIO(SysfsResourceIO(self.pci_resource), DevPortIO(), self.pcl_base)
-        return PortBackend(params, io, 0, self.pcl_base)
 
 
 @dataclass(frozen=True)
@@ -107,7 +86,7 @@ def _land(params: RobotParams, settings: SupervisorSettings, access: CardAccess,
     backend = access.open(params)
     backend.resume(beat.raw, beat.counts, beat.q_offset)
     dt = params.control_period
-    if not access.paced and access.server is not None:
+    if isinstance(backend, EmulatedBackend) and not access.paced:
         # simulated time: the real robot would have gone on under the last output while a
         # paced supervisor noticed
         missed = max(int(math.ceil(PACED_TIMEOUT / dt)), 1)

@@ -13,7 +13,7 @@ import tempfile
 
 from prs3_cli.common import load_robot
 
-BACKENDS = ("emulated", "devport")
+BACKENDS = ("emulated", "devport", "comedi")
 
 
 def _int(text: str) -> int:
@@ -30,6 +30,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="PCL-833 base I/O address (its switches), ISA range 0x100-0x3F0")
     com.add_argument("--pci-resource", help="devport: the PCI-1720's BAR 2 resource file "
                                             "(default: the one sysfs lists for 13fe:1720)")
+    com.add_argument("--comedi-device", default="/dev/comedi0",
+                     help="comedi: the PCI-1720's comedi device")
+    com.add_argument("--isa-access", choices=("auto", "ioperm", "devport"), default="auto",
+                     help="the PCL-833's ports by ioperm or /dev/port (auto: ioperm where "
+                          "granted)")
     com.add_argument("--sysfs", default="/sys/bus/pci/devices",
                      help="devport: where to look for PCI devices")
     com.add_argument("--max-volts", type=float, default=1.0, help="jog clamp [V] (at most 1)")
@@ -51,7 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hw_bridge.backends import CardBackend, EmulatedBackend, PortBackend, SplitPortIO
+    from hw_bridge.backends import CardBackend, EmulatedBackend
     from hw_bridge.commission import (
         CommissionError,
         JogSettings,
@@ -96,11 +101,12 @@ def run(args: argparse.Namespace) -> int:
         pci, pci_problem = probe_pci1720(sysfs), ""
     except CommissionError as exc:
         pci, pci_problem = None, str(exc)
-    if args.backend == "devport":
-        from hw_bridge.ports import DevPortIO, SysfsResourceIO
+    if args.backend != "emulated":
+        from hw_bridge.access import CardAccess
+        from hw_bridge.comedi import ComediError
 
         resource = args.pci_resource or (pci.resource if pci is not None else None)
-        if resource is None:
+        if resource is None and args.backend == "devport":
             print(f"prs3 commission: {pci_problem}", file=sys.stderr)
             return 4
         if not args.yes:
@@ -110,12 +116,14 @@ def run(args: argparse.Namespace) -> int:
             if answer.strip().lower() != "yes":
                 print("prs3 commission: not started", file=sys.stderr)
                 return 1
+        access = CardAccess(True, pci_resource=resource if args.backend == "devport" else None,
+                            comedi_device=args.comedi_device if args.backend == "comedi"
+                            else None, pcl_base=args.pcl_base, isa_access=args.isa_access)
         try:
-            io = SplitPortIO(SysfsResourceIO(resource), DevPortIO(), args.pcl_base)
-        except PortOpenError as exc:
+            backend = access.open(params)
+        except (PortOpenError, ComediError, ValueError) as exc:
             print(f"prs3 commission: {exc}", file=sys.stderr)
             return 2
-        backend = PortBackend(params, io, 0, args.pcl_base)
         ruler = NoRuler() if args.no_ruler else OperatorRuler()
     report = run_commissioning(backend, params, ruler, pci, pci_problem, settings,
                                args.backend, log=lambda text: print(f"  {text}"))

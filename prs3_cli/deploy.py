@@ -15,7 +15,7 @@ from prs3_cli.common import load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
 
-BACKENDS = ("emulated", "devport")
+BACKENDS = ("emulated", "devport", "comedi")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -63,8 +63,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="run on the real cards without a passed hardware file")
     dep.add_argument("--yes", action="store_true", help="answer the confirmation prompt")
     dep.add_argument("--pci-resource", help="devport: PCI-1720 resource file (sysfs)")
+    dep.add_argument("--comedi-device", default="/dev/comedi0",
+                     help="comedi: the PCI-1720's comedi device")
     dep.add_argument("--pcl-base", type=lambda x: int(x, 0), default=0x300,
-                     help="devport: PCL-833 base I/O address (switches on the card)")
+                     help="devport, comedi: PCL-833 base I/O address (switches on the card)")
+    dep.add_argument("--isa-access", choices=("auto", "ioperm", "devport"), default="auto",
+                     help="devport, comedi: the PCL-833's ports by ioperm or /dev/port (auto: "
+                          "ioperm where granted)")
     dep.set_defaults(func=run)
 
 
@@ -122,13 +127,14 @@ def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from agents.resolve import make_policy
+    from hw_bridge.access import CardAccess
     from hw_bridge.loop import Backend
     from hw_bridge.loop import run as run_loop
     from hw_bridge.motion import MotionConfig
     from hw_bridge.policy_worker import PolicyRunner, ProcessRunner, WorkerError
     from hw_bridge.realtime import default_loop_cpu, realtime_setup
     from hw_bridge.safety import SafetyConfig
-    from hw_bridge.supervisor import CardAccess, Supervisor
+    from hw_bridge.supervisor import Supervisor
     from prs3_env.policy import Policy, PolicyError
 
     params = load_robot(args.robot)
@@ -164,11 +170,11 @@ def run(args: argparse.Namespace) -> int:
         access = CardAccess(args.realtime, server=address)
         backend = EmulatedBackend(params, cards, realtime=args.realtime)
     else:
-        from hw_bridge.backends import PortBackend, SplitPortIO
         from hw_bridge.cards import check_isa_base
-        from hw_bridge.ports import DevPortIO, SysfsResourceIO
+        from hw_bridge.comedi import ComediError
+        from hw_bridge.ports import PortOpenError
 
-        if not args.pci_resource:
+        if args.backend == "devport" and not args.pci_resource:
             _say("prs3 deploy: --backend devport needs --pci-resource (the PCI-1720's BAR2 "
                  "resource file in /sys/bus/pci/devices/...)", sys.stderr)
             return 2
@@ -177,7 +183,10 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             _say(f"prs3 deploy: --pcl-base: {exc}", sys.stderr)
             return 2
-        io = SplitPortIO(SysfsResourceIO(args.pci_resource), DevPortIO(), args.pcl_base)
+        access = CardAccess(True, pci_resource=args.pci_resource if args.backend == "devport"
+                            else None,
+                            comedi_device=args.comedi_device if args.backend == "comedi"
+                            else None, pcl_base=args.pcl_base, isa_access=args.isa_access)
         if not args.yes and not args.dry_run:
             answer = input(f"The robot will rise off its lower stops, run for "
                            f"{args.duration or reference.duration} s under {args.policy} "
@@ -186,8 +195,11 @@ def run(args: argparse.Namespace) -> int:
             if answer.strip().lower() != "yes":
                 _say("prs3 deploy: not started", sys.stderr)
                 return 1
-        backend = PortBackend(params, io, 0, args.pcl_base)
-        access = CardAccess(True, pci_resource=args.pci_resource, pcl_base=args.pcl_base)
+        try:
+            backend = access.open(params)
+        except (PortOpenError, ComediError) as exc:
+            _say(f"prs3 deploy: {exc}", sys.stderr)
+            return 2
     paced = backend.paced
     policy: Policy | PolicyRunner
     try:

@@ -183,7 +183,8 @@ import hw_bridge.ports as ports
 ports.DevPortIO.__init__.__defaults__ = ({str(ports)!r},)
 from prs3_cli.main import main
 code = main(["deploy", "--policy", "pd_g", "--backend", "devport", "--pci-resource",
-             {str(bar)!r}, "--reference", "hold", "--duration", "0.2", "--dry-run",
+             {str(bar)!r}, "--isa-access", "devport", "--reference", "hold", "--duration", "0.2",
+             "--dry-run",
              "--amplifiers-disabled", "--log", {str(tmp_path / "run.csv")!r}])
 assert code == 0, code
 assert not [m for m in ("mujoco", "gymnasium", "torch") if m in sys.modules]
