@@ -82,10 +82,15 @@ def _write_journal(journal: list[JournalEntry], path: str) -> None:
 
 
 def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
-           state_path: str | None, idle_timeout: float, ready: Connection) -> None:
+           state_path: str | None, idle_timeout: float, ready: Connection,
+           realtime: tuple[int, int] | None) -> None:
     os.setsid()  # the terminal's Ctrl-C and hang-up are for the loop, not for the cards
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(sig, signal.SIG_IGN)
+    if realtime is not None:  # a paced rehearsal: the cards answer like hardware would
+        from hw_bridge.realtime import realtime_setup
+
+        realtime_setup(priority=realtime[0], cpu=realtime[1])
     emulator = spec.build()
     lock = threading.Lock()
     stop = threading.Event()
@@ -107,6 +112,8 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
                         kind = op[0]
                         if kind == "read":
                             reply: Any = emulator.read8(op[1])
+                        elif kind == "read_many":
+                            reply = [emulator.read8(port) for port in op[1]]
                         elif kind == "advance":
                             emulator.advance(op[1])
                             reply = None
@@ -155,9 +162,10 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
 
 
 def start_card_server(spec: EmulatorSpec, journal_path: str | None = None,
-                      state_path: str | None = None,
-                      idle_timeout: float = 120.0) -> tuple[Any, ServerAddress]:
-    """Start a card server; returns its process and address once it listens."""
+                      state_path: str | None = None, idle_timeout: float = 120.0,
+                      realtime: tuple[int, int] | None = None) -> tuple[Any, ServerAddress]:
+    """Start a card server; returns its process and address once it listens. ``realtime``:
+    (SCHED_FIFO priority, CPU) for a paced rehearsal."""
     folder = tempfile.mkdtemp(prefix="prs3-cards-")
     pci_base = int(spec.options.get("pci_base", 0xE000))
     pcl_base = int(spec.options.get("pcl_base", 0x300))
@@ -166,7 +174,8 @@ def start_card_server(spec: EmulatorSpec, journal_path: str | None = None,
     ctx = mp.get_context("spawn")
     ready_r, ready_w = ctx.Pipe(duplex=False)
     process = ctx.Process(target=_serve, name="prs3-cards",
-                          args=(spec, address, journal_path, state_path, idle_timeout, ready_w))
+                          args=(spec, address, journal_path, state_path, idle_timeout, ready_w,
+                                realtime))
     process.start()
     ready_w.close()
     if not ready_r.poll(120.0):
@@ -197,6 +206,10 @@ class RemoteCards:
     # PortIO
     def read8(self, port: int) -> int:
         return int(self._ask("read", check_port(port)))
+
+    def read_many(self, ports: list[int]) -> list[int]:
+        """Reads of ``ports`` in that order, in one request."""
+        return [int(v) for v in self._ask("read_many", [check_port(p) for p in ports])]
 
     def write8(self, port: int, value: int) -> None:
         self._writes.append((check_port(port), check_value(value)))

@@ -205,13 +205,22 @@ class PCL833:
         w(b + 6, 0x07)
         w(b + 8, 0x00)
 
+    def _ports(self, channels: list[int]) -> list[int]:
+        """The counters' byte ports in reading order: top, low, middle (Advantech's order)."""
+        return [self.base + 4 * c + off for c in channels for off in (2, 0, 1)]
+
+    def _read_counters(self, channels: list[int]) -> list[int]:
+        """One 24-bit value per counter, its bytes read top, low, middle. A port that offers
+        ``read_many`` (the card server's client) does the reads, in that order, at once."""
+        ports = self._ports(channels)
+        many = getattr(self.io, "read_many", None)
+        data = many(ports) if many is not None else [self.io.read8(p) for p in ports]
+        return [data[3 * i] << 16 | data[3 * i + 2] << 8 | data[3 * i + 1]
+                for i in range(len(channels))]
+
     def read_counter(self, channel: int) -> int:
         """One 24-bit value of a counter, bytes read top, low, middle (Advantech's order)."""
-        r, b = self.io.read8, self.base + 4 * channel
-        top = r(b + 2)
-        low = r(b)
-        mid = r(b + 1)
-        return top << 16 | mid << 8 | low
+        return self._read_counters([channel])[0]
 
     def _difference(self, a: int, b: int) -> int:
         """b - a on the counter's circle, in [-2**(bits-1), 2**(bits-1))."""
@@ -222,21 +231,21 @@ class PCL833:
         """The three 24-bit register values, each confirmed by a second read within
         ``tear_tolerance`` counts; :class:`TornReadError` after ``max_reads`` disagreeing
         reads."""
+        channels = list(range(self.N_CHANNELS))
+        first, second = self._read_counters(channels), self._read_counters(channels)
         out = []
-        for c in range(self.N_CHANNELS):
-            previous = self.read_counter(c)
-            values = [previous]
-            for _ in range(self.max_reads - 1):
-                value = self.read_counter(c)
-                values.append(value)
-                if abs(self._difference(previous, value)) <= self.tear_tolerance:
-                    break
+        for c in channels:
+            previous, value = first[c], second[c]
+            values = [previous, value]
+            while abs(self._difference(previous, value)) > self.tear_tolerance:
                 self.torn_reads += 1
-                previous = value
-            else:
-                raise TornReadError(
-                    f"PCL-833 counter {c} gave {len(values)} disagreeing values "
-                    f"{', '.join(f'0x{v:06X}' for v in values)}: torn reads or a failing card")
+                if len(values) >= self.max_reads:
+                    raise TornReadError(
+                        f"PCL-833 counter {c} gave {len(values)} disagreeing values "
+                        f"{', '.join(f'0x{v:06X}' for v in values)}: torn reads or a failing "
+                        "card")
+                previous, value = value, self.read_counter(c)
+                values.append(value)
             out.append(value)
         raw = np.array(out, dtype=np.int64)
         self.last_raw = raw

@@ -4,8 +4,9 @@ Every cycle, after its DAC write, the loop writes its mode, cycle, the encoders'
 values and continuous counts with their homing origin, the slider positions, the velocity
 estimate and the voltages the DAC holds: everything the supervisor needs to take the cards
 over and land the platform. The record lives in a memory-mapped file (``/dev/shm`` where it
-exists) and is written under a sequence lock (odd while a write is in progress), so a reader
-never sees half a beat.
+exists), in two slots written in turn, each under a sequence lock (odd while a write is in
+progress): a reader takes the newest complete slot, so it never sees half a beat, not even
+when the loop was killed in the middle of writing one.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 #: the loop's modes as the heartbeat stores them
 MODES = ("starting", "rise", "run", "stop", "done", "abandoned")
 _FORMAT = "<QBxxxxxxxqdq" + "3q3q3d3d3d3d"
-_SIZE = struct.calcsize(_FORMAT)
+_SLOT = struct.calcsize(_FORMAT)
+_SIZE = 2 * _SLOT
 
 
 @dataclass(frozen=True)
@@ -66,12 +68,13 @@ class Heartbeat:
             self._map = mmap.mmap(fd, _SIZE)
         finally:
             os.close(fd)
-        self._seq = self._raw_seq()
+        self._seq = max(self._raw_seq(0), self._raw_seq(1)) + 1 | 1
+        self._seq += 1
         self._last = (0, 0, np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3),
                       np.zeros(3), np.zeros(3), np.zeros(3))
 
-    def _raw_seq(self) -> int:
-        return struct.unpack_from("<Q", self._map, 0)[0]
+    def _raw_seq(self, slot: int) -> int:
+        return struct.unpack_from("<Q", self._map, slot * _SLOT)[0]
 
     # --- the loop's side -----------------------------------------------------------------
     def beat(self, mode: str, cycle: int, raw: ArrayLike, counts: ArrayLike,
@@ -86,12 +89,13 @@ class Heartbeat:
     def _write(self, mode: int, cycle: int, raw: NDArray, counts: NDArray, q_offset: NDArray,
                q: NDArray, qd: NDArray, volts: NDArray) -> None:
         seq = self._seq + 1 | 1                         # odd: a write is in progress
-        struct.pack_into("<Q", self._map, 0, seq)
-        struct.pack_into(_FORMAT, self._map, 0, seq, mode, cycle, time.monotonic(), os.getpid(),
-                         *raw.tolist(), *counts.tolist(), *q_offset.tolist(), *q.tolist(),
-                         *qd.tolist(), *volts.tolist())
+        offset = (seq // 2 % 2) * _SLOT                 # the two slots in turn
+        struct.pack_into("<Q", self._map, offset, seq)
+        struct.pack_into(_FORMAT, self._map, offset, seq, mode, cycle, time.monotonic(),
+                         os.getpid(), *raw.tolist(), *counts.tolist(), *q_offset.tolist(),
+                         *q.tolist(), *qd.tolist(), *volts.tolist())
         self._seq = seq + 1                             # even: complete
-        struct.pack_into("<Q", self._map, 0, self._seq)
+        struct.pack_into("<Q", self._map, offset, self._seq)
 
     def set_mode(self, mode: str) -> None:
         """Beat again with the last values and a new mode ("done", "abandoned")."""
@@ -99,22 +103,23 @@ class Heartbeat:
         self._write(*self._last)
 
     # --- the supervisor's side -----------------------------------------------------------
-    def read(self, attempts: int = 100) -> Beat | None:
-        """The last complete beat (None before the first one)."""
-        for _ in range(attempts):
-            seq0 = self._raw_seq()
-            if seq0 % 2:
-                continue
-            fields = struct.unpack_from(_FORMAT, self._map, 0)
-            if self._raw_seq() != seq0:
-                continue
-            if seq0 == 0:
-                return None
-            seq, mode, cycle, wall, pid, *rest = fields
-            arr = [np.array(rest[i:i + 3]) for i in range(0, 18, 3)]
-            return Beat(seq, MODES[mode], cycle, wall, pid, arr[0].astype(np.int64),
-                        arr[1].astype(np.int64), arr[2], arr[3], arr[4], arr[5])
-        raise RuntimeError(f"{self.path}: no consistent heartbeat in {attempts} reads")
+    def _slot(self, slot: int) -> tuple | None:
+        """The slot's fields if it holds a complete beat now, else None."""
+        seq0 = self._raw_seq(slot)
+        if seq0 == 0 or seq0 % 2:
+            return None
+        fields = struct.unpack_from(_FORMAT, self._map, slot * _SLOT)
+        return fields if self._raw_seq(slot) == seq0 else None
+
+    def read(self) -> Beat | None:
+        """The newest complete beat (None before the first one)."""
+        slots = [f for f in (self._slot(0), self._slot(1)) if f is not None]
+        if not slots:
+            return None
+        seq, mode, cycle, wall, pid, *rest = max(slots, key=lambda f: f[0])
+        arr = [np.array(rest[i:i + 3]) for i in range(0, 18, 3)]
+        return Beat(seq, MODES[mode], cycle, wall, pid, arr[0].astype(np.int64),
+                    arr[1].astype(np.int64), arr[2], arr[3], arr[4], arr[5])
 
     def close(self) -> None:
         self._map.close()

@@ -121,7 +121,11 @@ class RunSummary:
     first period (the brake: a zero-order hold stops a slider within one period, over which it
     covers half its initial speed); stop_max_speed_m_s: largest slider speed from the end of
     the brake until the platform rests (both from the logged positions); lateness_ms: of the
-    wake-ups; write_lateness_ms: of the DAC writes against their cycle's deadline.
+    wake-ups; write_lateness_ms: of the DAC writes against their cycle's deadline;
+    missed_deadlines: cycles whose DAC write came more than ``late_threshold`` periods after
+    its deadline; late_cycles: policy cycles that woke that late (and held the last command);
+    skipped_periods: whole periods a stall took, after which the schedule went on from the next
+    period boundary.
     """
 
     cycles: int
@@ -137,6 +141,7 @@ class RunSummary:
     compute_ms: dict[str, float] = field(default_factory=dict)
     missed_deadlines: int = 0
     late_cycles: int = 0
+    skipped_periods: int = 0
     rms_error_m: list[float] = field(default_factory=list)
     ignored_signals: list[str] = field(default_factory=list)
     log_path: str | None = None
@@ -209,6 +214,7 @@ class _Run:
         self.applied = np.zeros(3)       # what the DAC holds [V]
         self.late_row = 0
         self.missed = 0
+        self.skipped = 0
         self.late = 0
         self.lateness: list[float] = []
         self.write_late: list[float] = []
@@ -394,9 +400,13 @@ class _Run:
             self.mover = Rise(self.model, self.motion_config, q, self.samples.q[0])
         self.builder.reset(q, guess)
         t0 = backend.now()
-        wake_late = 0.0
+        schedule = t0       # the deadlines' origin; moved on after a stall of whole periods
+        wake_late, t = 0.0, 0.0
         while True:
             if self.cycle > 0:
+                # when the encoders are read: the backend's time (the emulator's simulated one,
+                # in step with its plant; the wall clock on the real cards)
+                t = backend.now() - t0
                 counts, q, read_fault = self.read(q)
             else:
                 read_fault = ""
@@ -408,9 +418,10 @@ class _Run:
             volts, desired, ref, spent, phase = self.command(q, pose, qd_good)
             out = np.zeros(3) if self.dry_run else volts
             codes = backend.write(out)
-            self.write_late.append(backend.elapsed() - (t0 + self.cycle * dt))
+            self.write_late.append(backend.elapsed() - (schedule + self.cycle * dt))
+            if self.write_late[-1] > dt * self.late_threshold:
+                self.missed += 1
             self.applied = sensors.dac_output(params, out)
-            t = self.cycle * dt + wake_late
             qd_log = self.builder.qd if self.mode == "run" else self.tracker.qd
             self.logger.add([self.cycle, t, *counts.tolist(), *np.asarray(codes).tolist(),
                              *q.tolist(), *qd_log.tolist(), *ref.tolist(), *desired.tolist(),
@@ -425,16 +436,19 @@ class _Run:
             if self.stop is not None and self.stop.done:
                 break
             self.cycle += 1
-            wake_late = backend.wait_until(t0 + self.cycle * dt)
+            wake_late = backend.wait_until(schedule + self.cycle * dt)
             self.lateness.append(wake_late)
             if self.mode == "run" and wake_late > dt * self.late_threshold:
-                self.missed += 1
                 self.late += 1
                 self.late_row += 1
             else:
                 self.late_row = 0
-            if self.write_late[-1] > dt * self.late_threshold and self.mode == "run":
-                self.missed += 1
+            if wake_late >= dt:
+                # a stall of whole periods: go on from the next period boundary rather than
+                # run the missed cycles back to back (the motions count periods)
+                skip = int(wake_late // dt)
+                schedule += skip * dt
+                self.skipped += skip
         backend.zero()  # the platform rests on its stops: 0x800 on all four channels
         if self.watchdog is not None:
             self.watchdog.finish()
@@ -453,7 +467,8 @@ class _Run:
             brake_speed_m_s=brake, stop_max_speed_m_s=after,
             lateness_ms=_stats(self.lateness), write_lateness_ms=_stats(self.write_late),
             compute_ms=_stats(self.compute), missed_deadlines=self.missed,
-            late_cycles=self.late, rms_error_m=np.sqrt(np.mean(err**2, axis=0)).tolist(),
+            late_cycles=self.late, skipped_periods=self.skipped,
+            rms_error_m=np.sqrt(np.mean(err**2, axis=0)).tolist(),
             ignored_signals=list(self.ignored),
             log_path=None if self.log_path is None else str(self.log_path))
 
@@ -476,7 +491,8 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
     platform (``motion``: its settings; ``model``: the dynamic model of the hold, default
     :func:`hw_bridge.motion.model_for`), then writes 0x800 on all four channels. ``dry_run``:
     everything but the DAC, which receives 0 V throughout (the amplifiers must be disabled:
-    0 V lets the platform fall); no rise and no landing. ``watchdog``: gets a heartbeat every
+    0 V lets the platform fall); no rise and no landing, and no deadline on the policy (its
+    compute times are reported). ``watchdog``: gets a heartbeat every
     cycle.
     """
     state = _Run(policy, backend, reference, duration, safety, motion, model, log_path, dry_run,
@@ -530,7 +546,9 @@ def _dry_run(state: _Run) -> RunSummary:
                 counts, q = backend.read()
             state.k = k
             obs = state.builder.observe(q, k, np.zeros(3), first=k == 0)
-            answer = state.runner.ask(obs, dt * state.late_threshold if backend.paced else None)
+            # no deadline: with the amplifiers disabled a slow policy endangers nothing, and the
+            # dry run reports its compute times instead
+            answer = state.runner.ask(obs, None)
             state.compute.append(answer.spent)
             desired = np.full(3, np.nan) if answer.action is None else np.asarray(answer.action,
                                                                                   dtype=float)

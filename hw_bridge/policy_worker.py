@@ -104,11 +104,16 @@ def _die_with_parent() -> None:
         pass
 
 
-def _worker_main(conn: Connection, factory: PolicyFactory) -> None:
+def _worker_main(conn: Connection, factory: PolicyFactory,
+                 realtime: tuple[int, int] | None = None) -> None:
     """The worker process: build the policy, then answer observations until told to stop."""
     _die_with_parent()
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    if realtime is not None:
+        from hw_bridge.realtime import realtime_setup
+
+        realtime_setup(priority=realtime[0], cpu=realtime[1])
     try:
         policy = factory()
     except Exception as exc:
@@ -150,17 +155,20 @@ class ProcessRunner:
     layout the worker reports); ``clock``: the loop's clock for compute times; ``hang_timeout``
     [s]: how long a simulated-time run (no deadline) waits before it calls the policy hung;
     ``start_timeout`` [s]: for the worker to build and warm up its policy (a first numba
-    compilation takes tens of seconds).
+    compilation takes tens of seconds); ``realtime``: (SCHED_FIFO priority, CPU) for the
+    worker of a paced run (on the loop's CPU, just below the loop's priority: it runs while
+    the loop waits for it).
     """
 
     def __init__(self, factory: PolicyFactory, params: RobotParams, clock: Clock,
-                 hang_timeout: float = 2.0, start_timeout: float = 300.0) -> None:
+                 hang_timeout: float = 2.0, start_timeout: float = 300.0,
+                 realtime: tuple[int, int] | None = None) -> None:
         self.clock = clock
         self.hang_timeout = hang_timeout
         self.start_timeout = start_timeout
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=_worker_main, args=(child, factory),
+        self.process = ctx.Process(target=_worker_main, args=(child, factory, realtime),
                                    name="prs3-policy", daemon=True)
         self.process.start()
         child.close()

@@ -193,14 +193,23 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
             except ProcessLookupError:
                 pass
     beat = heartbeat.read()
-    if beat is None or beat.mode == "starting":
-        # the loop died before it homed the encoders: the DAC can only be zeroed
-        backend = access.open(params)
-        backend.dac.safe_start()
-        backend.zero()
-        outcome: dict[str, Any] = {"stop_kind": "", "landed": False}
-    else:
-        outcome = _land(params, settings, access, beat)
+    outcome: dict[str, Any]
+    try:
+        if beat is None or beat.mode == "starting":
+            # the loop died before it homed the encoders: the DAC can only be zeroed
+            backend = access.open(params)
+            backend.dac.safe_start()
+            backend.zero()
+            outcome = {"stop_kind": "", "landed": False}
+        else:
+            outcome = _land(params, settings, access, beat)
+    except Exception as exc:  # noqa: BLE001 - say why; 0 V is all that is left
+        outcome = {"stop_kind": "", "landed": False,
+                   "error": f"{type(exc).__name__}: {exc}"}
+        try:
+            access.open(params).zero()
+        except Exception:  # noqa: BLE001
+            pass
     outcome["why"] = why
     Path(report).write_text(json.dumps(outcome, indent=1) + "\n")
     if access.server is not None:

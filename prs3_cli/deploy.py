@@ -73,14 +73,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.set_defaults(func=run)
 
 
-def reference_of(spec: str, params: RobotParams) -> Reference:
-    """A named reference (``tracking``, ``point_to_point``, ``hold``) or a CSV table."""
+def reference_of(spec: str, params: RobotParams, duration: float | None = None) -> Reference:
+    """A named reference (``tracking``, ``point_to_point``, ``hold``) or a CSV table. The
+    periodic ones (``tracking``, ``hold``) last ``duration`` seconds when that is longer than
+    their own (e.g. a 10-minute timing run)."""
+    import dataclasses
+
     from prs3_env.references import SampledTable
     from prs3_env.references.presets import fig7_tracking, hold_home, table5_set_points
 
-    named = {"tracking": fig7_tracking, "point_to_point": table5_set_points, "hold": hold_home}
-    if spec in named:
-        return named[spec](params)
+    if spec == "tracking":
+        ref = fig7_tracking(params)
+        return dataclasses.replace(ref, duration=max(ref.duration, duration or 0.0))
+    if spec == "hold":
+        return hold_home(params, duration=max(60.0, duration or 0.0))
+    if spec == "point_to_point":
+        return table5_set_points(params)
     return SampledTable.from_csv(spec)
 
 
@@ -138,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     from prs3_env.policy import Policy, PolicyError
 
     params = load_robot(args.robot)
-    reference = reference_of(args.reference, params)
+    reference = reference_of(args.reference, params, args.duration)
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
         return 1
@@ -154,6 +162,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     cards = server = None
     backend: Backend
+    cpu = default_loop_cpu() if args.cpu is None else args.cpu
+    # paced: the loop (and its policy) on its CPU, the supervisor and the emulated cards on
+    # another where there is one
+    others = sorted(set(os.sched_getaffinity(0)) - {cpu})
+    side_cpu = others[0] if others else cpu
     if args.backend == "emulated":
         from hw_bridge.backends import EmulatedBackend
         from hw_bridge.card_server import EmulatorSpec, RemoteCards, start_card_server
@@ -165,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
         z, roll, pitch = (float(x) for x in pose)
         spec = EmulatorSpec(params.to_toml_string(), (z, roll, pitch),
                             {"amplifiers_enabled": not args.dry_run})
-        server, address = start_card_server(spec, args.journal, args.emulator_state)
+        server, address = start_card_server(spec, args.journal, args.emulator_state,
+                                            realtime=(70, side_cpu) if args.realtime else None)
         cards = RemoteCards(address)
         access = CardAccess(args.realtime, server=address)
         backend = EmulatedBackend(params, cards, realtime=args.realtime)
@@ -208,18 +222,15 @@ def run(args: argparse.Namespace) -> int:
         else:
             make_policy(args.policy, params)  # a bad spec fails here, with its message
             policy = ProcessRunner(functools.partial(make_policy, args.policy, params), params,
-                                   backend.clock, hang_timeout=args.hang_timeout)
+                                   backend.clock, hang_timeout=args.hang_timeout,
+                                   realtime=(79, cpu) if paced else None)
     except (PolicyError, WorkerError) as exc:
         _say(f"prs3 deploy: {exc}", sys.stderr)
         return 2
-    cpu = default_loop_cpu() if args.cpu is None else args.cpu
     watchdog = None
     if not args.dry_run:
-        # the supervisor on another CPU than the loop's, where there is one
-        others = sorted(set(os.sched_getaffinity(0)) - {cpu}) if paced else []
         watchdog = Supervisor(params, access, motion, safety, args.log,
-                              timeout=args.watchdog_timeout,
-                              cpu=others[0] if others else None)
+                              timeout=args.watchdog_timeout, cpu=side_cpu if paced else None)
     if paced:
         for item in realtime_setup(cpu=cpu):
             _say(f"prs3 deploy: running without {item}", sys.stderr)
@@ -242,7 +253,8 @@ def run(args: argparse.Namespace) -> int:
              f"{summary.stop_max_speed_m_s * 1e3:.1f} mm/s after it")
     _say(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
          f"lateness {summary.lateness_ms} ms; DAC write {summary.write_lateness_ms} ms; "
-         f"compute {summary.compute_ms} ms; missed deadlines {summary.missed_deadlines}")
+         f"compute {summary.compute_ms} ms; missed deadlines {summary.missed_deadlines}, "
+         f"late policy cycles {summary.late_cycles}, skipped periods {summary.skipped_periods}")
     if summary.ignored_signals:
         _say(f"signals during the landing (it went on): {', '.join(summary.ignored_signals)}")
     if args.log:

@@ -207,7 +207,7 @@ def test_counters_are_read_top_low_middle_and_twice(robot, emu):
     enc = PCL833(spy, PCL, robot)
     enc.configure()
     enc.read_raw()
-    assert spy.reads == [2, 0, 1, 2, 0, 1, 6, 4, 5, 6, 4, 5, 10, 8, 9, 10, 8, 9]
+    assert spy.reads == [2, 0, 1, 6, 4, 5, 10, 8, 9] * 2
 
 
 @pytest.mark.parametrize("latch", ["none", "top"])

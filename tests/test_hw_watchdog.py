@@ -136,3 +136,27 @@ def test_sighup_lands_the_platform_and_the_run_log_goes_on_to_the_rest(tmp_path)
         assert_cards_at_rest(paths)
     finally:
         kill_all(proc)
+
+
+def test_a_heartbeat_torn_by_a_kill_mid_write_leaves_the_previous_beat(tmp_path):
+    import struct
+
+    import numpy as np
+
+    from hw_bridge.heartbeat import Heartbeat
+
+    hb = Heartbeat(tmp_path / "hb")
+    assert hb.read() is None
+    z = np.zeros(3)
+    hb.beat("run", 41, [1, 2, 3], [10, 20, 30], z, z + 0.1, z, z)
+    hb.beat("run", 42, [4, 5, 6], [40, 50, 60], z, z + 0.2, z, z)
+    reader = Heartbeat(tmp_path / "hb")
+    assert reader.read().cycle == 42
+    # the writer dies after marking its next slot busy (odd sequence), before finishing it
+    torn = hb._seq + 1 | 1
+    slot = (torn // 2 % 2) * struct.calcsize("<QBxxxxxxxqdq3q3q3d3d3d3d")
+    struct.pack_into("<Q", hb._map, slot, torn)
+    beat = reader.read()
+    assert beat is not None and beat.cycle == 42 and beat.counts.tolist() == [40, 50, 60]
+    hb.set_mode("done")
+    assert Heartbeat(tmp_path / "hb").read().mode == "done"
