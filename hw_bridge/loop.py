@@ -39,6 +39,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from hw_bridge.backends import EmulatedBackend
 from hw_bridge.cards import CardError
 from hw_bridge.cycle_log import CycleLog
 from hw_bridge.motion import (
@@ -172,7 +173,8 @@ class _Run:
                  duration: float | None, safety: SafetyConfig | None,
                  motion: MotionConfig | None, model: DynamicModel | None,
                  log_path: str | Path | None, dry_run: bool, start: str, max_late_cycles: int,
-                 late_threshold: float, watchdog: Watchdog | None) -> None:
+                 late_threshold: float, watchdog: Watchdog | None,
+                 timing_stops: bool = True) -> None:
         if start not in (START_REST, START_POSE):
             raise ValueError(f"start must be {START_REST!r} or {START_POSE!r}, got {start!r}")
         self.backend = backend
@@ -202,6 +204,7 @@ class _Run:
         self.dry_run, self.start = dry_run, start
         self.max_late_cycles, self.late_threshold = max_late_cycles, late_threshold
         self.watchdog = watchdog
+        self.timing_stops = timing_stops
         self.signals: list[str] = []
         self.ignored: list[str] = []
         self.mode = "run"
@@ -302,7 +305,8 @@ class _Run:
             verdict = guard.check(q, b.qd, pose, desired)
             spent = 0.0
         else:
-            budget = self.dt * self.late_threshold if self.backend.paced else None
+            budget = (self.dt * self.late_threshold if self.backend.paced and self.timing_stops
+                      else None)
             answer: PolicyAnswer = self.runner.ask(obs, budget)
             spent = answer.spent
             if answer.action is None:
@@ -313,8 +317,8 @@ class _Run:
                 verdict = guard.check(q, b.qd, pose, desired)
                 # a deadline exists only when the loop is paced by the wall clock; in
                 # simulated time the host's stalls are not the robot's
-                if (self.backend.paced and spent > self.dt * self.late_threshold
-                        and verdict.running):
+                if (self.backend.paced and self.timing_stops
+                        and spent > self.dt * self.late_threshold and verdict.running):
                     verdict = guard.stop(CONTROLLED, f"policy overran: {spent * 1e3:.1f} ms of "
                                                      f"the {self.dt * 1e3:.0f} ms period")
         self.compute.append(spent)
@@ -478,7 +482,7 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
         motion: MotionConfig | None = None, model: DynamicModel | None = None,
         log_path: str | Path | None = None, dry_run: bool = False, start: str = START_REST,
         max_late_cycles: int = 3, late_threshold: float = 0.5,
-        watchdog: Watchdog | None = None) -> RunSummary:
+        watchdog: Watchdog | None = None, timing_stops: bool = True) -> RunSummary:
     """Run ``policy`` on ``backend`` along ``reference`` for ``duration`` s (default: all of it).
 
     ``start``: "rest" (the platform rests on its lower stops, where the encoders are homed; it
@@ -492,11 +496,15 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
     :func:`hw_bridge.motion.model_for`), then writes 0x800 on all four channels. ``dry_run``:
     everything but the DAC, which receives 0 V throughout (the amplifiers must be disabled:
     0 V lets the platform fall); no rise and no landing, and no deadline on the policy (its
-    compute times are reported). ``watchdog``: gets a heartbeat every
-    cycle.
+    compute times are reported). ``watchdog``: gets a heartbeat every cycle.
+    ``timing_stops=False`` (a timing benchmark on the emulator only): overruns and late cycles
+    are counted, held, and the run goes on; the policy is waited for without a deadline.
     """
+    if not timing_stops and not isinstance(backend, EmulatedBackend):
+        raise ValueError("timing_stops=False is for timing the emulator, never the real cards")
     state = _Run(policy, backend, reference, duration, safety, motion, model, log_path, dry_run,
-                 start, max_late_cycles, late_threshold, watchdog)
+                 start, 10**9 if not timing_stops else max_late_cycles, late_threshold,
+                 watchdog, timing_stops)
     if dry_run:
         return _dry_run(state)
     previous = state.install_signals()

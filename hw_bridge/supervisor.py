@@ -187,7 +187,7 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
         elif beat is not None and beat.mode == "abandoned":
             why = "the loop gave the cards up"
         elif beat is not None and now - last_change > settings.timeout:
-            why = f"no heartbeat for {now - last_change:.3f} s: the loop hangs"
+            why = f"no heartbeat for {now - last_change:.3f} s: the loop hangs or stalls"
             try:
                 os.kill(beat.pid, signal.SIGKILL)  # one writer of the DAC only
             except ProcessLookupError:

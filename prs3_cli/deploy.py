@@ -43,6 +43,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--realtime", action="store_true", help="pace the emulator by the clock")
     dep.add_argument("--cpu", type=int, default=None,
                      help="paced runs: the CPU the loop is pinned to (default: the last one)")
+    dep.add_argument("--max-late-cycles", type=int, default=3,
+                     help="late cycles in a row (each holding the last command) before the run "
+                          "is stopped")
+    dep.add_argument("--timing-only", action="store_true",
+                     help="emulated, paced: count overruns and late cycles instead of stopping "
+                          "on them (a timing benchmark; refused on the real cards)")
     dep.add_argument("--in-process", action="store_true",
                      help="call the policy in the loop's own process (no deadline can stop a "
                           "policy that hangs; for trusted policies)")
@@ -150,6 +156,10 @@ def run(args: argparse.Namespace) -> int:
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
         return 1
+    if args.timing_only and args.backend != "emulated":
+        _say("prs3 deploy: --timing-only is for the emulator: on the real cards overruns and "
+             "late cycles always stop the run", sys.stderr)
+        return 2
     problem = _hardware_problem(args, params)
     if problem and not (args.force and args.backend != "emulated"):
         _say(f"prs3 deploy: {problem}", sys.stderr)
@@ -237,7 +247,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = run_loop(policy, backend, reference, duration=args.duration, safety=safety,
                            motion=motion, log_path=args.log, dry_run=args.dry_run,
-                           start=args.start, watchdog=watchdog)
+                           start=args.start, watchdog=watchdog,
+                           max_late_cycles=args.max_late_cycles,
+                           timing_stops=not args.timing_only)
     finally:
         if watchdog is not None:
             watchdog.close()

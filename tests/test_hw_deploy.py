@@ -65,3 +65,19 @@ def test_dry_run_refuses_to_start_unless_the_amplifiers_are_confirmed_disabled(
 def test_deploy_names_a_bad_setting(option, value, words, capsys):
     assert main(["deploy", "--policy", "pd_g", option, value]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_timing_only_is_for_the_emulator_and_long_references_follow_the_duration(capsys):
+    from hw_bridge.backends import PortBackend
+    from hw_bridge.loop import run
+    from prs3_cli.deploy import reference_of
+    from prs3_env.references.presets import hold_home
+
+    assert main(["deploy", "--policy", "pd_g", "--backend", "devport", "--pci-resource",
+                 "x", "--timing-only", "--force", "--yes"]) == 2
+    assert "--timing-only is for the emulator" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="never the real cards"):
+        run(None, PortBackend.__new__(PortBackend), hold_home(P), timing_stops=False)
+    assert reference_of("tracking", P, 600.0).duration == 600.0
+    assert reference_of("tracking", P, 5.0).duration == 10.0
+    assert reference_of("hold", P, 600.0).duration == 600.0
