@@ -10,7 +10,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hw_bridge.cards import PCI1720, PCL833
+from hw_bridge.cards import PCI1720, PCL833, CardError
 from hw_bridge.ports import PortIO
 from hw_bridge.realtime import Clock, MonotonicClock
 from prs3_env.robot import sensors
@@ -49,7 +49,12 @@ class CardBackend:
 
     def start(self, q_home: NDArray) -> None:
         """Safe start (0x800 on every channel, then the bipolar range), counters in x4 mode,
-        reset, homed at the known pose ``q_home`` [m] (the lower stops, or the first pose)."""
+        reset, homed at the known pose ``q_home`` [m] (the lower stops, or the first pose).
+        Raises :class:`~hw_bridge.cards.CardError` when the PCL-833 is not at its base (all 16
+        ports read 0xFF)."""
+        if all(b == 0xFF for b in self.encoders.probe()):
+            raise CardError(f"no PCL-833 at 0x{self.encoders.base:X}: all 16 ports read 0xFF "
+                            "(a wrong base address: check the card's switches and --pcl-base)")
         self.dac.safe_start()
         self.encoders.configure()
         self.encoders.home(np.asarray(q_home, dtype=float))  # resets the counters to 0

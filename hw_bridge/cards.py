@@ -99,7 +99,11 @@ class PCI1720:
         return self.io.read8(self.base + self.BOARD_ID) & 0x0F
 
     def zero(self) -> None:
-        """0x800 (0 V on the bipolar ranges) to all four channels."""
+        """0x800 (0 V on the bipolar ranges) to all four channels; on a card not started yet,
+        :meth:`safe_start` (0x800 on the power-on 0-5 V range would be +2.5 V)."""
+        if not self.started:
+            self.safe_start()
+            return
         for n in range(self.N_CHANNELS):
             self._write_channel(n, self.zero_code)
 

@@ -98,6 +98,24 @@ def probe_pci1720(root: str | Path = "/sys/bus/pci/devices") -> PciDevice:
     return dev
 
 
+def resource_problem(resource: str | Path) -> str:
+    """Why ``resource`` is not the BAR 2 resource file of a PCI-1720 in sysfs ("" if it is):
+    its directory must hold the device's ``vendor`` and ``device`` files with 13fe:1720."""
+    path = Path(resource)
+    try:
+        vendor = int((path.parent / "vendor").read_text(), 16)
+        device = int((path.parent / "device").read_text(), 16)
+    except (OSError, ValueError):
+        return (f"{path} is not a PCI resource file in sysfs (no vendor and device beside it): "
+                "give /sys/bus/pci/devices/<bdf>/resource2 of the PCI-1720")
+    if (vendor, device) != (VENDOR_ADVANTECH, DEVICE_PCI1720):
+        return (f"{path} belongs to PCI device {vendor:04x}:{device:04x}, not the PCI-1720 "
+                f"({VENDOR_ADVANTECH:04x}:{DEVICE_PCI1720:04x})")
+    if path.name != "resource2":
+        return f"{path} is not BAR 2 (resource2), where the PCI-1720's registers are"
+    return ""
+
+
 def write_emulated_sysfs(folder: str | Path, pci_base: int, bdf: str = "0000:00:1e.0") -> Path:
     """A sysfs tree describing the emulated PCI-1720 (I/O BAR 2 at ``pci_base``, 32 bytes), so
     that the probe reads the emulator as it reads a real machine; returns its root."""

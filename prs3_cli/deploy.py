@@ -121,9 +121,14 @@ def _confirm_dry_run(args: argparse.Namespace) -> bool:
 
 def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
     """Why the run may not start for want of a commissioned hardware file ("" if it may)."""
+    from hw_bridge.commission import resource_problem
     from hw_bridge.hardware_file import HardwareFileError, HardwareReport
 
     real = args.backend != "emulated"
+    if args.backend == "devport" and args.pci_resource and not args.dry_run and not args.force:
+        problem = resource_problem(args.pci_resource)
+        if problem:
+            return problem + " (--force runs anyway)"
     if args.hardware:
         try:
             report = HardwareReport.load(args.hardware)

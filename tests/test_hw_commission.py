@@ -6,7 +6,12 @@ from __future__ import annotations
 
 import pytest
 
-from hw_bridge.commission import CommissionError, probe_pci1720, write_emulated_sysfs
+from hw_bridge.commission import (
+    CommissionError,
+    probe_pci1720,
+    resource_problem,
+    write_emulated_sysfs,
+)
 from hw_bridge.hardware_file import HardwareFileError, HardwareReport
 from hw_bridge.motion import model_for
 from prs3_cli.main import main
@@ -85,10 +90,20 @@ def test_the_pci_probe_reads_sysfs_and_names_what_is_wrong(tmp_path):
 
 
 def test_deploy_on_the_real_cards_needs_a_passed_hardware_file(tmp_path, capsys):
+    resource = write_emulated_sysfs(tmp_path / "sysfs", 0xE000) / "0000:00:1e.0" / "resource2"
     args = ["deploy", "--policy", "pd_g", "--backend", "devport", "--pci-resource",
-            str(tmp_path / "resource2"), "--yes"]
+            str(resource), "--yes"]
     assert main(args) == 2
     assert "prs3 commission" in capsys.readouterr().err
+    # any file does not pass as the PCI-1720's resource
+    other = tmp_path / "not-sysfs" / "resource2"
+    other.parent.mkdir()
+    other.write_bytes(bytes(32))
+    assert main([*args[:6], str(other), "--yes"]) == 2
+    assert "is not a PCI resource file in sysfs" in capsys.readouterr().err
+    (other.parent / "vendor").write_text("0x8086\n")
+    (other.parent / "device").write_text("0x1234\n")
+    assert resource_problem(other).startswith(f"{other} belongs to PCI device 8086:1234")
     code, _ = commission(tmp_path, "--invert-encoder", "1")
     assert code == 4
     assert main([*args, "--hardware", str(tmp_path / "hardware.toml")]) == 2

@@ -312,6 +312,22 @@ def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path):
     assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
 
 
+def test_a_pcl833_at_another_base_stops_the_start_before_any_motion():
+    from hw_bridge.cards import CardError
+
+    plant = Plant(P)
+    plant.reset(REF.initial_pose())
+    emulator = CardEmulator(plant)
+    backend = EmulatedBackend(P, emulator, pcl_base=0x2A0)
+    with pytest.raises(CardError, match="no PCL-833 at 0x2A0: all 16 ports read 0xFF"):
+        run(policy_for("paden_panja"), backend, REF, start=START_POSE)
+    # nothing moved, and the DAC was left at 0 V on +-10 V (not 0x800 on the power-on 0-5 V
+    # range, which is +2.5 V)
+    assert np.array_equal(emulator.output_volts, np.zeros(4))
+    assert [emulator.channel_range(n) for n in range(4)] == [3, 3, 3, 3]
+    assert all(e.writes == 1 for e in emulator.unsafe_events)
+
+
 def test_dry_run_writes_zero_volts_throughout():
     emulator, backend = emulated(dataclasses.replace(REF, duration=0.5), start=START_REST,
                                  amplifiers_enabled=False)
