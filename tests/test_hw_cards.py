@@ -387,3 +387,39 @@ def test_journal_csv_round_trip(robot, emu):
         path = os.path.join(d, "journal.csv")
         journal_to_csv(rec.journal, path)
         assert journal_from_csv(path) == rec.journal
+
+
+def test_port_backend_on_files_standing_for_the_bar_and_dev_port(robot, tmp_path):
+    """The real cards' backend, its two port files and a manual clock: what it writes lands at
+    the registers' offsets, what it reads comes from the counters' bytes."""
+    from hw_bridge.backends import PortBackend, SplitPortIO
+    from hw_bridge.realtime import ManualClock
+
+    bar, port = tmp_path / "resource2", tmp_path / "port"
+    registers = bytearray(0x20)
+    registers[0x08] = 0xFF  # a file reads back the range written
+    bar.write_bytes(bytes(registers))
+    port.write_bytes(bytes(0x400))
+    clock = ManualClock(100.0)
+    io = SplitPortIO(SysfsResourceIO(bar), DevPortIO(port), 0x300)
+    backend = PortBackend(robot, io, 0, 0x300, clock)
+    backend.start(np.full(3, robot.slider_min))
+    # a file is no card: the configuration bytes written at +4..+6 are what "counter 1" reads;
+    # homing took them as count 0, so move it 0x1234 counts on from there
+    home = int(backend.encoders.last_raw[1])
+    moved = home + 0x1234
+    raw = bytearray(port.read_bytes())
+    raw[0x304:0x307] = bytes([moved & 0xFF, moved >> 8 & 0xFF, moved >> 16 & 0xFF])
+    port.write_bytes(bytes(raw))
+    counts, q = backend.read()
+    assert counts.tolist() == [0, 0x1234, 0]
+    assert q[1] == pytest.approx(robot.slider_min + (0x1234 + 0.5) * robot.encoder_resolution)
+    codes = backend.write(np.array([1.0, 0.0, -1.0]))
+    dac = bar.read_bytes()
+    assert [dac[0] | dac[1] << 8, dac[2] | dac[3] << 8, dac[4] | dac[5] << 8] == codes.tolist()
+    assert backend.now() == 100.0 and backend.wait_until(100.01) == 0.0 and clock.now() == 100.01
+    backend.zero()
+    dac = bar.read_bytes()
+    assert all(dac[2 * n] == 0x00 and dac[2 * n + 1] == 0x08 for n in range(4))
+    assert port.read_bytes()[0x300:0x303] == bytes([3, 3, 3])  # x4 quadrature configured
+    backend.close()
