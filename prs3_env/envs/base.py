@@ -33,17 +33,13 @@ from prs3_env.references import Reference, ReferenceSamples, sample_reference
 from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
-from prs3_env.sim.plant import Plant, PlantError
+from prs3_env.sim.plant import DEFAULT_COMPUTE_DELAY, Plant, PlantError
 from prs3_env.sim.rendering import free_camera_config
 
 ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
 RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
 RENDER_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
-#: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
-#: mean execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3);
-#: with the cycles above the mean and the card accesses, the default takes half the period, which
-#: the physics step divides exactly.
-DEFAULT_COMPUTE_DELAY = 0.005
+__all__ = ["DEFAULT_COMPUTE_DELAY", "PRS3BaseEnv", "load_robot"]
 
 
 def display_available() -> bool:

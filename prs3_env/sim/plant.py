@@ -41,6 +41,13 @@ from prs3_env.sim.mjcf import (
     sphere_site,
 )
 
+#: Time from the encoders' sampling to the DAC's write [s], the real loop's: the paper measured
+#: its controller's mean execution time, encoder reads and D/A conversions included, under 4 ms
+#: (section 4.3); with the cycles above the mean and the card accesses, the default takes half
+#: the period, which the physics step divides exactly. The environments and the emulated cards
+#: use it.
+DEFAULT_COMPUTE_DELAY = 0.005
+
 
 @dataclass(frozen=True)
 class PlantPerturbation:
