@@ -12,9 +12,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from hw_bridge.cards import PCI1720, PCL833, CardError
 from hw_bridge.ports import PortIO
+from hw_bridge.prediction import check_delay
 from hw_bridge.realtime import Clock, MonotonicClock
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
+
+#: The longest computation delay [s] (encoders' sample to DAC write) the bridge's predictions
+#: count on, by default: twice the paper's "under 4 ms". A write measured later than that is
+#: taken at this bound (it is a late cycle anyway: past half the period is a missed deadline).
+MAX_DAC_DELAY = 0.008
 
 
 class DacDriver(Protocol):
@@ -33,19 +39,34 @@ class CardBackend:
     """The two cards' drivers on any I/O port, with a time base ``clock``.
 
     ``dac``: a DAC driver other than the PCI-1720's registers at ``pci_base`` (the comedi
-    driver, :class:`hw_bridge.comedi.ComediDAC`).
+    driver, :class:`hw_bridge.comedi.ComediDAC`). ``max_dac_delay`` [s]: the bound of
+    :meth:`dac_delay` (0 <= bound < the control period).
     """
 
     paced: bool = True
 
     def __init__(self, params: RobotParams, io: PortIO, pci_base: int, pcl_base: int,
-                 clock: Clock | None = None, dac: DacDriver | None = None) -> None:
+                 clock: Clock | None = None, dac: DacDriver | None = None,
+                 max_dac_delay: float = MAX_DAC_DELAY) -> None:
         self.params = params
         self.io = io
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.dac: DacDriver = dac if dac is not None else PCI1720(io, pci_base, params)
         self.encoders = PCL833(io, pcl_base, params)
         self._counts = np.zeros(3, dtype=np.int64)
+        try:
+            self.max_dac_delay = check_delay(max_dac_delay, params.control_period)
+        except ValueError as exc:
+            raise ValueError(f"max_dac_delay: {exc}") from None
+        self._delay = self.max_dac_delay  # [s] until a write is measured
+
+    def dac_delay(self) -> float:
+        """Time [s] from the encoders' sample to the DAC write of the last cycle, within
+        ``[0, max_dac_delay]`` (before any write: the bound)."""
+        return self._delay
+
+    def _bounded(self, delay: float) -> float:
+        return min(max(float(delay), 0.0), self.max_dac_delay)
 
     def start(self, q_home: NDArray) -> None:
         """Safe start (0x800 on every channel, then the bipolar range), counters in x4 mode,
@@ -102,13 +123,25 @@ class EmulatedBackend(CardBackend):
     another base rehearses a wrong address)."""
 
     def __init__(self, params: RobotParams, emulator, realtime: bool = False,
-                 clock: Clock | None = None, pcl_base: int | None = None) -> None:
+                 clock: Clock | None = None, pcl_base: int | None = None,
+                 max_dac_delay: float = MAX_DAC_DELAY) -> None:
         super().__init__(params, emulator, emulator.pci_base,
-                         emulator.pcl_base if pcl_base is None else pcl_base, clock)
+                         emulator.pcl_base if pcl_base is None else pcl_base, clock,
+                         max_dac_delay=max_dac_delay)
         self.emulator = emulator
         self.paced = realtime
         self._clock0: float | None = None
         self._period_start = 0.0     # the present period's deadline, backend time [s]
+        self._delay = self._bounded(emulator.dac_delay)
+
+    def dac_delay(self) -> float:
+        """Time [s] from the sample to the DAC write of the last cycle: in simulated time the
+        emulator's ``dac_delay`` (the loop's computation takes none there: the emulator's
+        setting stands for it); paced, the write's measured offset into its period, which the
+        emulator applies, within ``[0, max_dac_delay]``."""
+        if not self.paced:
+            return self.emulator.dac_delay
+        return self._delay
 
     def now(self) -> float:
         """Simulated time [s]; when paced, the first call also fixes the clock's origin
@@ -133,7 +166,9 @@ class EmulatedBackend(CardBackend):
         (the clock's time since the period's deadline), so that its plant sees the DAC change
         then."""
         if self.paced:
-            self.emulator.set_write_time(self.elapsed() - self._period_start)
+            offset = self.elapsed() - self._period_start
+            self.emulator.set_write_time(offset)
+            self._delay = self._bounded(offset)
         return super().write(volts)
 
     def wait_until(self, deadline: float) -> float:
@@ -157,7 +192,23 @@ class EmulatedBackend(CardBackend):
 
 
 class PortBackend(CardBackend):
-    """The real cards: absolute deadlines on the clock (the monotonic clock, sleep then spin)."""
+    """The real cards: absolute deadlines on the clock (the monotonic clock, sleep then spin).
+
+    :meth:`dac_delay` is measured: from the start of the last encoder read (the counters are
+    sampled during it) to the end of the DAC write that followed, bounded by
+    ``max_dac_delay``."""
+
+    _read_at: float | None = None
+
+    def read(self) -> tuple[NDArray, NDArray]:
+        self._read_at = self.clock.now()
+        return super().read()
+
+    def write(self, volts: NDArray) -> NDArray:
+        codes = super().write(volts)
+        if self._read_at is not None:
+            self._delay = self._bounded(self.clock.now() - self._read_at)
+        return codes
 
     def now(self) -> float:
         return self.clock.now()

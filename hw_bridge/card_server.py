@@ -119,6 +119,8 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
                             reply = None
                         elif kind == "clock":
                             reply = emulator.clock()
+                        elif kind == "dac_delay":
+                            reply = emulator.dac_delay
                         elif kind == "state":
                             reply = _state(emulator)
                         elif kind == "journal":
@@ -194,6 +196,7 @@ class RemoteCards:
         self.pci_base, self.pcl_base = address.pci_base, address.pcl_base
         self._conn = Client(address.path, family="AF_UNIX", authkey=address.authkey)
         self._writes: list[tuple[int, int]] = []
+        self._dac_delay: float | None = None
 
     def _ask(self, *op: Any) -> Any:
         writes, self._writes = self._writes, []
@@ -229,6 +232,14 @@ class RemoteCards:
 
     def advance(self, dt: float | None = None) -> None:
         self._ask("advance", dt)
+
+    @property
+    def dac_delay(self) -> float:
+        """The emulator's DAC write delay into each period in simulated time [s] (a setting:
+        asked once)."""
+        if self._dac_delay is None:
+            self._dac_delay = float(self._ask("dac_delay"))
+        return self._dac_delay
 
     def set_write_time(self, offset: float) -> None:
         """When within the period the next writes happen [s] (see the emulator's)."""

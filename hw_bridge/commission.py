@@ -276,12 +276,18 @@ class Commissioning:
         means: list[float] = []
         travel_counts = 0
         gravity = model.gravity(q, forward.solve(q))
+        held = sensors.dac_output(p, np.zeros(3))    # what the DAC holds [V]
+        before = held.copy()                          # what it held before the last write [V]
         for move, label in ((up, "up"), (down, "down")):
             samples: list[float] = []
             n = int(math.ceil(move.duration / self.dt)) + int(round(0.3 / self.dt))
             for k in range(n):
-                q_ref, qd_ref, qdd_ref = move.sample(k * self.dt)
-                q_hat, qd_hat = observer.q, observer.qd
+                # the command reaches the DAC a computation after the sample: it is computed
+                # for the state predicted then, under the command still on the DAC, and for
+                # the reference then (hw_bridge.prediction)
+                delay = self.backend.dac_delay()
+                q_ref, qd_ref, qdd_ref = move.sample(k * self.dt + delay)
+                q_hat, qd_hat = observer.at_write(held, gravity, delay)
                 force = servo.force(q_hat, qd_hat, q_ref, qd_ref, qdd_ref, gravity)
                 volts = np.zeros(3)
                 volts[axis] = float(model.force_to_volts(force)[axis])
@@ -290,8 +296,8 @@ class Commissioning:
                 if cruising:
                     samples.append(float(volts[axis]))
                 counts, q = self._period(volts)
-                applied = sensors.dac_output(p, volts)
-                observer.update(q, applied, gravity)
+                before, held = held, sensors.dac_output(p, volts)
+                observer.update(q, held, gravity, before, delay)
                 try:
                     gravity = model.gravity(q, forward.solve(q))
                 except kinematics.KinematicsError:

@@ -54,7 +54,7 @@ from hw_bridge.observer import SliderObserver
 from hw_bridge.policy_worker import InlineRunner, PolicyAnswer, PolicyRunner
 from hw_bridge.realtime import Clock
 from hw_bridge.rise import Rise
-from hw_bridge.safety import SafetyConfig, SafetyLayer
+from hw_bridge.safety import SafetyConfig, SafetyLayer, floor_for
 from hw_bridge.stopping import CONTROLLED, SENSING, ControlledStop, SensingStop, largest_speed
 from prs3_env.observation import ObservationBuilder
 from prs3_env.policy import Policy
@@ -75,7 +75,9 @@ class Backend(Protocol):
 
     ``paced``: the loop has wall-clock deadlines (the real cards, or the emulator paced by the
     clock); only then is a policy's overrun a fault. ``clock``: the time base of deadlines and
-    compute times.
+    compute times. ``dac_delay()``: the time [s] from the encoders' sample to the DAC write of
+    the last cycle (in simulated time the emulator's setting; paced, what was measured, within
+    a configured bound), which the loop's predictions also take for the coming write.
     """
 
     params: RobotParams
@@ -87,6 +89,8 @@ class Backend(Protocol):
     def read(self) -> tuple[NDArray, NDArray]: ...     # (continuous counts, positions [m])
 
     def write(self, volts: NDArray) -> NDArray: ...    # returns the DAC codes written
+
+    def dac_delay(self) -> float: ...                  # [s] sample to DAC write, last cycle
 
     def zero(self) -> None: ...                        # 0x800 on all four channels
 
@@ -196,7 +200,9 @@ class _Run:
         s = self.samples
         self.builder.set_reference(s.q, s.qd, s.qdd, s.pose)
         self.guard = SafetyLayer(params, safety, self.model,
-                                 brake_deceleration(self.model, self.motion_config))
+                                 brake_deceleration(self.model, self.motion_config),
+                                 floor_for(params, safety or SafetyConfig(), start == START_REST,
+                                           self.motion_config.max_overtravel))
         self.logger = CycleLog(log_path)
         self.log_path = log_path
         self.tracker = SliderObserver(self.model, self.motion_config.observer_alpha,
@@ -216,6 +222,8 @@ class _Run:
         self.k = 0                       # reference row of the policy's next cycle
         self.cycle = 0
         self.applied = np.zeros(3)       # what the DAC holds [V]
+        self.applied_before = np.zeros(3)  # what it held before the last write [V]
+        self.delay = 0.0                 # [s] sample to DAC write (see Backend.dac_delay)
         self.late_row = 0
         self.missed = 0
         self.skipped = 0
@@ -252,7 +260,8 @@ class _Run:
         self.ended = self.ended or reason
         if kind == SENSING:
             q_good = self.guard.q_good if self.guard.q_good is not None else q
-            self.stop = SensingStop(model, cfg, q_good, self.guard.qd_good, self.applied, reason)
+            self.stop = SensingStop(model, cfg, q_good, self.guard.qd_good, self.applied,
+                                    reason)
             self.suspect = suspect
         else:
             self.stop = ControlledStop(model, cfg, q, self.tracker.qd, self.applied, reason)
@@ -284,7 +293,7 @@ class _Run:
         except kinematics.KinematicsError:
             pose = None
         if self.cycle > 0:
-            self.tracker.update(q, self.applied, self.gravity)
+            self.tracker.update(q, self.applied, self.gravity, self.applied_before, self.delay)
         if pose is not None:
             self.pose = pose
         self.gravity = self.model.gravity(q, self.pose)
@@ -303,7 +312,7 @@ class _Run:
             # the last cycle came late: hold the last safe command instead of computing a new
             # one from a stale measurement (bounded by max_late_cycles)
             desired = guard.last.copy()
-            verdict = guard.check(q, b.qd, pose, desired)
+            verdict = guard.check(q, b.qd, pose, desired, self.delay)
             spent = 0.0
         else:
             budget = (self.dt * self.late_threshold if self.backend.paced and self.timing_stops
@@ -315,7 +324,7 @@ class _Run:
                 verdict = guard.stop(CONTROLLED, answer.error)
             else:
                 desired = np.asarray(answer.action, dtype=float)
-                verdict = guard.check(q, b.qd, pose, desired)
+                verdict = guard.check(q, b.qd, pose, desired, self.delay)
                 # a deadline exists only when the loop is paced by the wall clock; in
                 # simulated time the host's stalls are not the robot's
                 if (self.backend.paced and self.timing_stops
@@ -341,11 +350,11 @@ class _Run:
                 self.begin_stop(CONTROLLED, "completed", q, qd_good)
         if self.mode == "rise":
             assert self.mover is not None
-            fault = self.guard.sensors(q, self.tracker.qd, pose)
+            fault = self.guard.sensors(q, self.tracker.qd, pose, self.delay)
             if fault is not None:
                 self.begin_stop(SENSING, fault.reason, q, qd_good, fault.suspect)
             else:
-                volts = self.mover.step(q)
+                volts = self.mover.step(q, self.delay)
                 self.guard.last = volts
                 if self.mover.failed:
                     self.guard.qd_good = np.zeros(3)  # the sensors or the drive are suspect
@@ -354,7 +363,7 @@ class _Run:
                 else:
                     if self.mover.done:
                         self.mode = "run"
-                        self.guard.start(q, volts)
+                        self.guard.start(q, volts, self.applied)
                         self.builder.reset(q, self.pose)
                     return volts, volts, nan3, 0.0, f"rise:{self.mover.phase}"
         if self.mode == "run":
@@ -373,15 +382,15 @@ class _Run:
                                                              str]:
         assert self.stop is not None
         if self.stop.kind == CONTROLLED:
-            fault = self.guard.sensors(q, self.tracker.qd, pose)
+            fault = self.guard.sensors(q, self.tracker.qd, pose, self.delay)
             if fault is not None:
                 self._switch_to_sensing(fault.reason, q, qd_good, fault.suspect)
-        volts = self.stop.step(q)
+        volts = self.stop.step(q, self.delay)
         if self.stop.failed and self.stop.kind == CONTROLLED:
             self.guard.qd_good = np.zeros(3)
             self._switch_to_sensing(f"controlled stop failed: {self.stop.failed}", q, qd_good,
                                     _one(self.stop.failed_slider))
-            volts = self.stop.step(q)
+            volts = self.stop.step(q, self.delay)
         self.guard.last = volts
         ref = getattr(self.stop, "q_ref", np.full(3, np.nan))
         return volts, desired if np.isfinite(desired).any() else volts, np.asarray(ref), \
@@ -415,7 +424,12 @@ class _Run:
                 counts, q, read_fault = self.read(q)
             else:
                 read_fault = ""
+            # the last write's delay: how long the command before it acted in the period that
+            # just ended, and the loop's expectation for this cycle's write
+            self.delay = backend.dac_delay()
             pose, qd_good = self.estimate(q)
+            if read_fault and not (self.stop is not None and self.stop.kind == SENSING):
+                self.guard.missed_read(self.delay)
             if read_fault and self.mode != "stop":
                 self.begin_stop(SENSING, read_fault, q, qd_good)
             elif read_fault and self.stop is not None and self.stop.kind == CONTROLLED:
@@ -426,6 +440,7 @@ class _Run:
             self.write_late.append(backend.elapsed() - (schedule + self.cycle * dt))
             if self.write_late[-1] > dt * self.late_threshold:
                 self.missed += 1
+            self.applied_before = self.applied
             self.applied = sensors.dac_output(params, out)
             qd_log = self.builder.qd if self.mode == "run" else self.tracker.qd
             self.logger.add([self.cycle, t, *counts.tolist(), *np.asarray(codes).tolist(),

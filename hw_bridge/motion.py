@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hw_bridge.observer import SliderObserver
+from hw_bridge.prediction import check_delay
 from hw_bridge.servo import ServoGains, SliderServo
 from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.dynamics import DynamicModel
@@ -42,10 +43,13 @@ class MotionConfig:
     that for that long, pressed below its reference or at its stop, rests; release_time [s]:
     ramp of the command to 0 V once resting; liftoff_time [s]: ramp of the gravity
     feed-forward before the rise; max_error [m]: tracking error that aborts a motion (the
-    sensors or the drive cannot be trusted); sensing_margin, sensing_release_time [s]: the
-    open-loop landing after a sensing fault (the planned descent's time times the margin,
-    then a slow ramp to 0 V: a platform that friction still holds up starts to slide only as
-    the ramp goes down, and slowly);
+    sensors or the drive cannot be trusted); the open-loop landing after a sensing fault, in
+    steps (:class:`hw_bridge.stopping.SensingStop`): breakaway_margin, multiple of the robot
+    file's breakaway friction a step pushes down with (every slider it holds starts to slide);
+    pulse_speed [m/s], the speed a push may reach on the robot file's friction; catch_share,
+    share of the breakaway friction the catch pushes up with after a push (below 1: it cannot
+    lift a slider at rest); sensing_margin, multiple of the descent time the friction model
+    expects; sensing_release_time [s], the ramp to 0 V after the steps;
     observer_alpha, observer_beta: the observer's gains; gains: the servo's.
     """
 
@@ -62,8 +66,11 @@ class MotionConfig:
     release_time: float = 0.5
     liftoff_time: float = 0.5
     max_error: float = 0.005
-    sensing_margin: float = 1.5
-    sensing_release_time: float = 20.0
+    breakaway_margin: float = 1.75
+    pulse_speed: float = 0.02
+    catch_share: float = 0.1
+    sensing_margin: float = 2.0
+    sensing_release_time: float = 2.0
     observer_alpha: float = 0.5
     observer_beta: float = 0.3
     gains: ServoGains = field(default_factory=ServoGains)
@@ -73,12 +80,22 @@ class MotionConfig:
             if f.name == "gains":
                 continue
             value = getattr(self, f.name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            least = 0.0 if f.name == "catch_share" else None   # a catch may just hold
+            if not (isinstance(value, int | float) and math.isfinite(value)
+                    and (value > 0 if least is None else value >= least)):
                 raise ValueError(f"MotionConfig.{f.name} must be a positive number, got "
                                  f"{value!r}")
         if self.motion_volts > self.brake_volts:
             raise ValueError(f"MotionConfig.motion_volts ({self.motion_volts} V) exceeds "
                              f"brake_volts ({self.brake_volts} V)")
+        if self.breakaway_margin <= 1.0 or not 0.0 <= self.catch_share < 1.0:
+            raise ValueError(f"MotionConfig.breakaway_margin ({self.breakaway_margin}) must "
+                             f"exceed 1 and catch_share ({self.catch_share}) stay below 1: a "
+                             "step must unstick a slider the breakaway holds, a catch must "
+                             "not lift one")
+        if self.pulse_speed > 0.03:
+            raise ValueError(f"MotionConfig.pulse_speed = {self.pulse_speed} m/s: a landing "
+                             "faster than 0.03 m/s is not a slow one")
         if self.lower_speed > 0.03:
             raise ValueError(f"MotionConfig.lower_speed = {self.lower_speed} m/s: a landing "
                              "faster than 0.03 m/s is not a controlled one")
@@ -127,6 +144,12 @@ class ServoMotion:
     voltages [V] the DAC holds now; then call :meth:`step` once per period (the first call
     in the same period, with the same positions). ``phase`` names what it is doing,
     ``done`` says it has finished, ``failed`` why it gave up ("" while it has not).
+
+    Each command is computed for the time it reaches the DAC, ``delay`` seconds after the
+    sample (:mod:`hw_bridge.prediction`): the servo acts on the state predicted for the write
+    under the command still on the DAC (``q_write``, ``qd_write``), against the reference at
+    that time (``write_time`` into the phase), and the observer's prediction over the period
+    counts the previous command until the write and the new one after it.
     """
 
     #: what kind of motion (the stops: "controlled" or "sensing")
@@ -146,8 +169,13 @@ class ServoMotion:
         self.forward.reset()
         self.pose = self._solve(q0, np.array(self.params.home_pose))
         self.gravity = model.gravity(q0, self.pose)
+        #: what the DAC holds now [V], and what it held before that was written
         self.volts = sensors.dac_output(self.params, np.asarray(volts, dtype=float))
+        self.volts_before = self.volts.copy()
         self.q_hat, self.qd_hat = self.observer.q.copy(), self.observer.qd.copy()
+        #: the state predicted for this period's DAC write [m], [m/s]
+        self.q_write, self.qd_write = self.q_hat.copy(), self.qd_hat.copy()
+        self.delay = 0.0            # [s] from this period's sample to its DAC write
         self.phase = ""
         self.done = False
         self.failed = ""
@@ -164,39 +192,57 @@ class ServoMotion:
 
     @property
     def phase_time(self) -> float:
-        """Time [s] since the present phase began."""
+        """Time [s] from the start of the present phase to this period's sample."""
         return (self.periods - self._phase_start) * self.dt
+
+    @property
+    def write_time(self) -> float:
+        """Time [s] from the start of the present phase to this period's DAC write, when the
+        command computed now begins to act."""
+        return self.phase_time + self.delay
 
     def _enter(self, phase: str) -> None:
         self.phase = phase
         self._phase_start = self.periods
 
     def _estimate(self, q_measured: NDArray) -> None:
-        """Update the observer with the new positions (not in the first period)."""
+        """Update the observer with the new positions (not in the first period), then predict
+        the state at the write under the command still on the DAC."""
         if self.periods > 0:
-            self.q_hat, self.qd_hat = self.observer.update(q_measured, self.volts, self.gravity)
+            self.q_hat, self.qd_hat = self.observer.update(q_measured, self.volts, self.gravity,
+                                                           self.volts_before, self.delay)
             self.pose = self._solve(q_measured, self.pose)
             self.gravity = self.model.gravity(q_measured, self.pose)
+        self.q_write, self.qd_write = self.observer.at_write(self.volts, self.gravity,
+                                                             self.delay)
 
     def _servo_volts(self, q_ref: NDArray, qd_ref: NDArray, qdd_ref: NDArray, clamp: float,
                      feedforward: float = 1.0) -> NDArray:
-        force = self.servo.force(self.q_hat, self.qd_hat, q_ref, qd_ref, qdd_ref, self.gravity,
-                                 feedforward)
+        """Volts [V] within +-``clamp`` for the reference (q [m], qd [m/s], qdd [m/s^2]) at the
+        write, from the state predicted for it."""
+        force = self.servo.force(self.q_write, self.qd_write, q_ref, qd_ref, qdd_ref,
+                                 self.gravity, feedforward)
         return np.clip(self.model.force_to_volts(force), -clamp, clamp)
 
     def _check_error(self, q_ref: NDArray) -> None:
-        err = q_ref - self.q_hat
+        err = q_ref - self.q_write
         worst = int(np.argmax(np.abs(err)))
         if abs(err[worst]) > self.config.max_error:
             self.failed_slider = worst
             self.failed = (f"slider {worst} is {err[worst] * 1e3:+.1f} mm from the "
                            f"{self.phase} reference (limit {self.config.max_error * 1e3:.0f} mm)")
 
-    def step(self, q_measured: ArrayLike) -> NDArray[np.float64]:
-        """Voltages [V] to write this period, for the encoder positions q [m] read now."""
+    def step(self, q_measured: ArrayLike, delay: float = 0.0) -> NDArray[np.float64]:
+        """Voltages [V] to write this period, for the encoder positions q [m] read now.
+
+        ``delay`` [s]: from the sample to the DAC write (0 <= delay < period), as the loop
+        measured it for its last write: how long the command before the last one acted in the
+        period that just ended, and how long the last one acts before this write."""
         q = np.asarray(q_measured, dtype=float)
+        self.delay = check_delay(delay, self.dt)
         self._estimate(q)
         volts = np.zeros(3) if self.done else self._advance(q)
+        self.volts_before = self.volts
         self.volts = sensors.dac_output(self.params, volts)
         self.periods += 1
         return volts

@@ -5,11 +5,18 @@ difference of encoder positions (the observation's :class:`~prs3_env.observation
 lags such a brake by more than a period, so a damping term fed by it keeps pushing after the
 slider has stopped and sends it back the other way. :class:`SliderObserver` instead predicts
 each slider's motion over the period from what is known to act on it (the drive's force for
-the command the DAC held, the model's gravity and friction) and corrects the prediction with
-the encoder position: an alpha-beta observer with a model-based prediction. Errors of the model
-(mass, friction) only slow the correction; they do not bias the estimate at rest.
+the commands the DAC held, the model's gravity and friction: :mod:`hw_bridge.prediction`) and
+corrects the prediction with the encoder position: an alpha-beta observer with a model-based
+prediction. Errors of the model (mass, friction) only slow the correction; they do not bias the
+estimate at rest.
 
-SI units: positions [m], velocities [m/s], forces [N], voltages [V]; slider coordinates.
+The loop writes its DAC a computation after it samples the encoders, so over a period the
+command of the cycle before acts until the write and the new one after it: the prediction
+takes both and the delay. :meth:`SliderObserver.at_write` gives the state at the coming write,
+from which the bridge computes its commands.
+
+SI units: positions [m], velocities [m/s], forces [N], voltages [V], times [s]; slider
+coordinates.
 """
 
 from __future__ import annotations
@@ -17,17 +24,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hw_bridge.prediction import SliderPredictor
 from prs3_env.robot.dynamics import DynamicModel
 
 
 class SliderObserver:
-    """Estimates of the three sliders' positions [m] and velocities [m/s].
+    """Estimates of the three sliders' positions [m] and velocities [m/s] at the last sample.
 
-    Per period: :meth:`update` with the new encoder positions, the voltages the DAC held over
-    the period that just ended and the gravity force [N] at the start of that period.
-    ``alpha`` and ``beta`` are the position and velocity correction gains (0 < alpha <= 1,
-    0 < beta < 2); ``mass`` [kg] is each slider's effective mass (default: the diagonal of the
-    model's mass matrix at the reset position).
+    Per period: :meth:`update` with the new encoder positions, the commands the DAC held over
+    the period that just ended (``previous`` until ``delay`` seconds after its start, ``volts``
+    after) and the gravity force [N] at the start of that period. ``alpha`` and ``beta`` are
+    the position and velocity correction gains (0 < alpha <= 1, 0 < beta < 2); ``mass`` [kg]
+    is each slider's effective mass (default: the diagonal of the model's mass matrix at the
+    reset position).
     """
 
     def __init__(self, model: DynamicModel, alpha: float = 0.5, beta: float = 0.3,
@@ -41,8 +50,7 @@ class SliderObserver:
         self.alpha, self.beta = alpha, beta
         self._fixed_mass = None if mass is None else np.asarray(mass, dtype=float)
         self.mass = np.ones(3)
-        #: force below which a slider at rest stays at rest [N] (the robot file's breakaway)
-        self.breakaway = model.params.static_friction
+        self.predictor = SliderPredictor(model, self.mass)
         self.q = np.zeros(3)
         self.qd = np.zeros(3)
 
@@ -54,30 +62,26 @@ class SliderObserver:
             self.mass = self._fixed_mass.copy()
         else:
             self.mass = np.diag(self.model.mass_matrix(self.q)).copy()
+        self.predictor = SliderPredictor(self.model, self.mass)
 
-    def predict(self, volts: ArrayLike, gravity: ArrayLike) -> tuple[NDArray, NDArray]:
-        """Positions [m] and velocities [m/s] one period ahead under ``volts`` [V] held for the
-        period, with gravity force ``gravity`` [N]; a slider at rest whose net drive force is
-        below the breakaway level stays at rest, one that such a force would reverse stops, and the
-        end stops (the robot file's) hold a slider that reaches them."""
-        drive = self.model.volts_to_force(volts) - np.asarray(gravity, dtype=float)
-        v0 = self.qd
-        v1 = v0 + (drive - self.model.friction(v0)) / self.mass * self.dt
-        # dry friction holds a slider that comes to rest (or starts from rest) under a drive
-        # force below the breakaway level
-        weak = np.abs(drive) < self.breakaway
-        v1 = np.where(weak & (np.sign(v1) != np.sign(v0)), 0.0, v1)
-        q1 = self.q + 0.5 * (v0 + v1) * self.dt
-        # the end stops hold a slider that reaches them
-        lo, hi = self.params.slider_min, self.params.slider_max
-        v1 = np.where(((q1 <= lo) & (v1 < 0.0)) | ((q1 >= hi) & (v1 > 0.0)), 0.0, v1)
-        return np.clip(q1, lo, hi), v1
+    def predict(self, volts: ArrayLike, gravity: ArrayLike, previous: ArrayLike | None = None,
+                delay: float = 0.0) -> tuple[NDArray, NDArray]:
+        """Positions [m] and velocities [m/s] one period after the estimate: ``previous`` [V]
+        for ``delay`` [s], then ``volts`` [V] (default ``volts`` throughout), with gravity force
+        ``gravity`` [N] (see :class:`~hw_bridge.prediction.SliderPredictor`)."""
+        return self.predictor.period_ahead(self.q, self.qd, volts, gravity, previous, delay)
 
-    def update(self, q_measured: ArrayLike, volts: ArrayLike,
-               gravity: ArrayLike) -> tuple[NDArray, NDArray]:
-        """Correct the one-period prediction with the encoder positions [m]; returns the
-        position [m] and velocity [m/s] estimates now."""
-        q_pred, v_pred = self.predict(volts, gravity)
+    def at_write(self, volts: ArrayLike, gravity: ArrayLike,
+                 delay: float) -> tuple[NDArray, NDArray]:
+        """Positions [m] and velocities [m/s] ``delay`` [s] after the estimate, when the DAC
+        write of this cycle happens, under ``volts`` [V], the command the DAC still holds."""
+        return self.predictor.over(self.q, self.qd, volts, gravity, delay)
+
+    def update(self, q_measured: ArrayLike, volts: ArrayLike, gravity: ArrayLike,
+               previous: ArrayLike | None = None, delay: float = 0.0) -> tuple[NDArray, NDArray]:
+        """Correct the one-period prediction (:meth:`predict`) with the encoder positions [m];
+        returns the position [m] and velocity [m/s] estimates now."""
+        q_pred, v_pred = self.predict(volts, gravity, previous, delay)
         residual = np.asarray(q_measured, dtype=float) - q_pred
         self.q = q_pred + self.alpha * residual
         self.qd = v_pred + self.beta / self.dt * residual

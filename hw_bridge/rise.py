@@ -46,7 +46,7 @@ class Rise(ServoMotion):
                 self._enter("rise")
             return volts
         if self.phase == "rise":
-            q_ref, qd_ref, qdd_ref = self.move.sample(self.phase_time)
+            q_ref, qd_ref, qdd_ref = self.move.sample(self.write_time)
             volts = self._servo_volts(q_ref, qd_ref, qdd_ref, cfg.motion_volts)
             self._check_error(q_ref)
             if self.phase_time + dt >= self.move.duration:

@@ -10,16 +10,21 @@
   on an as-built robot whose stops sit lower, creeps on down to ``max_overtravel``);
   ``release``: the command ramps to 0 V on the resting platform. If the tracking error grows
   beyond ``max_error`` the sensors or the drive cannot be trusted: it hands over to
-* :class:`SensingStop`, for faults of sensing (encoder jump, stuck or inverted encoder, torn
-  read, failed forward kinematics): open loop from the last good state, because the
-  encoders cannot be trusted. ``brake``: the model's force to cancel the last good velocity
-  (or, when the encoder's own estimate is suspect, the velocity the model predicts from the
-  commands), within the motion clamp; ``hold``: gravity at the last good pose; ``ramp``: down to the
-  voltage under which the model's friction lets the sliders descend at ``lower_speed``;
-  ``descend``: for the expected descent time times ``sensing_margin``; ``release``: slowly to
-  0 V. Its landing speed depends on how well the model knows the friction (docs/hardware.md).
+* :class:`SensingStop`, for faults of sensing (encoder jump, stuck or inverted encoder, an
+  encoder below its stop, torn read, failed forward kinematics): open loop from the last good
+  state, because the encoders cannot be trusted. ``brake``: the model's force to cancel the
+  velocity the model predicts at the first write (from the last good state, or, when the
+  encoder's own estimate is suspect, from the commands), within the motion clamp; ``hold``:
+  gravity at the last good pose; ``step``: short pushes down, each caught to rest by the
+  slider's own friction, for the descent the robot file's friction leads to expect times
+  ``sensing_margin``; ``release``: the hold ramps to 0 V. Its speed depends on how well the
+  robot file knows the friction (docs/hardware.md).
 
-Both count their time in control periods. SI units: m, m/s, V, N.
+The bridge writes the DAC a computation after it samples the encoders (``delay``, from the
+backend): each motion computes its command for the state the model predicts at the write, under
+the command still on the DAC (:mod:`hw_bridge.prediction`).
+
+Both count their time in control periods. SI units: m, m/s, V, N, s.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from hw_bridge.motion import MotionConfig, ServoMotion, brake_deceleration
 from hw_bridge.servo import JointMove
 from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
+from prs3_env.robot.params import RobotParams
 
 #: kinds of stop
 CONTROLLED = "controlled"
@@ -63,6 +69,10 @@ class ControlledStop(ServoMotion):
     def _advance(self, q: NDArray) -> NDArray:
         cfg, dt = self.config, self.dt
         if self.phase == "brake":
+            if self.periods == 0:
+                # the brake starts where its first command reaches the DAC: the state the
+                # observer predicts for the write, under the command still on the DAC
+                self.q_ref, self.qd_ref = self.q_write.copy(), self.qd_write.copy()
             dv = np.clip(-self.qd_ref, -self.decel * dt, self.decel * dt)
             qdd = dv / dt
             volts = self._servo_volts(self.q_ref, self.qd_ref, qdd, cfg.brake_volts)
@@ -81,7 +91,7 @@ class ControlledStop(ServoMotion):
             return volts
         if self.phase == "lower":
             assert self.move is not None
-            q_ref, qd_ref, qdd_ref = self.move.sample(self.phase_time)
+            q_ref, qd_ref, qdd_ref = self.move.sample(self.write_time)
             volts = self._servo_volts(q_ref, qd_ref, qdd_ref, cfg.motion_volts)
             self._check_error(q_ref)
             self.q_ref = q_ref
@@ -123,14 +133,35 @@ class ControlledStop(ServoMotion):
 
 
 class SensingStop(ServoMotion):
-    """Open loop from the last good state: brake, hold, descend, release.
+    """Open loop from the last good state: brake, hold, step down, release.
 
-    Every slider gets the model's inverse dynamics along a planned synchronised descent at
-    ``lower_speed`` from the last good positions, and never more upward push than it had
-    before (a model that overrates the gravity must not lift the platform: it can only be let
-    down). No encoder is used, not even a trusted one: with one slider open loop and the others
+    No encoder is used, not even a trusted one: with one slider open loop and the others
     closed loop, a slider held by its friction falls behind, the platform tilts, the load
     moves off it and it falls further behind (seen on the emulated robot).
+
+    Why steps and not a ramp: on a back-drivable screw an open-loop command sets a slider's
+    *force*, not its speed. A slider the static friction ``F_s`` holds starts to slide when
+    the command drops ``F_s`` below its gravity force; the friction then falls to the Coulomb
+    level ``F_c`` and the slider accelerates until the viscous friction takes up ``F_s - F_c``
+    (0.06 m/s on the bundled robot file), faster as the ramp goes on; a model that misjudges
+    a slider's friction or load by a few newtons sends it down at several centimetres per
+    second or leaves it stuck while the others go down, tilting the platform and unloading it
+    further. So the descent is a train of short steps whose speed dry friction itself bounds:
+
+    * ``push``: ``n_push`` periods at the hold minus ``breakaway_margin`` times the robot
+      file's breakaway friction (every slider the breakaway holds starts to slide); as many
+      periods as keep the speed a push reaches on the robot file's friction (Stribeck curve,
+      viscous friction, the screw's loss) below ``pulse_speed``;
+    * ``catch``: ``n_catch`` periods at the hold plus ``catch_share`` times the breakaway
+      friction (below the breakaway: it cannot lift a slider at rest): as many periods as
+      that friction model takes to stop the slider, and one more (the write comes a
+      computation into the period); then the next push.
+
+    All three sliders step together. Each step ends at rest whatever the step before did, so
+    errors of the model do not add up into speed: they only change how far a step goes. The
+    steps go on for ``sensing_margin`` times the time the friction model expects the highest
+    slider to need to reach its stop; then the command ramps to 0 V over
+    ``sensing_release_time``.
     """
 
     kind = SENSING
@@ -140,17 +171,54 @@ class SensingStop(ServoMotion):
         super().__init__(model, config, q_good, qd_good, volts)
         self.reason = reason
         q0 = np.array(q_good, dtype=float)
+        p = self.params
         self.q_good = q0
         self.hold_volts = self._feedforward(q0, np.zeros(3), np.zeros(3))
-        self.move = JointMove(q0, np.full(3, self.params.slider_min - config.overtravel),
-                              config.lower_speed, config.accel)
         decel = brake_deceleration(model, dataclasses.replace(config,
                                                               brake_volts=config.motion_volts), q0)
         self.v_left = np.array(qd_good, dtype=float)
         self.brake_dv = decel * self.dt
-        self.last_volts = self.hold_volts.copy()
         self.q_ref = q0.copy()
+        # the steps, planned on the robot file's friction and the model's gravity and masses
+        gravity = model.volts_to_force(self.hold_volts)
+        push = config.breakaway_margin * p.static_friction
+        catch = config.catch_share * p.static_friction
+        self.push_volts = self.model.force_to_volts(np.full(3, push))
+        self.catch_volts = self.model.force_to_volts(np.full(3, catch))
+        self.n_push = 1
+        while self.n_push < round(1.0 / self.dt):     # at most a second of push
+            _, peak, _ = step_response(p, self.observer.mass, gravity,
+                                       [gravity - push] * (self.n_push + 1), self.dt)
+            if np.max(peak) > config.pulse_speed:
+                break
+            self.n_push += 1
+        self.n_catch = 1
+        while True:
+            _, _, v_end = step_response(p, self.observer.mass, gravity,
+                                        [gravity - push] * self.n_push
+                                        + [gravity + catch] * self.n_catch, self.dt)
+            if np.all(v_end == 0.0) or self.n_catch >= round(1.0 / self.dt):
+                break
+            self.n_catch += 1
+        self.n_catch += 1
+        travel, self.step_peak, _ = step_response(
+            p, self.observer.mass, gravity,
+            [gravity - push] * self.n_push + [gravity + catch] * self.n_catch, self.dt)
+        height = np.maximum(q0 - p.slider_min, 0.0) + config.overtravel
+        #: number of steps of the descent (0: the friction model expects a step to move no slider)
+        self.n_steps = (int(np.ceil(config.sensing_margin * np.max(height / travel)))
+                        if np.all(travel > 0.0) else 0)
         self._enter("brake")
+
+    @property
+    def step_periods(self) -> int:
+        """Periods of one step of the descent (push and catch)."""
+        return self.n_push + self.n_catch
+
+    @property
+    def descent_time(self) -> float:
+        """Duration [s] of the planned descent (the steps)."""
+        return self.n_steps * self.step_periods * self.dt
 
     def _feedforward(self, q: NDArray, qd: NDArray, qdd: NDArray) -> NDArray:
         """Volts [V] of the model's inverse dynamics along a planned motion (no feedback)."""
@@ -163,7 +231,12 @@ class SensingStop(ServoMotion):
         return self.model.force_to_volts(force)
 
     def _estimate(self, q_measured: NDArray) -> None:
-        """The encoders are not trusted: nothing to estimate."""
+        """The encoders are not trusted: the brake goes by the state the model predicts for
+        its first write from the last good state, under the command still on the DAC."""
+        if self.periods == 0:
+            self.q_write, self.qd_write = self.observer.at_write(self.volts, self.gravity,
+                                                                 self.delay)
+            self.v_left = self.qd_write.copy()
 
     def _advance(self, q: NDArray) -> NDArray:
         cfg = self.config
@@ -177,26 +250,62 @@ class SensingStop(ServoMotion):
             # an open-loop brake is no more trusted than the rest: within the motion clamp
             return np.clip(self.model.force_to_volts(force), -cfg.motion_volts,
                            cfg.motion_volts)
-        t = self.phase_time
+        k = self.periods - self._phase_start          # periods into the phase
         if self.phase == "hold":
-            if t + 1e-9 >= cfg.hold_time:
-                self._enter("descend")
+            if (k + 1) * self.dt + 1e-9 >= cfg.hold_time:
+                self._enter("step" if self.n_steps else "release")
             return self.hold_volts.copy()
-        if self.phase == "descend":
-            q_plan, qd_plan, qdd_plan = self.move.sample(t)
-            self.q_ref = q_plan
-            volts = np.clip(self._feedforward(q_plan, qd_plan, qdd_plan), -cfg.motion_volts,
-                            cfg.motion_volts)
-            volts = np.minimum(volts, self.last_volts)
-            self.last_volts = volts
-            if t + self.dt >= self.move.duration * cfg.sensing_margin:
+        if self.phase == "step":
+            if k + 1 >= self.n_steps * self.step_periods:
                 self._enter("release")
-            return volts
-        left = max(1.0 - (t + self.dt) / cfg.sensing_release_time, 0.0)
+            if k % self.step_periods < self.n_push:
+                volts = self.hold_volts - self.push_volts
+            else:
+                volts = self.hold_volts + self.catch_volts
+            return np.clip(volts, -cfg.motion_volts, cfg.motion_volts)
+        left = max(1.0 - (k + 1) * self.dt / cfg.sensing_release_time, 0.0)
         if left == 0.0:
             self.done = True
             self._enter("done")
-        return self.last_volts * left
+        return self.hold_volts * left
+
+
+def step_response(params: RobotParams, mass: ArrayLike, gravity: ArrayLike,
+                  forces: list[NDArray], dt: float,
+                  substeps: int = 20) -> tuple[NDArray, NDArray, NDArray]:
+    """How a slider at rest responds to drive forces held one period each, on the robot
+    file's friction: (downward travel [m], peak speed [m/s], final velocity [m/s]) per slider.
+
+    ``mass`` [kg] and ``gravity`` [N] per slider; ``forces`` [N] upward, one array (or scalar)
+    per period of ``dt`` [s], integrated in ``substeps`` Euler steps per period. The friction
+    is the robot file's: at rest the breakaway level ``static_friction``, sliding the Stribeck
+    curve ``F_c + (F_s - F_c) exp(-(v / v_s)^2)`` and viscous friction, plus the screw's loss
+    ``(1 - screw_efficiency)`` times the drive force; a slider whose speed would change sign
+    stops.
+    """
+    p = params
+    m = np.broadcast_to(np.asarray(mass, dtype=float), (3,))
+    g = np.broadcast_to(np.asarray(gravity, dtype=float), (3,))
+    h = dt / substeps
+    v, x, peak = np.zeros(3), np.zeros(3), np.zeros(3)
+    loss = 1.0 - p.screw_efficiency
+    for u in forces:
+        drive = np.broadcast_to(np.asarray(u, dtype=float), (3,))
+        net = drive - g                                    # upward, before friction [N]
+        for _ in range(substeps):
+            moving = v != 0.0
+            level = np.where(moving, p.coulomb_friction + (p.static_friction - p.coulomb_friction)
+                             * np.exp(-((v / p.stribeck_velocity) ** 2)), p.static_friction)
+            level = level + loss * np.abs(drive)
+            stuck = ~moving & (np.abs(net) <= level)
+            direction = np.where(moving, np.sign(v), np.sign(net))
+            f = net - direction * level - p.viscous_friction * v
+            v_new = np.where(stuck, 0.0, v + f / m * h)
+            v_new = np.where(moving & (v_new * v < 0.0), 0.0, v_new)
+            x = x + 0.5 * (v + v_new) * h
+            v = v_new
+            peak = np.maximum(peak, np.abs(v))
+    return -x, peak, v
 
 
 def stopping_distance(speed: ArrayLike, decel: ArrayLike, dt: float,
@@ -223,4 +332,4 @@ def largest_speed(t: ArrayLike, q: ArrayLike) -> float:
 
 
 __all__ = ["CONTROLLED", "SENSING", "ControlledStop", "SensingStop", "largest_speed",
-           "stopping_distance"]
+           "step_response", "stopping_distance"]

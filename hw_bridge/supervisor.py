@@ -120,19 +120,20 @@ def _land(params: RobotParams, settings: SupervisorSettings, access: CardAccess,
                     q_good = guard.q_good if guard.q_good is not None else q
                     stop = SensingStop(model, settings.motion, q_good, np.zeros(3), applied,
                                        switched)
+        delay = backend.dac_delay()  # sample to DAC write, as for the loop
         pose: NDArray | None
         try:
             pose = forward.solve(q)
         except kinematics.KinematicsError:
             pose = forward_guess
         if stop.kind == CONTROLLED:
-            fault = guard.sensors(q, getattr(stop, "qd_hat", np.zeros(3)), pose)
+            fault = guard.sensors(q, getattr(stop, "qd_hat", np.zeros(3)), pose, delay)
             if fault is not None or stop.failed:
                 switched = fault.reason if fault is not None else stop.failed
                 q_good = guard.q_good if guard.q_good is not None else q
                 stop = SensingStop(model, settings.motion, q_good, guard.qd_good, applied,
                                    switched)
-        volts = stop.step(q)
+        volts = stop.step(q, delay)
         guard.last = volts
         codes = backend.write(volts)
         applied = sensors.dac_output(params, volts)
@@ -151,9 +152,11 @@ def _land(params: RobotParams, settings: SupervisorSettings, access: CardAccess,
     log.close()
     return {"stop_kind": stop.kind, "switched": switched,
             "landed": bool(getattr(stop, "rest_detected", False)), "cycles": cycle + 1,
-            "brake_speed_m_s": largest_speed([r[0] for r in rows[:2]], [r[1] for r in rows[:2]]),
-            "stop_max_speed_m_s": largest_speed([r[0] for r in rows[1:]],
-                                                [r[1] for r in rows[1:]])}
+            # as the loop's summary: the brake is the stop's first two periods (its first
+            # command reaches the DAC a computation after the first sample)
+            "brake_speed_m_s": largest_speed([r[0] for r in rows[:3]], [r[1] for r in rows[:3]]),
+            "stop_max_speed_m_s": largest_speed([r[0] for r in rows[2:]],
+                                                [r[1] for r in rows[2:]])}
 
 
 def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,

@@ -52,6 +52,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="DAC channels A and B cabled to each other's amplifier")
     fault.add_argument("--encoder-scale", type=float, default=1.0,
                        help="the emulated encoders' counts per metre times this")
+    fault.add_argument("--dac-delay", type=float, default=None,
+                       help="seconds from the encoders' sample to the emulated DAC's write "
+                            "within each period (default: the environments' 0.005)")
     com.set_defaults(func=run)
 
 
@@ -72,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
     from hw_bridge.ports import PortOpenError
 
     params = load_robot(args.robot)
+    if args.dac_delay is not None and not 0.0 <= args.dac_delay < params.control_period:
+        print(f"prs3 commission: --dac-delay must lie in [0, {params.control_period}) s (a DAC "
+              f"write within the period of its sample), got {args.dac_delay}", file=sys.stderr)
+        return 2
     if not 0.0 < args.max_volts <= 1.0:
         print("prs3 commission: --max-volts must lie in (0, 1] V", file=sys.stderr)
         return 2
@@ -93,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
             plant, pcl_base=args.card_at,
             encoder_sign=[-1 if c in args.invert_encoder else 1 for c in range(3)],
             motor_sign=[-1 if c in args.invert_drive else 1 for c in range(3)],
-            dac_map=dac_map, encoder_scale=args.encoder_scale)
+            dac_map=dac_map, encoder_scale=args.encoder_scale,
+            **({} if args.dac_delay is None else {"dac_delay": args.dac_delay}))
         backend = EmulatedBackend(params, emulator, pcl_base=args.pcl_base)
         sysfs = write_emulated_sysfs(tempfile.mkdtemp(prefix="prs3-sysfs-"), emulator.pci_base)
         ruler = PlantRuler(plant)

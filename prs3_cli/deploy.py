@@ -41,6 +41,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--rise-speed", type=float, default=0.010,
                      help="slider speed of the rise off the lower stops [m/s]")
     dep.add_argument("--realtime", action="store_true", help="pace the emulator by the clock")
+    dep.add_argument("--dac-delay", type=float, default=None,
+                     help="emulated, simulated time: seconds from the encoders' sample to the "
+                          "DAC write within each period (default: the environments' "
+                          "computation delay, 0.005; paced runs apply the measured one)")
     dep.add_argument("--cpu", type=int, default=None,
                      help="paced runs: the CPU the loop is pinned to (default: the last one)")
     dep.add_argument("--max-late-cycles", type=int, default=3,
@@ -157,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
     from prs3_env.policy import Policy, PolicyError
 
     params = load_robot(args.robot)
+    if args.dac_delay is not None and not 0.0 <= args.dac_delay < params.control_period:
+        print(f"prs3 deploy: --dac-delay must lie in [0, {params.control_period}) s (a DAC "
+              f"write within the period of its sample), got {args.dac_delay}", file=sys.stderr)
+        return 2
     reference = reference_of(args.reference, params, args.duration)
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
@@ -191,8 +199,10 @@ def run(args: argparse.Namespace) -> int:
         # are served by a process of their own, as real cards outlive the loop
         pose = rest_pose(params) if args.start == "rest" else reference.initial_pose()
         z, roll, pitch = (float(x) for x in pose)
-        spec = EmulatorSpec(params.to_toml_string(), (z, roll, pitch),
-                            {"amplifiers_enabled": not args.dry_run})
+        options: dict[str, object] = {"amplifiers_enabled": not args.dry_run}
+        if args.dac_delay is not None:
+            options["dac_delay"] = args.dac_delay
+        spec = EmulatorSpec(params.to_toml_string(), (z, roll, pitch), options)
         server, address = start_card_server(spec, args.journal, args.emulator_state,
                                             realtime=(70, side_cpu) if args.realtime else None)
         cards = RemoteCards(address)
@@ -266,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
     if summary.stop_kind:
         _say(f"{summary.stop_kind} stop: {'landed on the lower stops' if summary.landed else ''}"
              f"{'' if summary.landed else 'rest not confirmed by the encoders'}; largest slider "
-             f"speed {summary.brake_speed_m_s * 1e3:.1f} mm/s over the brake's period, "
+             f"speed {summary.brake_speed_m_s * 1e3:.1f} mm/s over the brake's two periods, "
              f"{summary.stop_max_speed_m_s * 1e3:.1f} mm/s after it")
     _say(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
          f"lateness {summary.lateness_ms} ms; DAC write {summary.write_lateness_ms} ms; "

@@ -4,20 +4,38 @@ file on the real cards."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from hw_bridge.commission import (
     CommissionError,
+    JogSettings,
     probe_pci1720,
     resource_problem,
     write_emulated_sysfs,
 )
 from hw_bridge.hardware_file import HardwareFileError, HardwareReport
-from hw_bridge.motion import model_for
+from hw_bridge.motion import model_for, rest_positions
 from prs3_cli.main import main
+from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
 
 P = RobotParams.default()
+TRUTH = DynamicModel.from_params(P)
+
+
+def jog_friction_volts(gravity, speed):
+    """Half the difference [V] of the commands that move a slider up and down at ``speed``
+    [m/s] against ``gravity`` [N] on the emulated drive (prs3_env.sim.drive): the slider's dry
+    friction on the Stribeck curve and its viscous friction, ``f``, and the screw's loss, a
+    friction of ``(1 - eta)`` times the motor's force (``force_per_volt`` counts ``eta``
+    already): rising, ``eta F = G + f``; lowering, ``(2 - eta) F = G - f``."""
+    f = (P.coulomb_friction + (P.static_friction - P.coulomb_friction)
+         * np.exp(-(speed / P.stribeck_velocity) ** 2) + P.viscous_friction * speed)
+    eta = P.screw_efficiency
+    up = (gravity + f) / P.force_per_volt
+    down = eta * (gravity - f) / ((2.0 - eta) * P.force_per_volt)
+    return 0.5 * (up - down)
 
 
 def commission(tmp_path, *extra):
@@ -26,18 +44,27 @@ def commission(tmp_path, *extra):
     return code, HardwareReport.load(out)
 
 
-def test_a_sound_robot_passes_with_its_gravity_friction_and_scale_measured(tmp_path, capsys):
-    code, report = commission(tmp_path)
+@pytest.mark.parametrize("delay", [None, "0", "0.008"])
+def test_a_sound_robot_passes_with_its_gravity_friction_and_scale_measured(tmp_path, capsys,
+                                                                            delay):
+    # the emulated DAC written 5 ms into each period (its default), then none, then 8 ms
+    code, report = commission(tmp_path, *([] if delay is None else ["--dac-delay", delay]))
     assert code == 0 and report.passed, capsys.readouterr().out
     assert report.pci_vendor == 0x13FE and report.pci_device == 0x1720
     assert report.pci_range_readback == 0xFF and report.pcl_base == 0x300
     model = model_for(P)
     for i, axis in enumerate(report.axes):
         assert (axis.encoder_channel, axis.encoder_sign) == (i, 1)
-        # against the physics of the emulated drive: gravity within 3 % of the model's, the
-        # friction voltage that of its Coulomb level plus viscous friction at the jog's speed
-        assert axis.gravity_volts == pytest.approx(axis.model_gravity_volts, rel=0.03)
-        friction = (P.coulomb_friction + P.viscous_friction * axis.jog_speed) / P.force_per_volt
+        # against the physics of the emulated drive: gravity within 3 % of the emulated
+        # robot's own (the robot file's model: the plant's truth) and 5 % of the identified
+        # model's the bridge uses (the identification's error is 3 % on slider 2), the
+        # friction voltage that of the drive's friction at the jog's speed
+        q_top = rest_positions(P)
+        q_top[i] += JogSettings().jog_height
+        truth = float(TRUTH.force_to_volts(TRUTH.gravity(q_top))[i])
+        assert axis.gravity_volts == pytest.approx(truth, rel=0.03)
+        assert axis.gravity_volts == pytest.approx(axis.model_gravity_volts, rel=0.05)
+        friction = jog_friction_volts(truth * P.force_per_volt, axis.jog_speed)
         assert axis.friction_volts == pytest.approx(friction, rel=0.1)
         assert axis.counts_per_mm == pytest.approx(1e-3 / P.encoder_resolution, rel=0.005)
         assert 0.0 < axis.breakaway_volts <= 1.0
@@ -51,6 +78,8 @@ def test_a_sound_robot_passes_with_its_gravity_friction_and_scale_measured(tmp_p
 
 @pytest.mark.parametrize("fault, words", [
     (["--invert-encoder", "0"], "axis 0: encoder 0 counted down while its slider rose"),
+    (["--invert-encoder", "2", "--dac-delay", "0.008"],
+     "axis 2: encoder 2 counted down while its slider rose"),
     (["--pcl-base", "0x2A0"], "no PCL-833 at 0x2A0: all 16 ports read 0xFF"),
     (["--swap-dac", "0", "1"], "DAC channel 0 moves encoder channel 1: the channels are "
                                "swapped"),
@@ -67,6 +96,13 @@ def test_each_wiring_fault_is_reported_as_such(tmp_path, fault, words, capsys):
     assert words in out
     with pytest.raises(HardwareFileError, match="commissioning found problems"):
         report.check_for(P, 0x300)
+
+
+def test_a_dac_delay_beyond_the_period_is_refused(tmp_path, capsys):
+    for command in (["commission", "--out", str(tmp_path / "h.toml")],
+                    ["deploy", "--policy", "pd_g"]):
+        assert main([*command, "--dac-delay", "0.01"]) == 2
+        assert "--dac-delay must lie in [0, 0.01) s" in capsys.readouterr().err
 
 
 def test_the_pci_probe_reads_sysfs_and_names_what_is_wrong(tmp_path):

@@ -32,6 +32,9 @@ REF = dataclasses.replace(tracking_reference(P), duration=3.0)
 # the Fig. 7-like motion asks the sliders for up to 0.3 m/s, the default speed limit
 LOOSE = SafetyConfig(max_volts=10.0, max_slew=1e4, max_speed=0.34)
 LANDING_SPEED = 0.03  # [m/s]: the issue's bound on any slider once the brake is over
+# [s] from the encoders' sample to the DAC write: none, the emulator's default (the
+# environments' computation delay), twice the paper's "under 4 ms"
+DELAYS = (0.0, 0.005, 0.008)
 
 
 def emulated(reference=REF, realtime=False, clock=None, start=START_POSE, **emulator_options):
@@ -185,6 +188,22 @@ def test_every_fault_lands_the_platform_then_writes_0x800(kind, reason, tmp_path
     assert_landed(emulator, rows, summary)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [DELAYS[0], DELAYS[2]])
+@pytest.mark.parametrize("kind, reason", [("none", "completed"), ("sigint", "signal SIGINT"),
+                                          ("raise", "policy raised RuntimeError")])
+def test_landings_hold_whatever_the_computation_delay(kind, reason, delay, tmp_path):
+    """The emulator's DAC applies each write ``delay`` into its period (the default 5 ms is
+    the test above): the bridge predicts the state at the write from the backend's delay."""
+    emulator, backend = emulated(dac_delay=delay)
+    assert backend.dac_delay() == delay
+    log = tmp_path / "run.csv"
+    summary = run(Faulty(kind), backend, REF, safety=LOOSE, log_path=log, start=START_POSE)
+    assert summary.ended == reason if kind == "none" else reason in summary.ended
+    assert summary.stop_kind == "controlled"
+    assert_landed(emulator, read_log(log), summary)
+
+
 def test_a_hung_policy_in_its_worker_cannot_block_the_loop(tmp_path):
     """The policy spins forever (holding its interpreter's lock) after 50 answers: the loop,
     in simulated time, gives up on it after the hang timeout and lands the platform."""
@@ -240,65 +259,93 @@ def test_a_runaway_policy_trips_the_soft_limit_early_enough_and_brakes_unslowed(
     assert_landed(emulator, rows, summary)
 
 
-def test_encoder_glitch_is_a_sensing_stop_open_loop(tmp_path):
-    emulator, backend = emulated()
-    speeds = []
+def sensing_run(fault, delay, safety):
+    """A tracking run on the emulator whose encoders ``fault`` ("glitch": slider 1's jumps
+    50 mm at the 40th policy call; "freeze": slider 0's stops counting at the 30th) with the
+    DAC written ``delay`` [s] into each period: the summary, the log, and the true slider
+    positions [m] and largest speed [m/s] at the end of every period."""
+    emulator, backend = emulated(dac_delay=delay)
+    truth: list[tuple[np.ndarray, float]] = []
     original = emulator.advance
 
     def advance(dt=None):
         original(dt)
-        speeds.append(np.abs(emulator.plant.qd).max())
+        truth.append((emulator.plant.q.copy(), float(np.abs(emulator.plant.qd).max())))
 
     emulator.advance = advance
 
-    class Glitching(Faulty):
+    class Failing(Faulty):
         def predict(self, obs, **kw):
             self.calls += 1
-            if self.calls == 40:
+            if fault == "glitch" and self.calls == 40:
                 emulator.glitch_encoder(1, 20_000)  # 50 mm in one period
-            return self.inner.predict(obs)
-
-    summary = run(Glitching("none"), backend, REF, safety=LOOSE, log_path=tmp_path / "r.csv",
-                  start=START_POSE)
-    assert "encoder jump: slider 1" in summary.ended and summary.stop_kind == "sensing"
-    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
-    # open loop from the last good pose: lowered, more slowly than a fall at 0 V (0.17 m/s);
-    # how slowly depends on how well the model knows the friction (docs/hardware.md)
-    stop_start = summary.run_cycles + 1
-    assert max(speeds[stop_start + 1:]) < 0.1
-    emulator.advance(2.0)
-    assert emulator.plant.q.max() < P.slider_min + 1e-4
-
-
-def test_a_frozen_encoder_under_a_one_volt_clamp_is_found_within_millimetres(tmp_path):
-    emulator, backend = emulated()
-    truth = []
-    original = emulator.advance
-
-    def advance(dt=None):
-        original(dt)
-        truth.append(emulator.plant.q.copy())
-
-    emulator.advance = advance
-
-    class Freezing(Faulty):
-        def predict(self, obs, **kw):
-            self.calls += 1
-            if self.calls == 30:
+            if fault == "freeze" and self.calls == 30:
                 emulator.freeze_encoder(0)
             return self.inner.predict(obs)
 
-    summary = run(Freezing("none"), backend, REF, safety=SafetyConfig(max_volts=1.0),
-                  log_path=tmp_path / "r.csv", start=START_POSE)
-    assert "stuck encoder: slider 0" in summary.ended and summary.stop_kind == "sensing"
-    frozen_at = truth[28][0]
-    travel = max(abs(q[0] - frozen_at) for q in truth[29:summary.run_cycles + 1])
-    assert travel < 0.01  # the old check (2 V for 50 periods) let it run 143 mm
+    log = None
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        log = f"{folder}/r.csv"
+        summary = run(Failing("none"), backend, REF, safety=safety, log_path=log,
+                      start=START_POSE)
+        rows = read_log(log)
+    return emulator, summary, rows, truth
+
+
+def assert_landed_open_loop(emulator, summary, rows, truth):
+    """A sensing stop's landing, from the true speeds (an encoder it did not trust may show
+    anything): the open-loop brake takes off most of the speed the stop began with (its
+    velocity is the model's, not measured), and from the hold's end on, the steps down and the
+    release, no slider is faster than 0.03 m/s; then the platform rests on its stops and the
+    DAC holds 0x800."""
+    stop = [i for i, r in enumerate(rows) if r["mode"] == "stop"]
+    first = stop[0]
+    # truth[k]: the end of row k's period
+    began = truth[first - 1][1]
+    assert max(t[1] for t in truth[first + 2:]) < max(0.5 * began, 0.1)
+    descent = [i for i in stop if rows[i]["phase"] in ("stop:step", "stop:release")]
+    assert descent, "no descent in the log"
+    assert max(truth[i][1] for i in descent) < LANDING_SPEED
+    assert emulator.plant.q.max() < P.slider_min + 1e-4
     assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    q_end = emulator.plant.q
+    emulator.advance(0.5)  # at 0 V it stays on its stops
+    assert np.abs(emulator.plant.q - q_end).max() < 1e-5
 
 
-def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path):
-    emulator, backend = emulated(start=START_REST, encoder_sign=(-1, 1, 1))
+def test_encoder_glitch_is_a_sensing_stop_open_loop():
+    emulator, summary, rows, truth = sensing_run("glitch", DELAYS[1], LOOSE)
+    assert "encoder jump: slider 1" in summary.ended and summary.stop_kind == "sensing"
+    # open loop from the last good pose: held, then stepped down slowly; how slowly depends
+    # on how well the robot file knows the friction (docs/hardware.md)
+    assert_landed_open_loop(emulator, summary, rows, truth)
+
+
+def test_a_frozen_encoder_under_a_one_volt_clamp_is_found_within_millimetres():
+    emulator, summary, rows, truth = sensing_run("freeze", DELAYS[1], SafetyConfig(max_volts=1.0))
+    assert "stuck encoder: slider 0" in summary.ended and summary.stop_kind == "sensing"
+    frozen_at = truth[28][0][0]
+    travel = max(abs(q[0] - frozen_at) for q, _ in truth[29:summary.run_cycles + 1])
+    assert travel < 0.01  # the old check (2 V for 50 periods) let it run 143 mm
+    assert_landed_open_loop(emulator, summary, rows, truth)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [DELAYS[0], DELAYS[2]])
+@pytest.mark.parametrize("fault, words", [("glitch", "encoder jump: slider 1"),
+                                          ("freeze", "stuck encoder: slider 0")])
+def test_sensing_stops_land_slowly_whatever_the_computation_delay(fault, words, delay):
+    safety = LOOSE if fault == "glitch" else SafetyConfig(max_volts=1.0)
+    emulator, summary, rows, truth = sensing_run(fault, delay, safety)
+    assert words in summary.ended and summary.stop_kind == "sensing"
+    assert_landed_open_loop(emulator, summary, rows, truth)
+
+
+@pytest.mark.parametrize("delay", DELAYS)
+def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path, delay):
+    emulator, backend = emulated(start=START_REST, encoder_sign=(-1, 1, 1), dac_delay=delay)
     top = []
     original = emulator.advance
 
@@ -310,11 +357,14 @@ def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path):
     summary = run(policy_for("paden_panja"), backend, REF, safety=SafetyConfig(max_volts=1.0),
                   log_path=tmp_path / "r.csv", start=START_REST)
     assert summary.stop_kind == "sensing" and summary.run_cycles == 0
-    assert "inverted" in summary.ended or "rise failed" in summary.ended
-    # found within 5 mm of indicated travel, braked open loop: it rose 13 mm (the old loop let
-    # it run 101 mm)
-    assert max(top) - P.slider_min < 0.02
+    # homed on the lower stops, the encoder reads below them as soon as its slider rises:
+    # found within a millimetre and a half of real travel (the old loop let it run 101 mm;
+    # the servo's tracking error alone found it 13 mm up without the computation delay, 35
+    # mm with it)
+    assert "encoder 0 reads" in summary.ended and "inverted" in summary.ended
+    assert max(top) - P.slider_min < 0.003
     assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert emulator.plant.q.max() < P.slider_min + 1e-4
 
 
 def test_a_pcl833_at_another_base_stops_the_start_before_any_motion():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hw_bridge.motion import MotionConfig, brake_deceleration, model_for
-from hw_bridge.safety import SafetyConfig, SafetyLayer
+from hw_bridge.safety import SafetyConfig, SafetyLayer, floor_for
 from hw_bridge.stopping import stopping_distance
 from prs3_env.robot import kinematics
 from prs3_env.robot.params import RobotParams
@@ -95,12 +95,28 @@ def test_encoder_jump_failed_kinematics_and_bad_policy_outputs_stop():
     v = s.check(jumped, np.zeros(3), HOME, np.zeros(3))
     assert v.stop == "sensing" and "encoder jump: slider 1" in v.reason
     assert s.check(QH, np.zeros(3), HOME, np.zeros(3)) is v       # the verdict stays
-    assert s.q_good is not None and np.array_equal(s.q_good, QH)  # the last good positions
+    # the last good state moved on by the period, with the model: the start held 0 V, under
+    # which the sliders begin to fall (what an open-loop stop from this sample can go by)
+    q_pred, qd_pred = s.predictor.period_ahead(QH, np.zeros(3), np.zeros(3),
+                                               MODEL.gravity(QH), np.zeros(3), 0.0)
+    assert s.q_good is not None and np.allclose(s.q_good, q_pred)
+    assert np.all(q_pred < QH) and np.abs(q_pred - QH).max() < 1e-3
+    assert np.allclose(s.qd_good, qd_pred) and np.all(qd_pred < 0.0)
     for bad, text in (([np.nan, 0, 0], "non-finite"), ([0.0, 0.0], "shape")):
         v = layer().check(QH, np.zeros(3), HOME, bad)
         assert v.stop == "controlled" and text in v.reason
     v = layer().check(QH, np.zeros(3), None, np.zeros(3))
     assert v.stop == "sensing" and "forward kinematics" in v.reason
+    # homed on the lower stops, an encoder cannot read a millimetre below them
+    rest = np.full(3, P.slider_min)
+    s = SafetyLayer(P, SafetyConfig(), MODEL, DECEL, floor_for(P, SafetyConfig(), True))
+    s.start(rest)
+    below = rest - [0.0, 0.0, 0.001]
+    v = s.check(below, np.zeros(3), kinematics.forward(P, rest), np.zeros(3))
+    assert v.stop == "sensing" and "encoder 2 reads" in v.reason and v.suspect == (2,)
+    assert "inverted or slipping" in v.reason
+    # homed elsewhere, the stops may sit as low as the landing creeps
+    assert floor_for(P, SafetyConfig(), False, 0.02) == pytest.approx(P.slider_min - 0.0205)
     with pytest.raises(ValueError, match="max_volts"):
         SafetyConfig(max_volts=-1.0)
     with pytest.raises(ValueError, match="stop kind"):

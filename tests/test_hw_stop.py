@@ -11,7 +11,7 @@ from hw_bridge.motion import MotionConfig, model_for, rest_pose, rest_positions
 from hw_bridge.observer import SliderObserver
 from hw_bridge.rise import Rise
 from hw_bridge.servo import JointMove
-from hw_bridge.stopping import ControlledStop, largest_speed
+from hw_bridge.stopping import ControlledStop, SensingStop, largest_speed, step_response
 from prs3_env.observation import VelocityEstimator
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
@@ -41,37 +41,115 @@ def test_joint_move_is_synchronised_and_keeps_its_speed():
         JointMove([0, 0, 0], [1, 1, 1], 0.0, 1.0)
 
 
-@pytest.mark.parametrize("friction, mass, friction_scale, gain", [
-    ("coulomb", 1.0, 1.0, 1.0), ("stribeck", 1.0, 1.0, 1.0), ("stribeck", 1.3, 2.0, 0.8),
-    ("stribeck", 0.7, 0.5, 1.2)])
+class DelayedDac:
+    """The loop's timing on a bare plant: a command reaches the DAC ``delay`` seconds after the
+    sample it was computed from; until then the last one acts (``Plant.step``)."""
+
+    def __init__(self, plant, volts, delay):
+        self.plant, self.delay = plant, delay
+        self.held = sensors.dac_output(P, np.asarray(volts, dtype=float))
+
+    def period(self, volts):
+        out = sensors.dac_output(P, volts)
+        self.plant.step(out, self.held, self.delay)
+        self.held = out
+
+
+MODEL_ERRORS = [("coulomb", 1.0, 1.0, 1.0), ("stribeck", 1.0, 1.0, 1.0),
+                ("stribeck", 1.3, 2.0, 0.8), ("stribeck", 0.7, 0.5, 1.2)]
+DELAYS = [0.0, 0.005, 0.008]   # [s]: none, the emulator's default, twice the paper's 4 ms
+
+
+@pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.parametrize("friction, mass, friction_scale, gain", MODEL_ERRORS)
 def test_controlled_stop_lands_a_moving_platform_whatever_the_model_gets_wrong(
-        friction, mass, friction_scale, gain):
+        friction, mass, friction_scale, gain, delay):
     plant = Plant(P, SimOptions(friction=friction))
     plant.perturb(PlantPerturbation(mass_scale=mass, friction_scale=friction_scale,
                                     gain_scale=gain))
     plant.reset(P.home_pose, [0.09, 0.4, 0.2])   # sliders moving at up to 0.15 m/s
     origin = plant.q
     q0, qd0 = encoders(plant, origin), plant.qd
+    # the platform moving under the command that held it: it acts until the brake's first write
     hold = MODEL.force_to_volts(MODEL.gravity(q0))
+    dac = DelayedDac(plant, hold, delay)
     stop = ControlledStop(MODEL, MotionConfig(), q0, qd0, hold)
     t, q, truth = [0.0], [q0], []
     while not stop.done and len(t) < 3000:
-        plant.step(sensors.dac_output(P, stop.step(encoders(plant, origin))))
+        dac.period(stop.step(encoders(plant, origin), delay))
         t.append(len(t) * DT)
         q.append(encoders(plant, origin))
         truth.append(plant.qd)
     assert stop.done and stop.rest_detected and not stop.failed
-    # one period of brake (half the initial speed on average, a little more when the drive is
-    # weaker than the model: 20 % weaker leaves a fifth of it), then never faster than 0.03
-    # m/s (10 mm/s nominal)
-    assert largest_speed(t[:2], q[:2]) <= (0.5 + 0.5 * (1.0 - min(gain, 1.0))) * \
-        np.abs(qd0).max() + 0.005
-    assert largest_speed(t[1:], q[1:]) < 0.03
+    # the slider coasts until the brake's first write, then the brake stops it within one
+    # period (a zero-order hold: half its speed on average; a drive weaker than the model
+    # leaves some of it, 20 % weaker a fifth, which the hold takes in its first period): the
+    # brake's travel over the first two periods
+    weak = 1.0 - min(gain, 1.0)
+    travel = np.abs(qd0) * (delay + DT * (1.0 - 0.5 * (1.0 - weak)) + weak * (DT - delay))
+    assert np.all(np.abs(q[2] - q[0]) <= travel + 1e-4), (np.abs(q[2] - q[0]), travel)
+    # from then on never faster than 0.03 m/s (10 mm/s nominal)
+    assert largest_speed(t[2:], q[2:]) < 0.03
     assert np.abs(truth[1:]).max() < 0.03
     assert plant.q.max() < P.slider_min + 1e-4           # resting on the lower stops
     for _ in range(50):
         plant.step(np.zeros(3))
     assert plant.q.max() < P.slider_min + 1e-4           # and it stays there at 0 V
+
+
+@pytest.mark.parametrize("delay, pose, qd, perturbation", [
+    (DELAYS[0], P.home_pose, [0.03, 0.1, 0.0], None),
+    (DELAYS[1], P.home_pose, [0.03, 0.1, 0.0], None),
+    (DELAYS[2], P.home_pose, [0.03, 0.1, 0.0], None),
+    (DELAYS[1], (0.40, 0.05, -0.05), [0.0, 0.0, 0.0], None),          # tilted, lower
+    (DELAYS[1], P.home_pose, [0.0, 0.0, 0.0], (0.85, 0.7, 1.1)),      # light, slippery, strong
+    (DELAYS[1], P.home_pose, [0.0, 0.0, 0.0], (1.15, 1.3, 0.9)),      # heavy, sticky, weak
+])
+def test_sensing_stop_steps_the_platform_down_slowly_without_its_encoders(delay, pose, qd,
+                                                                          perturbation):
+    plant = Plant(P)
+    if perturbation is not None:
+        plant.perturb(PlantPerturbation(*perturbation))
+    plant.reset(pose, qd)
+    q0 = plant.q
+    hold = MODEL.force_to_volts(MODEL.gravity(q0))
+    dac = DelayedDac(plant, hold, delay)
+    stop = SensingStop(MODEL, MotionConfig(), q0, plant.qd, hold)
+    # the steps: pushes to a peak below pulse_speed on the robot file's friction, each
+    # caught to rest before the next
+    assert stop.n_push >= 1 and stop.n_catch >= 2 and stop.n_steps > 0
+    assert np.max(stop.step_peak) <= MotionConfig().pulse_speed
+    phases, speed = [], []
+    blind = plant.q + 1.0   # what the stop is given as encoder positions: nothing it may use
+    while not stop.done and len(phases) < 20000:
+        volts = stop.step(blind, delay)
+        assert np.abs(volts).max() <= MotionConfig().motion_volts + 1e-12
+        dac.period(volts)
+        phases.append(stop.phase)
+        speed.append(np.abs(plant.qd).max())
+    assert stop.done
+    descent = [v for v, ph in zip(speed, phases, strict=True) if ph in ("step", "release")]
+    # the open-loop brake takes off the speed the stop began with; the steps and the release
+    # stay below 0.03 m/s (0.015 m/s nominal)
+    assert max(speed[2:]) < 0.05 and max(descent) < 0.03
+    assert plant.q.max() < P.slider_min + 1e-4           # resting on the lower stops
+    for _ in range(50):
+        plant.step(np.zeros(3))
+    assert plant.q.max() < P.slider_min + 1e-4
+
+
+def test_step_response_follows_the_robot_files_friction():
+    m, g = 40.0, 30.0
+    # below the breakaway a slider at rest stays at rest; beyond, it slides and the catch
+    # (less than the breakaway above gravity) stops it again without lifting it
+    held, peak, v = step_response(P, m, g, [g - 0.9 * P.static_friction] * 5, DT)
+    assert np.all(held == 0.0) and np.all(peak == 0.0) and np.all(v == 0.0)
+    travel, peak, v = step_response(P, m, g, [g - 1.5 * P.static_friction] * 3
+                                    + [g + 0.5 * P.static_friction] * 5, DT)
+    assert np.all(travel > 0.0) and np.all(peak > 0.0) and np.all(v == 0.0)
+    # the peak of a push: the net force over the mass, less what friction adds with speed
+    a = (1.5 * P.static_friction - P.coulomb_friction) / m
+    assert np.all(peak < a * 3 * DT) and np.all(peak > 0.5 * a * 3 * DT)
 
 
 def test_the_brake_needs_no_more_than_the_brake_clamp_from_the_speed_limit():

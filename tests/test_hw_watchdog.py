@@ -86,8 +86,10 @@ def kill_all(proc: subprocess.Popen) -> None:
 
 
 @pytest.mark.slow
-def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path):
-    proc, paths = launch(tmp_path)
+@pytest.mark.parametrize("delay", ["0", "0.005", "0.008"])
+def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, delay):
+    # the emulator writes the DAC ``delay`` seconds into each period (0.005 by default)
+    proc, paths = launch(tmp_path, "--dac-delay", delay)
     try:
         wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
         os.kill(proc.pid, signal.SIGKILL)
