@@ -234,8 +234,12 @@ def test_a_policy_raising_in_its_worker_is_a_controlled_stop(tmp_path):
     assert_landed(emulator, read_log(tmp_path / "run.csv"), summary)
 
 
-def test_a_runaway_policy_trips_the_soft_limit_early_enough_and_brakes_unslowed(tmp_path):
-    emulator, backend = emulated()
+@pytest.mark.parametrize("delay", DELAYS)
+def test_a_runaway_policy_trips_the_soft_limit_early_enough_and_brakes_unslowed(tmp_path,
+                                                                               delay):
+    # without the prediction of the state at the write, the brake of a slider at 0.3 m/s
+    # overshoots when the write comes 5 ms or more into the period, and the hold rings
+    emulator, backend = emulated(dac_delay=delay)
     slow_slew = SafetyConfig(max_volts=10.0, max_slew=100.0)  # 1 V per period for the policy
     top = []
     original = emulator.advance
