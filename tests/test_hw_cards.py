@@ -417,8 +417,45 @@ def test_port_backend_on_files_standing_for_the_bar_and_dev_port(robot, tmp_path
     dac = bar.read_bytes()
     assert [dac[0] | dac[1] << 8, dac[2] | dac[3] << 8, dac[4] | dac[5] << 8] == codes.tolist()
     assert backend.now() == 100.0 and backend.wait_until(100.01) == 0.0 and clock.now() == 100.01
+    # the computation delay the bridge's predictions count on: measured from the start of the
+    # encoder read to the end of the DAC write, within its bound
+    assert backend.dac_delay() == 0.0  # the manual clock did not move between read and write
+    backend.read()
+    clock.advance(0.0035)              # reading, the policy and the safety layer take 3.5 ms
+    backend.write(np.zeros(3))
+    assert backend.dac_delay() == pytest.approx(0.0035)
+    backend.read()
+    clock.advance(0.0095)              # a late write counts at the bound
+    backend.write(np.zeros(3))
+    assert backend.dac_delay() == backend.max_dac_delay == pytest.approx(0.008)
+    assert PortBackend(robot, io, 0, 0x300, clock).dac_delay() == pytest.approx(0.008)
+    with pytest.raises(ValueError, match="max_dac_delay"):
+        PortBackend(robot, io, 0, 0x300, clock, max_dac_delay=0.01)
     backend.zero()
     dac = bar.read_bytes()
     assert all(dac[2 * n] == 0x00 and dac[2 * n + 1] == 0x08 for n in range(4))
     assert port.read_bytes()[0x300:0x303] == bytes([3, 3, 3])  # x4 quadrature configured
     backend.close()
+
+
+def test_the_emulated_backend_says_the_delay_its_dac_is_written_with(robot):
+    """In simulated time the emulator's setting; paced, the write's measured offset into its
+    period, which the emulator then applies (and the bridge's predictions count on)."""
+    from hw_bridge.backends import EmulatedBackend
+    from hw_bridge.realtime import ManualClock
+
+    plant = Plant(robot)
+    plant.reset(robot.home_pose)
+    assert EmulatedBackend(robot, CardEmulator(plant, dac_delay=0.007)).dac_delay() == 0.007
+    with pytest.raises(ValueError, match="dac_delay must lie in"):
+        CardEmulator(plant, dac_delay=0.01)
+    clock = ManualClock()
+    paced = EmulatedBackend(robot, CardEmulator(plant, dac_delay=0.0), realtime=True,
+                            clock=clock)
+    paced.start(plant.q)
+    paced.now()                      # the loop's schedule begins (the pacing clock's origin)
+    paced.read()
+    clock.advance(0.0042)
+    paced.write(np.zeros(3))
+    assert paced.dac_delay() == pytest.approx(0.0042)
+    assert paced.emulator._write_time == pytest.approx(0.0042)

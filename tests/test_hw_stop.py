@@ -204,3 +204,13 @@ def test_observer_follows_a_one_period_brake_that_the_filtered_difference_lags()
     assert np.abs(plant.qd).max() < 0.01                 # the brake stopped it
     assert np.abs(v_obs - plant.qd).max() < 0.02
     assert np.abs(v_filt - plant.qd).max() > 0.05         # still thinks it moves
+
+
+def test_the_open_loop_steps_settings_are_checked_by_name():
+    with pytest.raises(ValueError, match="breakaway_margin"):
+        MotionConfig(breakaway_margin=0.9)     # a push the breakaway may hold
+    with pytest.raises(ValueError, match="catch_share"):
+        MotionConfig(catch_share=1.0)          # a catch that may lift a slider at rest
+    with pytest.raises(ValueError, match="pulse_speed"):
+        MotionConfig(pulse_speed=0.05)
+    MotionConfig(catch_share=0.0)              # a catch that only holds is allowed
