@@ -19,6 +19,8 @@ data-only agent file (:mod:`agents.agent_file`) that is passed on and run, and
 from __future__ import annotations
 
 import json
+import os
+import sys
 import time
 import tomllib
 from dataclasses import dataclass
@@ -119,14 +121,24 @@ TORCH_THREADS = 1
 
 def set_torch_threads(threads: int) -> None:
     """Set torch up for training on the CPU: ``threads`` intra-op threads (a ``ValueError``
-    unless a whole number >= 1), and subnormal floats flushed to zero. Weights, gradients and
+    unless a whole number >= 1), and subnormal floats flushed to zero.
+
+    Before torch is first imported this also sets ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS``
+    (unless already set): torch's OpenMP runtime sizes its pool when it loads, and with a pool
+    of two on this 2-core host one worker spun beside every matrix product, as busy as the
+    main thread, even after ``torch.set_num_threads(1)``; two such runs side by side trained at
+    11 environment steps/s instead of 100-200. Weights, gradients and
     Adam's moments drift into the subnormal range as training goes on, and this CPU computes
     on them many times slower (an update of a 128x128 MLP with subnormal weights: 16 ms, 2.7 ms
     flushed); a value below 1.2e-38 changes no network output that matters."""
-    import torch
 
     if int(threads) != threads or threads < 1:
         raise ValueError(f"torch_threads must be a whole number >= 1, got {threads!r}")
+    if "torch" not in sys.modules:
+        for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(name, str(int(threads)))
+    import torch
+
     torch.set_num_threads(int(threads))
     torch.set_flush_denormal(True)
 
@@ -167,9 +179,11 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     agent's recipe), off for plain RL, whose observation the layout already scales (PPO with it
     reached 18 mm in 30,000 steps, without it 0.84 mm). ``vectorization``: ``"batched"`` (the
     batched vector environment, one process), ``"subprocess"`` (one environment per process
-    for ``n_envs > 1``) or ``"auto"`` (:func:`resolve_vectorization`).
+    for ``n_envs > 1``) or ``"auto"`` (:func:`resolve_vectorization`). ``torch_threads``:
+    torch's threads for the network updates (:func:`set_torch_threads`).
     """
     vectorization = resolve_vectorization(env_id, vectorization)
+    set_torch_threads(torch_threads)
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise

@@ -19,14 +19,20 @@ from prs3_env.robot.run_log import RunLog
 
 
 class CycleLog:
-    """Every cycle to CSV, flushed in chunks of ``chunk`` cycles (a crash loses at most that):
-    time, counts, positions, velocity estimate, reference, desired and applied volts, codes,
-    lateness, compute time, mode."""
+    """Every cycle to CSV, flushed in chunks of ``chunk`` cycles (a crash loses at most that).
+
+    Columns: k (cycle), t [s] (when the encoders were read, from the first cycle), counts,
+    DAC codes, slider positions q [m], velocity estimate qd [m/s], reference q_ref [m] (the
+    policy's reference row, or the rise's and the stop's own reference; empty when there is
+    none), desired and applied volts [V], lateness_s (of the wake-up), write_late_s (of the
+    DAC write against the cycle's deadline), compute_s (the policy's), mode (rise, run, stop)
+    and phase (e.g. ``stop:lower``)."""
 
     COLUMNS = (["k", "t"] + [f"count{i}" for i in range(3)] + [f"code{i}" for i in range(3)]
                + [f"q{i}" for i in range(3)] + [f"qd{i}" for i in range(3)]
                + [f"q_ref{i}" for i in range(3)] + [f"v_desired{i}" for i in range(3)]
-               + [f"v_applied{i}" for i in range(3)] + ["lateness_s", "compute_s", "mode"])
+               + [f"v_applied{i}" for i in range(3)]
+               + ["lateness_s", "write_late_s", "compute_s", "mode", "phase"])
 
     def __init__(self, path: str | Path | None, chunk: int = 100) -> None:
         self.path = None if path is None else Path(path)
@@ -34,6 +40,7 @@ class CycleLog:
         self.rows: list[list[Any]] = []
         self.counts: list[NDArray] = []
         self.codes: list[NDArray] = []
+        self.dac_delays: list[float] = []
         self._fh = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -42,9 +49,14 @@ class CycleLog:
             self._writer.writerow(self.COLUMNS)
         self._pending: list[list[Any]] = []
 
-    def add(self, row: list[Any], counts: NDArray, codes: NDArray) -> None:
+    def add(self, row: list[Any], counts: NDArray, codes: NDArray,
+            dac_delay: float | None = None) -> None:
+        """One cycle: its CSV ``row`` (:attr:`COLUMNS`), counts, DAC codes and, where the
+        backend knows it, the time [s] from the encoders' sample to the DAC write."""
         self.counts.append(counts)
         self.codes.append(codes)
+        if dac_delay is not None:
+            self.dac_delays.append(float(dac_delay))
         self._pending.append(row)
         if len(self._pending) >= self.chunk:
             self.flush()
@@ -63,11 +75,18 @@ class CycleLog:
 
     def save_run_log(self, params: RobotParams, q_home: NDArray, path: str | Path) -> bool:
         """Write the run's counts and codes in the identification's format (``.npz``); False
-        when fewer than two cycles ran (nothing to identify from)."""
+        when fewer than two cycles ran (nothing to identify from). Its ``extra`` records the
+        loop's DAC delay [s] (sample to write; median and largest over the cycles) where the
+        backend measured it: a model identified from the log must simulate the same timing."""
         if len(self.counts) < 2:
             return False
+        extra: dict[str, str | float | int] = {}
+        if self.dac_delays:
+            extra = {"dac_delay_s": float(np.median(self.dac_delays)),
+                     "dac_delay_max_s": float(np.max(self.dac_delays))}
         RunLog.from_signals(params, q_home, np.array(self.counts), np.array(self.codes),
-                            params.file_hash(), "bridge", "prs3 deploy run").save(path)
+                            params.file_hash(), "bridge", "prs3 deploy run",
+                            extra=extra).save(path)
         return True
 
 

@@ -89,10 +89,11 @@ def agent_specs(given: list[str] | None, controllers: list[str]) -> list:
 
     if given == ["none"]:
         return []
-    entries = given or [None]
-    specs = []
+    entries: list[str | None] = list(given) if given else [None]
+    specs: list = []
     for k, entry in enumerate(entries):
         default = "rl_agent" if len(entries) == 1 else f"agent_{k}"
+        path: str | None
         if entry is not None and "=" in entry:
             name, path = entry.split("=", 1)
             if not name.isidentifier():

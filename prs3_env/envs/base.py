@@ -37,17 +37,13 @@ from prs3_env.references import Reference, ReferenceSamples
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
+from prs3_env.sim.plant import DEFAULT_COMPUTE_DELAY
 from prs3_env.sim.rendering import free_camera_config
 
 __all__ = ["DEFAULT_COMPUTE_DELAY", "RENDER_MODES", "RESET_OPTIONS", "PRS3BaseEnv",
            "ReferenceSource", "checked_volts", "display_available", "load_robot",
            "reset_noise_halfwidths"]
 RENDER_MODES = ["human", "rgb_array", "depth_array", "rgbd_tuple"]
-#: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
-#: mean execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3);
-#: with the cycles above the mean and the card accesses, the default takes half the period, which
-#: the physics step divides exactly.
-DEFAULT_COMPUTE_DELAY = 0.005
 
 
 def display_available() -> bool:
