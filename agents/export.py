@@ -234,14 +234,22 @@ def convert_legacy(source: str | Path, out: str | Path) -> Path:
         "source_sha256": _sha256(source)})
 
 
-def checkpoint_normalizer(checkpoint: str | Path) -> Path:
-    """The ``VecNormalize`` file stable-baselines3's ``CheckpointCallback`` wrote beside a
-    checkpoint: ``{prefix}_{N}_steps.zip`` -> ``{prefix}_vecnormalize_{N}_steps.pkl``."""
+def checkpoint_normalizer_path(checkpoint: str | Path) -> Path:
+    """Where the ``VecNormalize`` file of a checkpoint goes, as stable-baselines3's
+    ``CheckpointCallback`` names it: ``{prefix}_{N}_steps.zip`` ->
+    ``{prefix}_vecnormalize_{N}_steps.pkl``."""
     checkpoint = Path(checkpoint)
     match = _CHECKPOINT.match(checkpoint.stem)
     if match is None:
         raise ExportError(f"{checkpoint}: a checkpoint is named PREFIX_N_steps.zip")
-    path = checkpoint.with_name(f"{match['prefix']}_vecnormalize_{match['steps']}_steps.pkl")
+    return checkpoint.with_name(f"{match['prefix']}_vecnormalize_{match['steps']}_steps.pkl")
+
+
+def checkpoint_normalizer(checkpoint: str | Path) -> Path:
+    """The ``VecNormalize`` file written beside a checkpoint (:func:`checkpoint_normalizer_path`);
+    an ``ExportError`` when it is not there."""
+    checkpoint = Path(checkpoint)
+    path = checkpoint_normalizer_path(checkpoint)
     if not path.exists():
         raise ExportError(f"no normaliser {path.name} beside {checkpoint}")
     return path

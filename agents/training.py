@@ -32,7 +32,12 @@ import gymnasium as gym
 import numpy as np
 
 import prs3_env  # noqa: F401  (registers the environments, here and in subprocesses)
-from agents.export import RUN_FILE, checkpoint_normalizer, export_model
+from agents.export import (
+    RUN_FILE,
+    checkpoint_normalizer,
+    checkpoint_normalizer_path,
+    export_model,
+)
 from agents.network import ALGORITHMS
 from agents.wrappers import ResidualAction
 from prs3_env.action import NORMALIZED_SPAN
@@ -260,6 +265,11 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     model.learn(total_timesteps=timesteps, callback=callbacks, progress_bar=progress_bar,
                 reset_num_timesteps=resume is None)
     wall = time.perf_counter() - start
+    # the final model as a checkpoint too (the callback's last one precedes the last update):
+    # what --resume continues from and what the exported agent file is, exactly
+    final = out / "checkpoints" / f"{algo}_{int(model.num_timesteps)}_steps.zip"
+    model.save(str(final))
+    venv.save(str(checkpoint_normalizer_path(final)))
     meta = {**run, "timesteps": int(model.num_timesteps), "wall_time_s": wall,
             "steps_per_s": timesteps / wall, "evaluations": evaluations(out / "eval")}
     if venv.norm_obs:

@@ -238,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algos", nargs="+", choices=sorted(BUDGETS), default=["ppo", "sac"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--sac-seeds", nargs="+", type=int, default=None,
+                        help="SAC's seeds, if not --seeds (SAC's updates cost 5-10x PPO's)")
     parser.add_argument("--ppo-steps", type=int, default=BUDGETS["ppo"])
     parser.add_argument("--sac-steps", type=int, default=BUDGETS["sac"])
     parser.add_argument("--eval-every", type=int, default=10_000)
@@ -248,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     steps = {"ppo": args.ppo_steps, "sac": args.sac_steps}
     specs = [RunSpec(a, s, steps[a], args.eval_every, args.eval_episodes, args.final_episodes)
-             for a in args.algos for s in args.seeds]
+             for a in args.algos
+             for s in (args.sac_seeds if a == "sac" and args.sac_seeds else args.seeds)]
     command = "python -m experiments.learning_curves " + " ".join(
         sys.argv[1:] if argv is None else argv)
     runs = run_all(specs, args.workers)

@@ -397,7 +397,8 @@ def test_agent_command_describes_the_shipped_agent(capsys):
     assert "prs3-agent/2 (data only" in out
     assert "57 -> 128 -> 128 -> 3, relu (24,323 parameters)" in out
     assert "paden_panja(obs) + 0.3 V x a" in out
-    assert meta["command"] in out and "150,000 environment steps" in out and "18.7 min" in out
+    assert meta["command"] in out and "150,000 environment steps" in out
+    assert f"{meta['wall_time_s'] / 60:.1f} min" in out  # the training's wall time, as recorded
     assert f"sha256 {meta['weights_sha256']} (checked)" in out
 
 

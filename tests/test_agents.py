@@ -179,10 +179,13 @@ def test_corrupt_or_foreign_agent_files_fail_clearly(tmp_path):
 
 
 def test_shipped_agent_is_a_residual_on_paden_panja_and_tracks_new_references():
-    """The shipped agent was trained on the kit's earlier, ideal virtual robot: on the robot as
-    built, with the drives' limits and the computation delay, it still runs without failure,
-    within four times Paden-Panja's error (measured 1.9 against 0.6 mm: the friction it learned
-    to compensate is not this robot's; see docs/agents.md)."""
+    """The shipped agent, residual SAC on Paden-Panja trained on the robustness protocol's
+    training conditions (PRS3-TrackRandomized-v0), on a reference it never saw, on the robot as
+    built with the default 5 ms delay: no failure, and well inside Paden-Panja's error (the
+    protocol's paired ratio, agent over Paden-Panja, is about 0.25 in tracking; here 0.22 mm
+    against 0.84 mm; docs/agents.md).
+    A broken agent file (a wrong normaliser, layout or action map) tracks worse than its
+    baseline, not better."""
     from experiments.agent_comparison import HELD_OUT_SEEDS
     from prs3_env.envs.track_v0 import random_training_reference
 
@@ -190,6 +193,7 @@ def test_shipped_agent_is_a_residual_on_paden_panja_and_tracks_new_references():
     meta = policy.meta
     assert meta["algo"] == "sac" and meta["residual"] == "paden_panja"
     assert meta["command"].startswith("prs3 train --algo sac")
+    assert meta["env_id"] == "PRS3-TrackRandomized-v0"
     seed = HELD_OUT_SEEDS[0]
     ref = dataclasses.replace(random_training_reference(ROBOT, np.random.default_rng(seed)),
                               duration=4.0)
@@ -199,7 +203,7 @@ def test_shipped_agent_is_a_residual_on_paden_panja_and_tracks_new_references():
     rms_agent = np.sqrt(np.mean(np.square(agent.metrics["rms_error_m"])))
     rms_paden = np.sqrt(np.mean(np.square(paden.metrics["rms_error_m"])))
     assert agent.metrics["failure"] == ""
-    assert rms_agent <= 4.0 * rms_paden, f"agent {rms_agent * 1e3:.3f} mm, Paden-Panja " \
+    assert rms_agent <= 0.6 * rms_paden, f"agent {rms_agent * 1e3:.3f} mm, Paden-Panja " \
                                          f"{rms_paden * 1e3:.3f} mm"
 
 
