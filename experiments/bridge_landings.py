@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import baselines
+from experiments.faulty_policies import HangsAfter
 from experiments.standard import tracking_reference
 from hw_bridge.backends import EmulatedBackend
 from hw_bridge.emulator import CardEmulator
@@ -77,29 +78,9 @@ class Misbehaving:
         return self.inner.predict(obs)
 
 
-class Hangs:
-    """The Paden-Panja controller that never answers after ``after`` calls (a pure-Python busy
-    loop: it holds its interpreter's lock)."""
-
-    def __init__(self, params: RobotParams, after: int = AFTER) -> None:
-        self.inner = baselines.make("paden_panja", params=params)
-        self.obs_layout = self.inner.obs_layout
-        self.after, self.calls = after, 0
-
-    def reset(self) -> None:
-        self.inner.reset()
-        self.calls = 0
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):  # noqa: ANN001, ANN201, ARG002
-        self.calls += 1
-        while self.calls > self.after:
-            pass
-        return self.inner.predict(obs)
-
-
-def hangs(params: RobotParams, layout=None) -> Hangs:  # noqa: ANN001, ARG001
+def hangs(params: RobotParams, layout=None) -> HangsAfter:  # noqa: ANN001, ARG001
     """The worker's spec ``experiments.bridge_landings:hangs``."""
-    return Hangs(params)
+    return HangsAfter(params, AFTER)
 
 
 def one_path(path: str, delay: float) -> dict[str, Any]:

@@ -59,6 +59,19 @@ class StartReport:
     range_after: int
 
 
+def checked_codes(codes: ArrayLike, channels: int, max_code: int) -> list[int]:
+    """``codes`` as ``channels`` DAC codes, each an integer in ``[0, max_code]``; a
+    ``ValueError`` naming the entry otherwise (every DAC driver checks before it writes any)."""
+    c = np.asarray(codes)
+    if c.shape != (channels,):
+        raise ValueError(f"codes must have shape ({channels},), got {c.shape}")
+    values = c.tolist()
+    for n, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= max_code:
+            raise ValueError(f"codes[{n}] = {v!r} is not an integer in [0, {max_code}]")
+    return values
+
+
 class PCI1720:
     """Advantech PCI-1720: four 12-bit analog outputs, used in immediate mode.
 
@@ -150,14 +163,7 @@ class PCI1720:
         if not self.started:
             raise RuntimeError("PCI1720.write_codes() before safe_start(): the output range is "
                                "not selected yet")
-        c = np.asarray(codes)
-        if c.shape != (self.N_USED,):
-            raise ValueError(f"codes must have shape ({self.N_USED},), got {c.shape}")
-        values = c.tolist()
-        for n, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= self.max_code:
-                raise ValueError(f"codes[{n}] = {v!r} is not an integer in [0, {self.max_code}]")
-        for n, v in enumerate(values):
+        for n, v in enumerate(checked_codes(codes, self.N_USED, self.max_code)):
             self._write_channel(n, v)
 
     def write_volts(self, volts: ArrayLike) -> NDArray[np.int64]:

@@ -23,9 +23,9 @@ import ctypes
 import ctypes.util
 from typing import Any, Protocol
 
-import numpy as np
 from numpy.typing import ArrayLike
 
+from hw_bridge.cards import checked_codes
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 
@@ -202,14 +202,7 @@ class ComediDAC:
     def write_codes(self, codes: ArrayLike) -> None:
         if not self.started:
             raise RuntimeError("ComediDAC.write_codes() before safe_start()")
-        c = np.asarray(codes)
-        if c.shape != (self.N_USED,):
-            raise ValueError(f"codes must have shape ({self.N_USED},), got {c.shape}")
-        values = c.tolist()
-        for n, v in enumerate(values):
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= self.max_code:
-                raise ValueError(f"codes[{n}] = {v!r} is not an integer in [0, {self.max_code}]")
-        for n, v in enumerate(values):
+        for n, v in enumerate(checked_codes(codes, self.N_USED, self.max_code)):
             self._write(n, v)
 
     def zero(self) -> None:
