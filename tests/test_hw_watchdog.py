@@ -46,9 +46,15 @@ def rows_of(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def wait_for(predicate, what: str) -> None:
+def wait_for(predicate, what: str, proc: subprocess.Popen | None = None) -> None:
+    """Poll ``predicate`` until it holds. The verdict comes from the processes, not the clock:
+    with ``proc`` (the run it depends on), that process ending first fails at once; ``WAIT``
+    only keeps a hung machine from hanging the suite."""
     start = time.monotonic()
     while not predicate():
+        if proc is not None and proc.poll() is not None and not predicate():
+            raise AssertionError(f"the run ended (exit {proc.returncode}) before {what}: "
+                                 f"{proc.stderr.read() if proc.stderr else ''}")
         if time.monotonic() - start > WAIT:
             raise AssertionError(f"timed out waiting for {what}")
         time.sleep(0.05)
@@ -91,7 +97,7 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
     # the emulator writes the DAC ``delay`` seconds into each period (0.005 by default)
     proc, paths = launch(tmp_path, "--dac-delay", delay)
     try:
-        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGKILL)
         assert proc.wait(30) == -signal.SIGKILL
         report = tmp_path / "run.supervisor.json"
@@ -110,7 +116,7 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
 def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
     proc, paths = launch(tmp_path, "--watchdog-timeout", "2")
     try:
-        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGSTOP)   # the loop hangs: no more heartbeats
         report = tmp_path / "run.supervisor.json"
         wait_for(report.exists, "the supervisor's report")
@@ -127,7 +133,7 @@ def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
 def test_sighup_lands_the_platform_and_the_run_log_goes_on_to_the_rest(tmp_path):
     proc, paths = launch(tmp_path)
     try:
-        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way")
+        wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGHUP)
         assert proc.wait(WAIT) == 3, proc.stderr.read() if proc.stderr else ""
         rows = rows_of(paths["run.csv"])

@@ -210,3 +210,20 @@ def test_the_single_environment_reproduces_its_recorded_runs(case):
                                    recorded[f"{case}/{key}"].astype(float),
                                    rtol=1e-12, atol=1e-9, err_msg=f"{case}: {key}")
     assert recorded[f"{case}/terminated"].sum() >= 3
+
+
+def test_point_to_point_transition_is_checked_alike_single_and_batched():
+    """One check of ``set_point_transition`` [s] for the reference, the single and the batched
+    environment: a move must end within the set point's 2 s hold."""
+    from prs3_env.envs.point_to_point_v0 import random_set_points
+
+    params = RobotParams.default()
+    for build in (lambda v: gym.make("PRS3-PointToPoint-v0", set_point_transition=v),
+                  lambda v: gym.make_vec("PRS3-PointToPoint-v0", num_envs=2,
+                                         set_point_transition=v),
+                  lambda v: random_set_points(params, np.random.default_rng(0), v)):
+        for bad in (2.0, -0.1, "1"):
+            with pytest.raises(ValueError, match=r"set_point_transition must lie in \[0, 2\) s"):
+                build(bad)
+    ref = random_set_points(params, np.random.default_rng(0), 0.5)
+    assert ref.transition == 0.5 and ref.hold == pytest.approx(1.5)

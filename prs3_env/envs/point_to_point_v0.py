@@ -16,13 +16,20 @@ HOLD = 2.0                           # s per set point
 SET_POINT_TRANSITION = 1.0           # s: minimum-jerk move to each set point
 
 
+def check_set_point_transition(transition: object) -> float:
+    """``set_point_transition`` [s] as a float, or a ``ValueError`` naming it: a move to a set
+    point must end within the set point's ``HOLD`` seconds, ``0 <= transition < HOLD``."""
+    if not (isinstance(transition, int | float) and 0.0 <= transition < HOLD):
+        raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got {transition!r}")
+    return float(transition)
+
+
 def random_set_points(params: RobotParams, rng: np.random.Generator,
                       transition: float = SET_POINT_TRANSITION) -> Reference:
     """The default reference of PRS3-PointToPoint-v0: home for 2 s, then four random set points,
     each reached by a minimum-jerk move of ``transition`` seconds [0, 2) and held for the rest
     of its 2 s (10 s in all); ``transition = 0`` commands each set point as a step."""
-    if not 0.0 <= transition < HOLD:
-        raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got {transition!r}")
+    transition = check_set_point_transition(transition)
     home = np.array(params.home_pose)
     points = [tuple(home)] + [tuple(home + rng.uniform(-1.0, 1.0, 3) * np.array(SET_POINT_SPAN))
                               for _ in range(N_SET_POINTS)]
@@ -65,11 +72,7 @@ class PRS3PointToPointEnv(PRS3BaseEnv):
 
     def __init__(self, *args: Any, set_point_transition: float = SET_POINT_TRANSITION,
                  **kwargs: Any) -> None:
-        if not (isinstance(set_point_transition, int | float)
-                and 0.0 <= set_point_transition < HOLD):
-            raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got "
-                             f"{set_point_transition!r}")
-        self.set_point_transition = float(set_point_transition)
+        self.set_point_transition = check_set_point_transition(set_point_transition)
         super().__init__(*args, **kwargs)
 
     def default_reference(self, rng: np.random.Generator) -> Reference:

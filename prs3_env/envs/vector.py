@@ -43,7 +43,11 @@ from prs3_env.envs import kernel
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
 from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
-from prs3_env.envs.point_to_point_v0 import HOLD, SET_POINT_TRANSITION, random_set_points
+from prs3_env.envs.point_to_point_v0 import (
+    SET_POINT_TRANSITION,
+    check_set_point_transition,
+    random_set_points,
+)
 from prs3_env.envs.track_v0 import random_training_reference
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference
@@ -376,11 +380,7 @@ class PRS3PointToPointVectorEnv(PRS3VectorEnv):
 
     def __init__(self, *args: Any, set_point_transition: float = SET_POINT_TRANSITION,
                  **kwargs: Any) -> None:
-        if not (isinstance(set_point_transition, int | float)
-                and 0.0 <= set_point_transition < HOLD):
-            raise ValueError(f"set_point_transition must lie in [0, {HOLD:g}) s, got "
-                             f"{set_point_transition!r}")
-        self.set_point_transition = float(set_point_transition)
+        self.set_point_transition = check_set_point_transition(set_point_transition)
         super().__init__(*args, **kwargs)
 
     def default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
