@@ -227,6 +227,30 @@ def test_random_smooth_starts_at_the_center_at_rest_and_respects_its_amplitude()
         assert peak[2] == 0.0                                    # amplitude 0: constant
 
 
+def test_random_smooth_peak_bound_is_the_exact_grid_peak_plus_its_error_bounds() -> None:
+    """The compiled peak advances the sines by rotations; at every grid point it must equal the
+    sines evaluated exactly (to its rounding allowance), and the bound must hold on a grid 100x
+    finer."""
+    from prs3_env.references import random_smooth as rs
+    for seed, bandwidth, duration in ((0, 1.0, 10.0), (1, 2.0, 3.0), (2, 0.3, 20.0)):
+        ref = RandomSmooth(HOME, (1.0, 1.0, 1.0), bandwidth, duration, seed=seed)
+        weight = ref._weight  # scaled: the peak is at most 1
+        dt = min(0.02 / bandwidth, ref.fade_in / 50.0)
+        n = int(np.ceil(duration / dt)) + 1
+        dt = duration / (n - 1)
+        peak = np.zeros(3)
+        rs._largest_deviation(n, dt, ref.fade_in, ref._omega, ref._phase, weight, peak)
+        t = np.arange(n) * dt
+        tau = np.clip(t / ref.fade_in, 0.0, 1.0)
+        envelope = tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+        exact = np.abs(envelope[:, None] * np.einsum(
+            "jk,tjk->tj", weight, np.sin(t[:, None, None] * ref._omega + ref._phase))).max(axis=0)
+        np.testing.assert_allclose(peak, exact, rtol=0.0,
+                                   atol=rs.ROUNDING_ALLOWANCE * np.abs(weight).sum(axis=1).min())
+        fine = np.abs(ref.evaluate(np.linspace(0.0, duration, 100 * n))[0] - HOME).max(axis=0)
+        assert np.all(fine <= 1.0) and np.all(fine >= 0.99), fine
+
+
 def test_random_smooth_has_no_content_above_its_bandwidth() -> None:
     bandwidth, dt = 1.0, 0.02
     ref = RandomSmooth(HOME, (0.05, 0.15, 0.15), bandwidth, 300.0, seed=11)

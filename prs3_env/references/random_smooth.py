@@ -15,7 +15,6 @@ from prs3_env.references.base import (
     Reference,
     finite,
     positive,
-    quintic,
     triple,
 )
 from prs3_env.robot.compiled import jit
@@ -36,8 +35,9 @@ class RandomSmooth(Reference):
     ``e(t) = s(t / fade_in)``, s the quintic ``10 u^3 - 15 u^4 + 6 u^5`` (e = 1 after
     ``fade_in``), makes the motion start exactly at the centre with zero velocity and
     acceleration. The scale c_j is set so that the peak ``max |d_j|`` over ``[0, duration]`` is at
-    most ``amplitude_j`` (it is within about 0.1 % of it): the peak is found on a fine grid and
-    raised by a bound on the error of the grid (``max |d''| dt^2 / 8``).
+    most ``amplitude_j`` (within 1 % of it: 0.65 % below at worst over 300 seeds at 0.3-2 Hz): the
+    peak is found on a fine grid and raised by a bound on the error of the grid
+    (``max |d''| dt^2 / 8``) and of the compiled sum's rounding.
 
     center (z [m], roll [rad], pitch [rad]); amplitude [m, rad, rad] >= 0; bandwidth [Hz] > 0.05;
     duration [s] > 0; seed: int >= 0; n_components >= 1; fade_in [s], 0 < fade_in <= duration.
@@ -103,29 +103,26 @@ class RandomSmooth(Reference):
                    n_components, fade_in)
 
     def _peak_bound(self) -> NDArray[np.float64]:
-        """Upper bound of max |e(t) g_j(t)| over [0, duration] for the unscaled weights, (3,)."""
+        """Upper bound of max |e(t) g_j(t)| over [0, duration] for the unscaled weights, (3,):
+        the largest value on a uniform grid of spacing ``dt``, raised by the grid's error bound
+        ``max |(e g_j)''| dt^2 / 8`` and by the rounding of the compiled sum (see
+        :func:`_largest_deviation`)."""
         dt = min(0.02 / self.bandwidth, self.fade_in / 50.0)
         n = int(math.ceil(self.duration / dt)) + 1
-        grid = np.linspace(0.0, self.duration, n)
         dt = self.duration / (n - 1)
         peak = np.zeros(3)
-        _largest_deviation(grid, quintic(grid / self.fade_in)[0], self._omega, self._phase,
-                           self._weight, peak)
+        _largest_deviation(n, dt, self.fade_in, self._omega, self._phase, self._weight, peak)
         w, om = np.abs(self._weight), self._omega
         s0, s1, s2 = w.sum(axis=1), (w * om).sum(axis=1), (w * om**2).sum(axis=1)
         e1, e2 = 1.875 / self.fade_in, (10.0 / math.sqrt(3.0)) / self.fade_in**2
-        return peak + (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0
+        rounding = ROUNDING_ALLOWANCE * s0
+        return peak + (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0 + rounding
 
     def _deviation(self, ts: NDArray[np.float64]) -> Evaluation:
-        arg = ts[:, None, None] * self._omega + self._phase          # (N, 3, K)
-        sin, cos = np.sin(arg), np.cos(arg)
-        w, om = self._weight, self._omega
-        g0 = np.sum(w * sin, axis=-1)
-        g1 = np.sum(w * om * cos, axis=-1)
-        g2 = -np.sum(w * om * om * sin, axis=-1)
-        e0, e1, e2 = quintic(ts / self.fade_in)
-        e0, e1, e2 = e0[:, None], (e1 / self.fade_in)[:, None], (e2 / self.fade_in**2)[:, None]
-        return e0 * g0, e1 * g0 + e0 * g1, e2 * g0 + 2.0 * e1 * g1 + e0 * g2
+        out = np.empty((3, ts.shape[0], 3))
+        _deviation_rows(np.ascontiguousarray(ts, dtype=np.float64), self.fade_in, self._omega,
+                        self._phase, self._weight, out)
+        return out[0], out[1], out[2]
 
     @property
     def frequencies(self) -> NDArray[np.float64]:
@@ -139,18 +136,70 @@ class RandomSmooth(Reference):
 
 
 
+#: Grid points between exact evaluations of the sines in :func:`_largest_deviation`.
+RESYNC = 64
+#: Bound on the relative rounding of the rotated sines of :func:`_largest_deviation` (at most
+#: :data:`RESYNC` rotations of a few ulps each, 1.1e-16), times the sum of the |weights|.
+ROUNDING_ALLOWANCE = 1e-12
+
+
 @jit
-def _largest_deviation(ts, envelope, omega, phase, weight, peak):  # pragma: no cover
-    """``max_t |e(t) g_j(t)|`` over the times ``ts`` into ``peak`` (3,), compiled: the first
-    result of :meth:`RandomSmooth._deviation` at each time (envelope ``e``, the sum of the
-    weighted sines in order) without the derivatives, and no (N, 3, K) temporaries."""
+def _largest_deviation(n, dt, fade_in, omega, phase, weight, peak):  # pragma: no cover
+    """``max |e(t) g_j(t)|`` over the grid ``t = i dt``, i < n, into ``peak`` (3,), compiled.
+
+    ``g_j(t) = sum_k w_jk sin(omega_jk t + phase_jk)`` and ``e`` the fade-in envelope. The sines
+    are advanced along the grid by a rotation (sin and cos of ``omega dt``) and evaluated exactly
+    every :data:`RESYNC` points, so that their rounding stays under ``RESYNC`` rotations' worth
+    (:data:`ROUNDING_ALLOWANCE`). The components of a coordinate advance side by side (their
+    rotations are independent, which the processor overlaps); no array of the grid's size."""
+    n_comp = omega.shape[1]
+    sin = np.empty(n_comp)
+    cos = np.empty(n_comp)
+    step_sin = np.empty(n_comp)
+    step_cos = np.empty(n_comp)
     for j in range(3):
+        for k in range(n_comp):
+            step_sin[k], step_cos[k] = math.sin(omega[j, k] * dt), math.cos(omega[j, k] * dt)
         largest = 0.0
-        for t in range(ts.shape[0]):
-            g = 0.0
-            for k in range(omega.shape[1]):
-                g += weight[j, k] * math.sin(ts[t] * omega[j, k] + phase[j, k])
-            value = abs(envelope[t] * g)
-            if value > largest:
-                largest = value
+        for start in range(0, n, RESYNC):
+            for k in range(n_comp):
+                arg = omega[j, k] * (start * dt) + phase[j, k]
+                sin[k], cos[k] = math.sin(arg), math.cos(arg)
+            for i in range(start, min(start + RESYNC, n)):
+                g = 0.0
+                for k in range(n_comp):
+                    s, c = sin[k], cos[k]
+                    g += weight[j, k] * s
+                    sin[k] = s * step_cos[k] + c * step_sin[k]
+                    cos[k] = c * step_cos[k] - s * step_sin[k]
+                tau = min(i * dt / fade_in, 1.0)
+                value = abs(tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)) * g)
+                if value > largest:
+                    largest = value
         peak[j] = largest
+
+
+@jit
+def _deviation_rows(ts, fade_in, omega, phase, weight, out):  # pragma: no cover
+    """The deviation ``d = e g``, its rate and acceleration at the times ``ts`` into
+    ``out[0]``, ``out[1]``, ``out[2]`` (each (N, 3)), compiled; ``e`` the fade-in envelope
+    (:func:`~prs3_env.references.base.quintic` of ``t / fade_in``)."""
+    for i in range(ts.shape[0]):
+        t = ts[i]
+        tau = min(max(t / fade_in, 0.0), 1.0)
+        t2 = tau * tau
+        e0 = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        e1 = 30.0 * t2 * (1.0 - tau) ** 2 / fade_in
+        e2 = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (fade_in * fade_in)
+        for j in range(3):
+            g0 = g1 = g2 = 0.0
+            for k in range(omega.shape[1]):
+                w, om = weight[j, k], omega[j, k]
+                arg = t * om + phase[j, k]
+                sn, cs = math.sin(arg), math.cos(arg)
+                g0 += w * sn
+                g1 += w * om * cs
+                g2 -= w * om * om * sn
+            out[0, i, j] = e0 * g0
+            out[1, i, j] = e1 * g0 + e0 * g1
+            out[2, i, j] = e2 * g0 + 2.0 * e1 * g1 + e0 * g2
