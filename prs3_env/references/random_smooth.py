@@ -103,20 +103,12 @@ class RandomSmooth(Reference):
                    n_components, fade_in)
 
     def _peak_bound(self) -> NDArray[np.float64]:
-        """Upper bound of max |e(t) g_j(t)| over [0, duration] for the unscaled weights, (3,):
-        the largest value on a uniform grid of spacing ``dt``, raised by the grid's error bound
-        ``max |(e g_j)''| dt^2 / 8`` and by the rounding of the compiled sum (see
-        :func:`_largest_deviation`)."""
-        dt = min(0.02 / self.bandwidth, self.fade_in / 50.0)
-        n = int(math.ceil(self.duration / dt)) + 1
-        dt = self.duration / (n - 1)
-        peak = np.zeros(3)
-        _largest_deviation(n, dt, self.fade_in, self._omega, self._phase, self._weight, peak)
-        w, om = np.abs(self._weight), self._omega
-        s0, s1, s2 = w.sum(axis=1), (w * om).sum(axis=1), (w * om**2).sum(axis=1)
-        e1, e2 = 1.875 / self.fade_in, (10.0 / math.sqrt(3.0)) / self.fade_in**2
-        rounding = ROUNDING_ALLOWANCE * s0
-        return peak + (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0 + rounding
+        """Upper bound of max |e(t) g_j(t)| over [0, duration] for the weights, (3,)
+        (:func:`_peak_bound_of`)."""
+        peak = np.empty(3)
+        _peak_bound_of(self.duration, self.bandwidth, self.fade_in, self._omega, self._phase,
+                       self._weight, peak)
+        return peak
 
     def _deviation(self, ts: NDArray[np.float64]) -> Evaluation:
         out = np.empty((3, ts.shape[0], 3))
@@ -144,6 +136,31 @@ ROUNDING_ALLOWANCE = 1e-12
 
 
 @jit
+def _peak_bound_of(duration, bandwidth, fade_in, omega, phase, weight,
+                   peak):  # pragma: no cover
+    """Upper bound of ``max |e(t) g_j(t)|`` over [0, ``duration``] into ``peak`` (3,): the
+    largest value on a uniform grid of spacing ``dt <= min(0.02 / bandwidth, fade_in / 50)``
+    (:func:`_largest_deviation`), raised by the grid's error bound ``max |(e g_j)''| dt^2 / 8``
+    and by the rounding allowance of the rotated sines (:data:`ROUNDING_ALLOWANCE`).
+
+    ``|(e g)''| <= |e''| sum w + 2 |e'| sum w omega + sum w omega^2``, with the quintic's
+    ``max |e'| = 1.875 / fade_in`` and ``max |e''| = (10 / sqrt 3) / fade_in^2``."""
+    dt = min(0.02 / bandwidth, fade_in / 50.0)
+    n = int(math.ceil(duration / dt)) + 1
+    dt = duration / (n - 1)
+    _largest_deviation(n, dt, fade_in, omega, phase, weight, peak)
+    e1, e2 = 1.875 / fade_in, (10.0 / math.sqrt(3.0)) / fade_in**2
+    for j in range(3):
+        s0 = s1 = s2 = 0.0
+        for k in range(omega.shape[1]):
+            w, om = abs(weight[j, k]), omega[j, k]
+            s0 += w
+            s1 += w * om
+            s2 += w * om * om
+        peak[j] += (e2 * s0 + 2.0 * e1 * s1 + s2) * dt * dt / 8.0 + ROUNDING_ALLOWANCE * s0
+
+
+@jit
 def _largest_deviation(n, dt, fade_in, omega, phase, weight, peak):  # pragma: no cover
     """``max |e(t) g_j(t)|`` over the grid ``t = i dt``, i < n, into ``peak`` (3,), compiled.
 
@@ -151,32 +168,33 @@ def _largest_deviation(n, dt, fade_in, omega, phase, weight, peak):  # pragma: n
     are advanced along the grid by a rotation (sin and cos of ``omega dt``) and evaluated exactly
     every :data:`RESYNC` points, so that their rounding stays under ``RESYNC`` rotations' worth
     (:data:`ROUNDING_ALLOWANCE`). The components of a coordinate advance side by side (their
-    rotations are independent, which the processor overlaps); no array of the grid's size."""
+    rotations are independent, which the processor overlaps: all 3 x K of them at each point);
+    no array of the grid's size."""
     n_comp = omega.shape[1]
-    sin = np.empty(n_comp)
-    cos = np.empty(n_comp)
-    step_sin = np.empty(n_comp)
-    step_cos = np.empty(n_comp)
+    sin, cos = np.empty((3, n_comp)), np.empty((3, n_comp))
+    step_sin, step_cos = np.empty((3, n_comp)), np.empty((3, n_comp))
     for j in range(3):
+        peak[j] = 0.0
         for k in range(n_comp):
-            step_sin[k], step_cos[k] = math.sin(omega[j, k] * dt), math.cos(omega[j, k] * dt)
-        largest = 0.0
-        for start in range(0, n, RESYNC):
+            step_sin[j, k], step_cos[j, k] = math.sin(omega[j, k] * dt), math.cos(omega[j, k] * dt)
+    for start in range(0, n, RESYNC):
+        for j in range(3):
             for k in range(n_comp):
                 arg = omega[j, k] * (start * dt) + phase[j, k]
-                sin[k], cos[k] = math.sin(arg), math.cos(arg)
-            for i in range(start, min(start + RESYNC, n)):
+                sin[j, k], cos[j, k] = math.sin(arg), math.cos(arg)
+        for i in range(start, min(start + RESYNC, n)):
+            tau = min(i * dt / fade_in, 1.0)
+            envelope = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+            for j in range(3):
                 g = 0.0
                 for k in range(n_comp):
-                    s, c = sin[k], cos[k]
+                    s, c = sin[j, k], cos[j, k]
                     g += weight[j, k] * s
-                    sin[k] = s * step_cos[k] + c * step_sin[k]
-                    cos[k] = c * step_cos[k] - s * step_sin[k]
-                tau = min(i * dt / fade_in, 1.0)
-                value = abs(tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)) * g)
-                if value > largest:
-                    largest = value
-        peak[j] = largest
+                    sin[j, k] = s * step_cos[j, k] + c * step_sin[j, k]
+                    cos[j, k] = c * step_cos[j, k] - s * step_sin[j, k]
+                value = abs(envelope * g)
+                if value > peak[j]:
+                    peak[j] = value
 
 
 @jit

@@ -19,15 +19,6 @@ NUMPY = SimpleNamespace(cos=np.cos, sin=np.sin, sqrt=np.sqrt, atan2=np.arctan2,
                         absmax=lambda x: float(np.max(np.abs(x))))
 
 
-def all_positive(m, x) -> bool:
-    """``x > 0`` for a float (MATH) or every entry of an array (NUMPY)."""
-    return x > 0.0 if m is MATH else bool(np.all(x > 0.0))
-
-
-def dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
