@@ -1,6 +1,6 @@
 """How fast the bridge's stops land the platform on the emulated cards, over computation delays.
 
-``python -m experiments.bridge_landings [--delays 0 0.005 0.008] [--sigkill]``
+``python -m experiments.bridge_landings [--delays 0 0.005 0.008] [--sigkill] [--plant drawing]``
 
 For each delay [s] (the time from the encoders' sample to the DAC write, which the emulator
 applies each period) and each way a run ends, a tracking run of the Paden-Panja controller on
@@ -11,7 +11,9 @@ on the DAC. Sensing stops are judged on the emulated robot's true speeds instead
 they distrust may read anything): after the brake, and over the steps down and the release.
 The inverted encoder reports how far its slider really rose. ``--sigkill`` adds the SIGKILL of
 a ``prs3 deploy`` loop and the supervisor's landing (subprocesses; the kill's moment depends on
-the host, the landing's figures do not).
+the host, the landing's figures do not). The emulated robot is the bundled robot as built (its
+friction 0.84-1.33 times the robot file's, 3 % heavier, its motors within 4 %), the bridge
+knowing only its drawing; ``--plant drawing`` emulates the drawing itself.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import DEFAULT_COMPUTE_DELAY, Plant
 
 P = RobotParams.default()
+#: the robots the emulator may move: the bridge knows ``P``, their drawing
+PLANTS = {"as-built": RobotParams.default_as_built(), "drawing": P}
 #: a tracking reference the controller follows at up to 0.3 m/s: the loop's speed limit is
 #: raised to 0.34 m/s for it (as in tests/test_hw_loop.py)
 LOOSE = SafetyConfig(max_volts=10.0, max_slew=1e4, max_speed=0.34)
@@ -83,11 +87,12 @@ def hangs(params: RobotParams, layout=None) -> HangsAfter:  # noqa: ANN001, ARG0
     return HangsAfter(params, AFTER)
 
 
-def one_path(path: str, delay: float) -> dict[str, Any]:
-    """One run ending by ``path`` with the DAC written ``delay`` [s] into each period."""
+def one_path(path: str, delay: float, plant_name: str = "as-built") -> dict[str, Any]:
+    """One run ending by ``path`` with the DAC written ``delay`` [s] into each period, on the
+    emulated robot ``plant_name`` (a key of :data:`PLANTS`)."""
     reference = dataclasses.replace(tracking_reference(P), duration=3.0)
     start = START_REST if path == "inverted encoder" else START_POSE
-    plant = Plant(P)
+    plant = Plant(PLANTS[plant_name])
     plant.reset(rest_pose(P) if start == START_REST else reference.initial_pose())
     emulator = CardEmulator(plant, dac_delay=delay,
                             encoder_sign=(-1, 1, 1) if path == "inverted encoder" else 1)
@@ -121,7 +126,8 @@ def one_path(path: str, delay: float) -> dict[str, Any]:
         with open(log) as fh:
             rows = list(csv.DictReader(fh))
     stop = [i for i, r in enumerate(rows) if r["mode"] == "stop"]
-    out: dict[str, Any] = {"path": path, "delay_ms": delay * 1e3, "kind": summary.stop_kind,
+    out: dict[str, Any] = {"plant": plant_name, "path": path, "delay_ms": delay * 1e3,
+                           "kind": summary.stop_kind,
                            "ended": summary.ended[:60],
                            "brake": summary.brake_speed_m_s,
                            "after_brake": summary.stop_max_speed_m_s,
@@ -143,9 +149,9 @@ def one_path(path: str, delay: float) -> dict[str, Any]:
 
 
 
-def sigkill(delay: float) -> dict[str, Any]:
-    """``prs3 deploy`` on the emulated cards, its loop killed with SIGKILL after 200 logged
-    cycles: the supervisor's landing (its report and log)."""
+def sigkill(delay: float, plant_name: str = "as-built") -> dict[str, Any]:
+    """``prs3 deploy`` on the emulated cards (robot ``plant_name``), its loop killed with
+    SIGKILL after 200 logged cycles: the supervisor's landing (its report and log)."""
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as folder:
         f = Path(folder)
@@ -153,6 +159,10 @@ def sigkill(delay: float) -> dict[str, Any]:
                "--backend", "emulated", "--start", "pose", "--duration", "8",
                "--dac-delay", str(delay), "--log", str(f / "run.csv"),
                "--emulator-state", str(f / "state.json")]
+        if plant_name == "drawing":
+            drawing = f / "drawing.toml"
+            drawing.write_text(P.to_toml_string())
+            cmd += ["--emulated-robot", str(drawing)]
         proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
@@ -174,7 +184,7 @@ def sigkill(delay: float) -> dict[str, Any]:
         finally:
             if proc.poll() is None:
                 proc.kill()
-    return {"path": "SIGKILL (supervisor)", "delay_ms": delay * 1e3,
+    return {"plant": plant_name, "path": "SIGKILL (supervisor)", "delay_ms": delay * 1e3,
             "kind": outcome["stop_kind"], "ended": outcome["why"][:60],
             "brake": outcome["brake_speed_m_s"], "after_brake": outcome["stop_max_speed_m_s"],
             "on_stops": max(state["q"]) < P.slider_min + 1e-4,
@@ -191,15 +201,17 @@ def main(argv: list[str] | None = None) -> int:
                         default=[0.0, DEFAULT_COMPUTE_DELAY, 0.008])
     parser.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS)
     parser.add_argument("--sigkill", action="store_true")
+    parser.add_argument("--plant", choices=sorted(PLANTS), default="as-built",
+                        help="the robot the emulator moves (the bridge knows the drawing)")
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
     rows = []
     for delay in args.delays:
         for path in args.paths:
-            rows.append(one_path(path, delay))
+            rows.append(one_path(path, delay, args.plant))
             _print(rows[-1])
         if args.sigkill:
-            rows.append(sigkill(delay))
+            rows.append(sigkill(delay, args.plant))
             _print(rows[-1])
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
@@ -209,8 +221,8 @@ def main(argv: list[str] | None = None) -> int:
 def _print(row: dict[str, Any]) -> None:
     extra = "".join(f" {k}={v:.4g}" if isinstance(v, float) else f" {k}={v}"
                     for k, v in row.items()
-                    if k not in ("path", "delay_ms", "kind", "ended", "brake", "after_brake",
-                                 "on_stops", "dac_0x800"))
+                    if k not in ("plant", "path", "delay_ms", "kind", "ended", "brake",
+                                 "after_brake", "on_stops", "dac_0x800"))
     print(f"{row['delay_ms']:4.1f} ms  {row['path']:22s} {row['kind']:10s} brake "
           f"{row['brake']:.4f}  after {row['after_brake']:.4f} m/s  on stops {row['on_stops']}"
           f"  0x800 {row['dac_0x800']}{extra}   ({row['ended']})", flush=True)

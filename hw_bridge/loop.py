@@ -261,7 +261,7 @@ class _Run:
         if kind == SENSING:
             q_good = self.guard.q_good if self.guard.q_good is not None else q
             self.stop = SensingStop(model, cfg, q_good, self.guard.qd_good, self.applied,
-                                    reason)
+                                    reason, suspect)
             self.suspect = suspect
         else:
             self.stop = ControlledStop(model, cfg, q, self.tracker.qd, self.applied, reason)
@@ -273,7 +273,7 @@ class _Run:
         self.ended = f"{self.ended}; then {reason}"
         q_good = self.guard.q_good if self.guard.q_good is not None else q
         self.stop = SensingStop(self.model, self.motion_config, q_good, self.guard.qd_good,
-                                self.applied, reason)
+                                self.applied, reason, suspect)
         self.suspect = suspect
 
     # --- one cycle -------------------------------------------------------------------------

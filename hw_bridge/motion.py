@@ -49,7 +49,11 @@ class MotionConfig:
     pulse_speed [m/s], the speed a push may reach on the robot file's friction; catch_share,
     share of the breakaway friction the catch pushes up with after a push (below 1: it cannot
     lift a slider at rest); sensing_margin, multiple of the descent time the friction model
-    expects; sensing_release_time [s], the ramp to 0 V after the steps;
+    expects; sensing_release_time [s], the ramp to 0 V after the steps; friction_tolerance,
+    the share by which each slider's friction may differ from the robot file's (0.3: the
+    steps are planned to stay slow at 0.7 times the robot file's friction and to go down at
+    1.3 times it; a built robot's ball nuts and guides scatter by about 0.2, one standard
+    deviation, docs/hardware.md);
     observer_alpha, observer_beta: the observer's gains; gains: the servo's.
     """
 
@@ -71,6 +75,7 @@ class MotionConfig:
     catch_share: float = 0.1
     sensing_margin: float = 2.0
     sensing_release_time: float = 2.0
+    friction_tolerance: float = 0.3
     observer_alpha: float = 0.5
     observer_beta: float = 0.3
     gains: ServoGains = field(default_factory=ServoGains)
@@ -80,7 +85,8 @@ class MotionConfig:
             if f.name == "gains":
                 continue
             value = getattr(self, f.name)
-            least = 0.0 if f.name == "catch_share" else None   # a catch may just hold
+            # a catch may just hold; a robot file may be trusted to know its friction
+            least = 0.0 if f.name in ("catch_share", "friction_tolerance") else None
             if not (isinstance(value, int | float) and math.isfinite(value)
                     and (value > 0 if least is None else value >= least)):
                 raise ValueError(f"MotionConfig.{f.name} must be a positive number, got "
@@ -93,6 +99,13 @@ class MotionConfig:
                              f"exceed 1 and catch_share ({self.catch_share}) stay below 1: a "
                              "step must unstick a slider the breakaway holds, a catch must "
                              "not lift one")
+        if not self.friction_tolerance < min(self.breakaway_margin - 1.0, 1.0 - self.catch_share):
+            raise ValueError(f"MotionConfig.friction_tolerance ({self.friction_tolerance}) "
+                             f"must stay below breakaway_margin - 1 "
+                             f"({self.breakaway_margin - 1.0:g}) and 1 - catch_share "
+                             f"({1.0 - self.catch_share:g}): a step must unstick a slider whose "
+                             "friction is that much above the robot file's, a catch must not "
+                             "lift one whose friction is that much below")
         if self.pulse_speed > 0.03:
             raise ValueError(f"MotionConfig.pulse_speed = {self.pulse_speed} m/s: a landing "
                              "faster than 0.03 m/s is not a slow one")

@@ -16,9 +16,11 @@
   velocity the model predicts at the first write (from the last good state, or, when the
   encoder's own estimate is suspect, from the commands), within the motion clamp; ``hold``:
   gravity at the last good pose; ``step``: short pushes down, each caught to rest by the
-  slider's own friction, for the descent the robot file's friction leads to expect times
-  ``sensing_margin``; ``release``: the hold ramps to 0 V. Its speed depends on how well the
-  robot file knows the friction (docs/hardware.md).
+  slider's own friction, planned across the friction's tolerance (``friction_tolerance``: slow
+  on the least friction, long enough on the most) with the gravity hold following the
+  sliders down (the trusted encoders' positions, the planned ones of the others); ``release``:
+  the hold ramps to 0 V. Its speed depends on how well the robot file knows the friction
+  (docs/hardware.md).
 
 The bridge writes the DAC a computation after it samples the encoders (``delay``, from the
 backend): each motion computes its command for the state the model predicts at the write, under
@@ -30,6 +32,7 @@ Both count their time in control periods. SI units: m, m/s, V, N, s.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -159,17 +162,30 @@ class SensingStop(ServoMotion):
 
     All three sliders step together. Each step ends at rest whatever the step before did, so
     errors of the model do not add up into speed: they only change how far a step goes. The
-    steps go on for ``sensing_margin`` times the time the friction model expects the highest
-    slider to need to reach its stop; then the command ramps to 0 V over
-    ``sensing_release_time``.
+    push's length and the catch's are planned on ``1 - friction_tolerance`` times the robot
+    file's friction (the fastest push, the longest catch), the number of steps on
+    ``1 + friction_tolerance`` times it (the shortest step), times ``sensing_margin``; then the
+    command ramps to 0 V over ``sensing_release_time``. The gravity hold under the steps is
+    recomputed every period where the sliders are: the encoders not in ``suspect`` are read
+    (an empty ``suspect``: none is), the others are taken where the steps should have brought
+    them. As the sliders part, the platform's weight shifts onto the lowest: on the robot as
+    built, a hold kept at the start pose let the slider with the least friction run away at
+    0.045 m/s after a frozen encoder (0.067 m/s after an encoder jump).
     """
 
     kind = SENSING
 
     def __init__(self, model: DynamicModel, config: MotionConfig, q_good: ArrayLike,
-                 qd_good: ArrayLike, volts: ArrayLike, reason: str = "") -> None:
+                 qd_good: ArrayLike, volts: ArrayLike, reason: str = "",
+                 suspect: Sequence[int] = ()) -> None:
         super().__init__(model, config, q_good, qd_good, volts)
         self.reason = reason
+        #: sliders whose encoders the gravity hold may read (none when ``suspect`` is empty:
+        #: every encoder is suspect)
+        self.trusted = np.zeros(3, dtype=bool)
+        if suspect:
+            self.trusted[:] = True
+            self.trusted[list(suspect)] = False
         q0 = np.array(q_good, dtype=float)
         p = self.params
         self.q_good = q0
@@ -179,31 +195,37 @@ class SensingStop(ServoMotion):
         self.v_left = np.array(qd_good, dtype=float)
         self.brake_dv = decel * self.dt
         self.q_ref = q0.copy()
-        # the steps, planned on the robot file's friction and the model's gravity and masses
+        # the steps, planned on the model's gravity and masses and on the robot file's friction
+        # scaled across its tolerance: a push may last as long as it stays slow on the least
+        # friction, a catch as long as the least friction takes to stop the slider, and the
+        # descent as many steps as the most friction needs
         gravity = model.volts_to_force(self.hold_volts)
+        low, high = 1.0 - config.friction_tolerance, 1.0 + config.friction_tolerance
         push = config.breakaway_margin * p.static_friction
         catch = config.catch_share * p.static_friction
         self.push_volts = self.model.force_to_volts(np.full(3, push))
         self.catch_volts = self.model.force_to_volts(np.full(3, catch))
+        mass = self.observer.mass
+
+        def respond(pushes: int, catches: int, scale: float) -> tuple[NDArray, NDArray, NDArray]:
+            return step_response(p, mass, gravity, [gravity - push] * pushes
+                                 + [gravity + catch] * catches, self.dt, friction_scale=scale)
+
         self.n_push = 1
         while self.n_push < round(1.0 / self.dt):     # at most a second of push
-            _, peak, _ = step_response(p, self.observer.mass, gravity,
-                                       [gravity - push] * (self.n_push + 1), self.dt)
-            if np.max(peak) > config.pulse_speed:
+            if np.max(respond(self.n_push + 1, 0, low)[1]) > config.pulse_speed:
                 break
             self.n_push += 1
         self.n_catch = 1
-        while True:
-            _, _, v_end = step_response(p, self.observer.mass, gravity,
-                                        [gravity - push] * self.n_push
-                                        + [gravity + catch] * self.n_catch, self.dt)
-            if np.all(v_end == 0.0) or self.n_catch >= round(1.0 / self.dt):
-                break
+        while (np.any(respond(self.n_push, self.n_catch, low)[2] != 0.0)
+               and self.n_catch < round(1.0 / self.dt)):
             self.n_catch += 1
         self.n_catch += 1
-        travel, self.step_peak, _ = step_response(
-            p, self.observer.mass, gravity,
-            [gravity - push] * self.n_push + [gravity + catch] * self.n_catch, self.dt)
+        _, self.step_peak, _ = respond(self.n_push, self.n_catch, low)
+        travel, _, _ = respond(self.n_push, self.n_catch, high)
+        #: a step's travel [m] on the robot file's own friction: where the hold expects a
+        #: slider whose encoder it may not read
+        self.step_travel, _, _ = respond(self.n_push, self.n_catch, 1.0)
         height = np.maximum(q0 - p.slider_min, 0.0) + config.overtravel
         #: number of steps of the descent (0: the friction model expects a step to move no slider)
         self.n_steps = (int(np.ceil(config.sensing_margin * np.max(height / travel)))
@@ -256,34 +278,51 @@ class SensingStop(ServoMotion):
                 self._enter("step" if self.n_steps else "release")
             return self.hold_volts.copy()
         if self.phase == "step":
+            hold = self._hold_along(q, k // self.step_periods)
             if k + 1 >= self.n_steps * self.step_periods:
                 self._enter("release")
             if k % self.step_periods < self.n_push:
-                volts = self.hold_volts - self.push_volts
+                volts = hold - self.push_volts
             else:
-                volts = self.hold_volts + self.catch_volts
+                volts = hold + self.catch_volts
             return np.clip(volts, -cfg.motion_volts, cfg.motion_volts)
+        hold = self._hold_along(q, self.n_steps)
         left = max(1.0 - (k + 1) * self.dt / cfg.sensing_release_time, 0.0)
         if left == 0.0:
             self.done = True
             self._enter("done")
-        return self.hold_volts * left
+        return hold * left
+
+    def _hold_along(self, q_measured: NDArray, steps: int) -> NDArray:
+        """The gravity hold [V] after ``steps`` steps of the descent: at the trusted encoders'
+        positions and, for the others, where the steps should have taken their sliders on
+        the robot file's friction (no lower than the stops). As the sliders part, the
+        platform's weight moves onto the lowest; a hold kept at the start pose would let that
+        slider run away."""
+        planned = np.maximum(self.q_good - steps * self.step_travel, self.params.slider_min)
+        read = self.trusted & np.isfinite(q_measured)
+        q = np.where(read, q_measured, planned)
+        return self._feedforward(q, np.zeros(3), np.zeros(3))
 
 
 def step_response(params: RobotParams, mass: ArrayLike, gravity: ArrayLike,
-                  forces: list[NDArray], dt: float,
-                  substeps: int = 20) -> tuple[NDArray, NDArray, NDArray]:
+                  forces: list[NDArray], dt: float, substeps: int = 20,
+                  friction_scale: ArrayLike = 1.0) -> tuple[NDArray, NDArray, NDArray]:
     """How a slider at rest responds to drive forces held one period each, on the robot
     file's friction: (downward travel [m], peak speed [m/s], final velocity [m/s]) per slider.
 
     ``mass`` [kg] and ``gravity`` [N] per slider; ``forces`` [N] upward, one array (or scalar)
     per period of ``dt`` [s], integrated in ``substeps`` Euler steps per period. The friction
-    is the robot file's: at rest the breakaway level ``static_friction``, sliding the Stribeck
-    curve ``F_c + (F_s - F_c) exp(-(v / v_s)^2)`` and viscous friction, plus the screw's loss
+    is the robot file's, times ``friction_scale`` (per slider or one number): at rest the
+    breakaway level ``static_friction``, sliding the Stribeck curve
+    ``F_c + (F_s - F_c) exp(-(v / v_s)^2)`` and viscous friction, plus the screw's loss
     ``(1 - screw_efficiency)`` times the drive force; a slider whose speed would change sign
     stops.
     """
     p = params
+    scale = np.broadcast_to(np.asarray(friction_scale, dtype=float), (3,))
+    f_s, f_c, f_v = scale * p.static_friction, scale * p.coulomb_friction, \
+        scale * p.viscous_friction
     m = np.broadcast_to(np.asarray(mass, dtype=float), (3,))
     g = np.broadcast_to(np.asarray(gravity, dtype=float), (3,))
     h = dt / substeps
@@ -294,12 +333,12 @@ def step_response(params: RobotParams, mass: ArrayLike, gravity: ArrayLike,
         net = drive - g                                    # upward, before friction [N]
         for _ in range(substeps):
             moving = v != 0.0
-            level = np.where(moving, p.coulomb_friction + (p.static_friction - p.coulomb_friction)
-                             * np.exp(-((v / p.stribeck_velocity) ** 2)), p.static_friction)
+            level = np.where(moving, f_c + (f_s - f_c) * np.exp(-((v / p.stribeck_velocity) ** 2)),
+                             f_s)
             level = level + loss * np.abs(drive)
             stuck = ~moving & (np.abs(net) <= level)
             direction = np.where(moving, np.sign(v), np.sign(net))
-            f = net - direction * level - p.viscous_friction * v
+            f = net - direction * level - f_v * v
             v_new = np.where(stuck, 0.0, v + f / m * h)
             v_new = np.where(moving & (v_new * v < 0.0), 0.0, v_new)
             x = x + 0.5 * (v + v_new) * h

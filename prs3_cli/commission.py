@@ -11,7 +11,7 @@ import argparse
 import sys
 import tempfile
 
-from prs3_cli.common import load_robot
+from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 
 BACKENDS = ("emulated", "devport", "comedi")
 
@@ -26,6 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     com.add_argument("--out", required=True, help="the hardware file to write (TOML)")
     com.add_argument("--backend", choices=BACKENDS, default="emulated")
     com.add_argument("--robot", help="robot file (TOML)")
+    com.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
     com.add_argument("--pcl-base", type=_int, default=0x300,
                      help="PCL-833 base I/O address (its switches), ISA range 0x100-0x3F0")
     com.add_argument("--pci-resource", help="devport: the PCI-1720's BAR 2 resource file "
@@ -90,7 +91,12 @@ def run(args: argparse.Namespace) -> int:
         from hw_bridge.emulator import CardEmulator
         from prs3_env.sim.plant import Plant
 
-        plant = Plant(params)
+        try:
+            built = emulated_robot(args.emulated_robot, params)
+        except ValueError as exc:
+            print(f"prs3 commission: {exc}", file=sys.stderr)
+            return 2
+        plant = Plant(built)
         plant.reset(rest_pose(params))   # at power-on the platform rests on its lower stops
         dac_map = [0, 1, 2]
         if args.swap_dac:

@@ -11,7 +11,7 @@ import functools
 import os
 import sys
 
-from prs3_cli.common import load_robot
+from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
 
@@ -32,6 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--emulator-state",
                      help="emulated backend: the cards' and the plant's final state (JSON)")
     dep.add_argument("--robot", help="robot file (TOML)")
+    dep.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
     dep.add_argument("--max-volts", type=float, default=3.0, help="command clamp [V]")
     dep.add_argument("--start", choices=("rest", "pose"), default="rest",
                      help="rest: the platform rests on its lower stops (homed there) and rises "
@@ -202,7 +203,12 @@ def run(args: argparse.Namespace) -> int:
         options: dict[str, object] = {"amplifiers_enabled": not args.dry_run}
         if args.dac_delay is not None:
             options["dac_delay"] = args.dac_delay
-        spec = EmulatorSpec(params.to_toml_string(), (z, roll, pitch), options)
+        try:
+            built = emulated_robot(args.emulated_robot, params)
+        except ValueError as exc:
+            _say(f"prs3 deploy: {exc}", sys.stderr)
+            return 2
+        spec = EmulatorSpec(built.to_toml_string(), (z, roll, pitch), options)
         server, address = start_card_server(spec, args.journal, args.emulator_state,
                                             realtime=(70, side_cpu) if args.realtime else None)
         cards = RemoteCards(address)

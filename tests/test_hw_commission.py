@@ -21,20 +21,31 @@ from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
 
 P = RobotParams.default()
-TRUTH = DynamicModel.from_params(P)
+BUILT = RobotParams.default_as_built()  # what `prs3 commission` emulates; the bridge knows P
+TRUTH = DynamicModel.from_params(BUILT)
 
 
-def jog_friction_volts(gravity, speed):
-    """Half the difference [V] of the commands that move a slider up and down at ``speed``
+def force_per_volt(i):
+    """Slider i's force per volt [N/V] as built: the drawing's, times its motor's torque
+    constant and its amplifier's gain factors."""
+    return (P.force_per_volt * BUILT.torque_constant_factor[i]
+            * BUILT.amplifier_gain_factor[i])
+
+
+def jog_friction_volts(gravity, speed, i):
+    """Half the difference [V] of the commands that move slider i up and down at ``speed``
     [m/s] against ``gravity`` [N] on the emulated drive (prs3_env.sim.drive): the slider's dry
-    friction on the Stribeck curve and its viscous friction, ``f``, and the screw's loss, a
-    friction of ``(1 - eta)`` times the motor's force (``force_per_volt`` counts ``eta``
-    already): rising, ``eta F = G + f``; lowering, ``(2 - eta) F = G - f``."""
-    f = (P.coulomb_friction + (P.static_friction - P.coulomb_friction)
-         * np.exp(-(speed / P.stribeck_velocity) ** 2) + P.viscous_friction * speed)
+    friction on the Stribeck curve and its viscous friction as built, ``f``, and the screw's
+    loss, a friction of ``(1 - eta)`` times the motor's force (``force_per_volt`` counts
+    ``eta`` already): rising, ``eta F = G + f``; lowering, ``(2 - eta) F = G - f``."""
+    coulomb = BUILT.leg_values("coulomb_friction")[i]
+    static = BUILT.leg_values("static_friction")[i]
+    viscous = BUILT.leg_values("viscous_friction")[i]
+    f = (coulomb + (static - coulomb) * np.exp(-(speed / P.stribeck_velocity) ** 2)
+         + viscous * speed)
     eta = P.screw_efficiency
-    up = (gravity + f) / P.force_per_volt
-    down = eta * (gravity - f) / ((2.0 - eta) * P.force_per_volt)
+    up = (gravity + f) / force_per_volt(i)
+    down = eta * (gravity - f) / ((2.0 - eta) * force_per_volt(i))
     return 0.5 * (up - down)
 
 
@@ -55,16 +66,18 @@ def test_a_sound_robot_passes_with_its_gravity_friction_and_scale_measured(tmp_p
     model = model_for(P)
     for i, axis in enumerate(report.axes):
         assert (axis.encoder_channel, axis.encoder_sign) == (i, 1)
-        # against the physics of the emulated drive: gravity within 3 % of the emulated
-        # robot's own (the robot file's model: the plant's truth) and 5 % of the identified
-        # model's the bridge uses (the identification's error is 3 % on slider 2), the
-        # friction voltage that of the drive's friction at the jog's speed
+        # against the physics of the emulated drive, the robot as built: gravity within 5 %
+        # of its own dynamic model's (0.5, 2.5 and 3.8 % measured on the three sliders; on
+        # the drawing it was within 3 %) and 7 % of the identified model's the bridge uses
+        # (the built motors and amplifiers differ by up to 4 %), the friction voltage that of each
+        # slider's own friction at the jog's speed (0.84-1.33 times the robot file's: the
+        # file the commissioning writes knows the robot better than the robot file does)
         q_top = rest_positions(P)
         q_top[i] += JogSettings().jog_height
-        truth = float(TRUTH.force_to_volts(TRUTH.gravity(q_top))[i])
-        assert axis.gravity_volts == pytest.approx(truth, rel=0.03)
-        assert axis.gravity_volts == pytest.approx(axis.model_gravity_volts, rel=0.05)
-        friction = jog_friction_volts(truth * P.force_per_volt, axis.jog_speed)
+        gravity = float(TRUTH.gravity(q_top)[i])
+        assert axis.gravity_volts == pytest.approx(gravity / force_per_volt(i), rel=0.05)
+        assert axis.gravity_volts == pytest.approx(axis.model_gravity_volts, rel=0.07)
+        friction = jog_friction_volts(gravity, axis.jog_speed, i)
         assert axis.friction_volts == pytest.approx(friction, rel=0.1)
         assert axis.counts_per_mm == pytest.approx(1e-3 / P.encoder_resolution, rel=0.005)
         assert 0.0 < axis.breakaway_volts <= 1.0

@@ -28,6 +28,7 @@ from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import Plant
 
 P = RobotParams.default()
+BUILT = RobotParams.default_as_built()  # the emulated robot: the drawing, built
 REF = dataclasses.replace(tracking_reference(P), duration=3.0)
 # the Fig. 7-like motion asks the sliders for up to 0.3 m/s, the default speed limit
 LOOSE = SafetyConfig(max_volts=10.0, max_slew=1e4, max_speed=0.34)
@@ -38,7 +39,7 @@ DELAYS = (0.0, 0.005, 0.008)
 
 
 def emulated(reference=REF, realtime=False, clock=None, start=START_POSE, **emulator_options):
-    plant = Plant(P)
+    plant = Plant(BUILT)
     plant.reset(rest_pose(P) if start == START_REST else reference.initial_pose())
     emulator = CardEmulator(plant, **emulator_options)
     return emulator, EmulatedBackend(P, emulator, realtime=realtime, clock=clock)
@@ -377,7 +378,7 @@ def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path, d
 def test_a_pcl833_at_another_base_stops_the_start_before_any_motion():
     from hw_bridge.cards import CardError
 
-    plant = Plant(P)
+    plant = Plant(BUILT)
     plant.reset(REF.initial_pose())
     emulator = CardEmulator(plant)
     backend = EmulatedBackend(P, emulator, pcl_base=0x2A0)

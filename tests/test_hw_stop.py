@@ -19,6 +19,7 @@ from prs3_env.sim.mjcf import SimOptions
 from prs3_env.sim.plant import Plant, PlantPerturbation
 
 P = RobotParams.default()
+BUILT = RobotParams.default_as_built()  # the emulated robot: the drawing, built
 MODEL = model_for(P)
 DT = P.control_period
 
@@ -107,7 +108,9 @@ def test_controlled_stop_lands_a_moving_platform_whatever_the_model_gets_wrong(
 ])
 def test_sensing_stop_steps_the_platform_down_slowly_without_its_encoders(delay, pose, qd,
                                                                           perturbation):
-    plant = Plant(P)
+    # the robot as built (its friction 0.84-1.33 times the robot file's), or the drawing with
+    # a model error of its own (friction 0.7 and 1.3 times it, with mass and motor errors)
+    plant = Plant(BUILT if perturbation is None else P)
     if perturbation is not None:
         plant.perturb(PlantPerturbation(*perturbation))
     plant.reset(pose, qd)
@@ -153,7 +156,7 @@ def test_step_response_follows_the_robot_files_friction():
 
 
 def test_the_brake_needs_no_more_than_the_brake_clamp_from_the_speed_limit():
-    plant = Plant(P)
+    plant = Plant(BUILT)
     plant.reset(P.home_pose, [0.3, 0.0, 0.0])             # every slider at 0.3 m/s
     origin = plant.q
     stop = ControlledStop(MODEL, MotionConfig(), encoders(plant, origin), plant.qd,
@@ -186,7 +189,7 @@ def test_rise_lifts_the_platform_off_its_stops_to_the_first_pose():
 
 
 def test_observer_follows_a_one_period_brake_that_the_filtered_difference_lags():
-    plant = Plant(P)
+    plant = Plant(BUILT)
     plant.reset(P.home_pose, [0.15, 0.0, 0.0])
     origin = plant.q
     observer = SliderObserver(MODEL)
