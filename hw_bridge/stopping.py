@@ -138,9 +138,10 @@ class ControlledStop(ServoMotion):
 class SensingStop(ServoMotion):
     """Open loop from the last good state: brake, hold, step down, release.
 
-    No encoder is used, not even a trusted one: with one slider open loop and the others
-    closed loop, a slider held by its friction falls behind, the platform tilts, the load
-    moves off it and it falls further behind (seen on the emulated robot).
+    No encoder closes a loop, not even a trusted one: with one slider open loop and the
+    others closed loop, a slider held by its friction falls behind, the platform tilts, the
+    load moves off it and it falls further behind (seen on the emulated robot). The trusted
+    encoders only tell the gravity hold where their sliders are (below).
 
     Why steps and not a ramp: on a back-drivable screw an open-loop command sets a slider's
     *force*, not its speed. A slider the static friction ``F_s`` holds starts to slide when

@@ -82,3 +82,24 @@ def test_timing_only_is_for_the_emulator_and_long_references_follow_the_duration
     assert reference_of("tracking", P, 600.0).duration == 600.0
     assert reference_of("tracking", P, 5.0).duration == 10.0
     assert reference_of("hold", P, 600.0).duration == 600.0
+
+
+def test_the_emulator_moves_the_robot_as_built_and_refuses_another_drawing(tmp_path):
+    """By default the emulated cards move the bundled robot as built when the bridge knows the
+    bundled drawing; a robot file of another drawing is refused, naming the field."""
+    from prs3_cli.common import emulated_robot
+    from prs3_env.robot.params import RobotParams
+
+    drawing = RobotParams.default()
+    built = emulated_robot(None, drawing)
+    assert built.is_as_built and built.design() == drawing
+    assert built.dry_friction_factor != (1.0, 1.0, 1.0)
+    other = drawing.replace(platform_mass=drawing.platform_mass * 1.1)
+    assert emulated_robot(None, other) is other           # a robot file of one's own: as given
+    path = tmp_path / "other.toml"
+    path.write_text(other.to_toml_string())
+    with pytest.raises(ValueError, match=r"--emulated-robot .*platform_mass"):
+        emulated_robot(str(path), drawing)
+    same = tmp_path / "drawing.toml"
+    same.write_text(drawing.to_toml_string())
+    assert emulated_robot(str(same), drawing) == drawing
