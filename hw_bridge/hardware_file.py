@@ -108,6 +108,27 @@ class HardwareReport:
             raise HardwareFileError(f"{path}: unknown fields {sorted(unknown)}")
         return cls(**doc, axes=axes)
 
+    def friction_scales(self, params: RobotParams) -> tuple[float, float, float]:
+        """Each slider's friction over the robot file's, from its jog (:func:`jog_friction`
+        against the robot file's friction at the jog's speed). Raises
+        :class:`HardwareFileError` when an axis has no friction measured."""
+        scales = []
+        for axis in sorted(self.axes, key=lambda a: a.dac_channel):
+            values = (axis.gravity_volts, axis.friction_volts, axis.jog_speed)
+            if not all(math.isfinite(v) for v in values):
+                raise HardwareFileError(f"axis {axis.dac_channel}: no friction measured "
+                                        "(gravity_volts, friction_volts, jog_speed)")
+            v = axis.jog_speed
+            expected = (params.coulomb_friction + (params.static_friction
+                                                   - params.coulomb_friction)
+                        * math.exp(-(v / params.stribeck_velocity) ** 2)
+                        + params.viscous_friction * v)
+            scales.append(jog_friction(params, axis.gravity_volts, axis.friction_volts)
+                          / expected)
+        if len(scales) != 3:
+            raise HardwareFileError(f"{len(scales)} axes in the hardware file, not 3")
+        return (scales[0], scales[1], scales[2])
+
     def check_for(self, params: RobotParams, pcl_base: int,
                   pci_resource: str | None = None) -> None:
         """Raise :class:`HardwareFileError` unless this file says the checks passed, for this
@@ -141,3 +162,17 @@ def _value(v: Any) -> str:
 
 def _floats(d: dict[str, Any]) -> dict[str, Any]:
     return {k: (float(v) if isinstance(v, float) else v) for k, v in d.items()}
+
+
+def jog_friction(params: RobotParams, gravity_volts: float, friction_volts: float) -> float:
+    """A slider's friction force [N] from its jog's gravity and friction voltages [V] (half the
+    sum and half the difference of the mean commands rising and lowering at one speed). The
+    screw's loss acts on the motor's force ``F`` (``force_per_volt`` counts the efficiency
+    ``eta`` already): rising ``eta F = G + f``, lowering ``(2 - eta) F = G - f``, so the two
+    commands are ``a (G + f)`` and ``b (G - f)`` with ``a = 1 / force_per_volt`` and
+    ``b = eta / ((2 - eta) force_per_volt)``; solved for ``f``."""
+    eta = params.screw_efficiency
+    a = 1.0 / params.force_per_volt
+    b = eta / ((2.0 - eta) * params.force_per_volt)
+    total, difference = 2.0 * gravity_volts, 2.0 * friction_volts
+    return ((a + b) * difference - (a - b) * total) / (4.0 * a * b)

@@ -27,6 +27,10 @@ from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
 
+#: ``MotionConfig.friction_tolerance`` when commissioning measured each slider's friction: the
+#: jog measures it at one speed, within 10 % on the emulated robot as built
+MEASURED_FRICTION_TOLERANCE = 0.15
+
 
 @dataclass(frozen=True)
 class MotionConfig:
@@ -53,7 +57,9 @@ class MotionConfig:
     the share by which each slider's friction may differ from the robot file's (0.3: the
     steps are planned to stay slow at 0.7 times the robot file's friction and to go down at
     1.3 times it; a built robot's ball nuts and guides scatter by about 0.2, one standard
-    deviation, docs/hardware.md);
+    deviation, docs/hardware.md); friction_scale, each slider's friction over the robot
+    file's, as commissioning measured it (`prs3 deploy --hardware FILE` sets it, and the
+    tolerance to :data:`MEASURED_FRICTION_TOLERANCE`);
     observer_alpha, observer_beta: the observer's gains; gains: the servo's.
     """
 
@@ -76,13 +82,20 @@ class MotionConfig:
     sensing_margin: float = 2.0
     sensing_release_time: float = 2.0
     friction_tolerance: float = 0.3
+    friction_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     observer_alpha: float = 0.5
     observer_beta: float = 0.3
     gains: ServoGains = field(default_factory=ServoGains)
 
     def __post_init__(self) -> None:
+        scale = self.friction_scale
+        if not (isinstance(scale, tuple) and len(scale) == 3
+                and all(isinstance(x, int | float) and math.isfinite(x) and x > 0.0
+                        for x in scale)):
+            raise ValueError("MotionConfig.friction_scale must be three positive numbers (each "
+                             f"slider's friction over the robot file's), got {scale!r}")
         for f in fields(self):
-            if f.name == "gains":
+            if f.name in ("gains", "friction_scale"):
                 continue
             value = getattr(self, f.name)
             # a catch may just hold; a robot file may be trusted to know its friction

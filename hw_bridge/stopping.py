@@ -202,15 +202,17 @@ class SensingStop(ServoMotion):
         # descent as many steps as the most friction needs
         gravity = model.volts_to_force(self.hold_volts)
         low, high = 1.0 - config.friction_tolerance, 1.0 + config.friction_tolerance
-        push = config.breakaway_margin * p.static_friction
-        catch = config.catch_share * p.static_friction
-        self.push_volts = self.model.force_to_volts(np.full(3, push))
-        self.catch_volts = self.model.force_to_volts(np.full(3, catch))
+        measured = np.asarray(config.friction_scale, dtype=float)   # 1: the robot file's
+        push = config.breakaway_margin * p.static_friction * measured
+        catch = config.catch_share * p.static_friction * measured
+        self.push_volts = self.model.force_to_volts(push)
+        self.catch_volts = self.model.force_to_volts(catch)
         mass = self.observer.mass
 
         def respond(pushes: int, catches: int, scale: float) -> tuple[NDArray, NDArray, NDArray]:
             return step_response(p, mass, gravity, [gravity - push] * pushes
-                                 + [gravity + catch] * catches, self.dt, friction_scale=scale)
+                                 + [gravity + catch] * catches, self.dt,
+                                 friction_scale=scale * measured)
 
         self.n_push = 1
         while self.n_push < round(1.0 / self.dt):     # at most a second of push

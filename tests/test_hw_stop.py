@@ -217,3 +217,37 @@ def test_the_open_loop_steps_settings_are_checked_by_name():
     with pytest.raises(ValueError, match="pulse_speed"):
         MotionConfig(pulse_speed=0.05)
     MotionConfig(catch_share=0.0)              # a catch that only holds is allowed
+
+
+def test_commissioned_friction_shortens_the_sensing_stop_on_the_robot_as_built(tmp_path):
+    """`prs3 commission` on the emulated robot as built measures each slider's friction (its
+    dry friction 1.07, 0.84 and 1.33 times the robot file's); a sensing stop planned on those
+    figures, within a narrower tolerance, covers the stickiest slider's friction (1.33 times
+    the file's, beyond the file's 1.3 band), still lands slowly and takes less time than one
+    planned on the robot file's friction and its whole tolerance (102 s against 126 s)."""
+    from hw_bridge.hardware_file import HardwareReport
+    from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
+    from prs3_cli.main import main
+
+    assert main(["commission", "--out", str(tmp_path / "hw.toml")]) == 0
+    scales = HardwareReport.load(tmp_path / "hw.toml").friction_scales(P)
+    # the jog's friction at 5 mm/s: dry friction mostly, the viscous share scattered too
+    np.testing.assert_allclose(scales, BUILT.dry_friction_factor, rtol=0.12)
+    measured = MotionConfig(friction_scale=scales,
+                            friction_tolerance=MEASURED_FRICTION_TOLERANCE)
+    times = {}
+    for name, config in (("robot file", MotionConfig()), ("commissioned", measured)):
+        plant = Plant(BUILT)
+        plant.reset(P.home_pose)
+        q0 = plant.q
+        hold = MODEL.force_to_volts(MODEL.gravity(q0))
+        dac = DelayedDac(plant, hold, 0.005)
+        stop = SensingStop(MODEL, config, q0, np.zeros(3), hold)
+        speed = []
+        while not stop.done and len(speed) < 20000:
+            dac.period(stop.step(plant.q + 1.0, 0.005))
+            speed.append(float(np.abs(plant.qd).max()))
+        assert stop.done and max(speed) < 0.03, (name, max(speed))
+        assert plant.q.max() < P.slider_min + 1e-4, name
+        times[name] = stop.descent_time
+    assert times["commissioned"] < 0.9 * times["robot file"], times
