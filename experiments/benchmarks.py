@@ -91,6 +91,7 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
     res["inverse_dynamics_batch_us_per_state"] = 1e6 * _time_per_call(
         lambda i: model.inverse_dynamics(qs[:m], qd[:m], qd[:m]), 1, repeats) / m
     res.update(controller_benchmark())
+    res["sensing_stop_plan_ms"] = sensing_stop_benchmark()
     iters = [kinematics.forward_solve(params, q).iterations for q in qs[:200]]
     res["forward_cold_iterations_mean"] = float(np.mean(iters))
     worst = float(np.max(np.abs(kinematics.forward(params, qs) - poses)))
@@ -186,6 +187,21 @@ def controller_benchmark(samples: int = 1000) -> dict[str, float]:
     return out
 
 
+def sensing_stop_benchmark(repeats: int = 20) -> float:
+    """Median time [ms] to plan a sensing stop (:class:`hw_bridge.stopping.SensingStop`: its
+    steps on the friction model across the tolerance), which the loop does inside the period
+    of the fault, from home at rest."""
+    from hw_bridge.motion import MotionConfig, model_for
+    from hw_bridge.stopping import SensingStop
+
+    params = RobotParams.default()
+    model = model_for(params)
+    q = kinematics.inverse(params, params.home_pose)
+    hold = model.force_to_volts(model.gravity(q))
+    config = MotionConfig()
+    return 1e3 * _median_time(lambda: SensingStop(model, config, q, np.zeros(3), hold), repeats)
+
+
 def format_report(report: dict) -> str:
     k = report["kinematics"]
     lines = [
@@ -209,6 +225,9 @@ def format_report(report: dict) -> str:
           if key.startswith("predict_")),
         f"  (rl_agent: the shipped agent file; its network alone {k['agent_network_us']:.1f},"
         f" loading the file {k['agent_load_ms']:.1f} ms)",
+        "the bridge, milliseconds:",
+        f"  a sensing stop's plan (inside the period of the fault)"
+        f" {k['sensing_stop_plan_ms']:6.2f}",
         "plant (MuJoCo, one control period = 10 ms of simulated time per step):",
     ]
     for label, fig in report["plant"].items():

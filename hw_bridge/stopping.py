@@ -41,7 +41,7 @@ from hw_bridge.motion import MotionConfig, ServoMotion, brake_deceleration
 from hw_bridge.servo import JointMove
 from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
-from prs3_env.robot.params import RobotParams
+from prs3_env.robot.dynamics.slider import step_response
 
 #: kinds of stop
 CONTROLLED = "controlled"
@@ -306,48 +306,6 @@ class SensingStop(ServoMotion):
         read = self.trusted & np.isfinite(q_measured)
         q = np.where(read, q_measured, planned)
         return self._feedforward(q, np.zeros(3), np.zeros(3))
-
-
-def step_response(params: RobotParams, mass: ArrayLike, gravity: ArrayLike,
-                  forces: list[NDArray], dt: float, substeps: int = 20,
-                  friction_scale: ArrayLike = 1.0) -> tuple[NDArray, NDArray, NDArray]:
-    """How a slider at rest responds to drive forces held one period each, on the robot
-    file's friction: (downward travel [m], peak speed [m/s], final velocity [m/s]) per slider.
-
-    ``mass`` [kg] and ``gravity`` [N] per slider; ``forces`` [N] upward, one array (or scalar)
-    per period of ``dt`` [s], integrated in ``substeps`` Euler steps per period. The friction
-    is the robot file's, times ``friction_scale`` (per slider or one number): at rest the
-    breakaway level ``static_friction``, sliding the Stribeck curve
-    ``F_c + (F_s - F_c) exp(-(v / v_s)^2)`` and viscous friction, plus the screw's loss
-    ``(1 - screw_efficiency)`` times the drive force; a slider whose speed would change sign
-    stops.
-    """
-    p = params
-    scale = np.broadcast_to(np.asarray(friction_scale, dtype=float), (3,))
-    f_s, f_c, f_v = scale * p.static_friction, scale * p.coulomb_friction, \
-        scale * p.viscous_friction
-    m = np.broadcast_to(np.asarray(mass, dtype=float), (3,))
-    g = np.broadcast_to(np.asarray(gravity, dtype=float), (3,))
-    h = dt / substeps
-    v, x, peak = np.zeros(3), np.zeros(3), np.zeros(3)
-    loss = 1.0 - p.screw_efficiency
-    for u in forces:
-        drive = np.broadcast_to(np.asarray(u, dtype=float), (3,))
-        net = drive - g                                    # upward, before friction [N]
-        for _ in range(substeps):
-            moving = v != 0.0
-            level = np.where(moving, f_c + (f_s - f_c) * np.exp(-((v / p.stribeck_velocity) ** 2)),
-                             f_s)
-            level = level + loss * np.abs(drive)
-            stuck = ~moving & (np.abs(net) <= level)
-            direction = np.where(moving, np.sign(v), np.sign(net))
-            f = net - direction * level - f_v * v
-            v_new = np.where(stuck, 0.0, v + f / m * h)
-            v_new = np.where(moving & (v_new * v < 0.0), 0.0, v_new)
-            x = x + 0.5 * (v + v_new) * h
-            v = v_new
-            peak = np.maximum(peak, np.abs(v))
-    return -x, peak, v
 
 
 def stopping_distance(speed: ArrayLike, decel: ArrayLike, dt: float,

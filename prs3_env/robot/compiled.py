@@ -33,6 +33,7 @@ KERNEL_MODULES = (
     "robot/kinematics/trajectory.py",
     "robot/sensors.py",
     "robot/dynamics/kernel.py",
+    "robot/dynamics/slider.py",
     "action.py",
     "observation.py",
     "references/random_smooth.py",
