@@ -56,6 +56,15 @@ class EmulatorSpec:
         return CardEmulator(plant, **self.options)
 
 
+def write_atomically(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (a partial file, then a rename): a
+    process that waits for the file to appear never reads half of it."""
+    target = Path(path)
+    partial = target.with_name(target.name + ".partial")
+    partial.write_text(text)
+    partial.replace(target)
+
+
 @dataclass(frozen=True)
 class ServerAddress:
     """Where a card server listens, and the key its clients need."""
@@ -159,7 +168,7 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
         if journal_path:
             _write_journal(emulator.journal, journal_path)
         if state_path:
-            Path(state_path).write_text(json.dumps(_state(emulator), indent=1) + "\n")
+            write_atomically(state_path, json.dumps(_state(emulator), indent=1) + "\n")
     listener.close()
 
 

@@ -48,9 +48,10 @@ class MotionConfig:
     ramp of the command to 0 V once resting; liftoff_time [s]: ramp of the gravity
     feed-forward before the rise; max_error [m]: tracking error that aborts a motion (the
     sensors or the drive cannot be trusted); the open-loop landing after a sensing fault, in
-    steps (:class:`hw_bridge.stopping.SensingStop`): breakaway_margin, multiple of the robot
-    file's breakaway friction a step pushes down with (every slider it holds starts to slide);
-    pulse_speed [m/s], the speed a push may reach on the robot file's friction; catch_share,
+    steps (:class:`hw_bridge.stopping.SensingStop`): breakaway_margin, least multiple of the
+    robot file's breakaway friction a step pushes down with (every slider it holds starts to
+    slide); pulse_speed [m/s], the speed a push may reach on the least friction of the
+    tolerance; catch_share,
     share of the breakaway friction the catch pushes up with after a push (below 1: it cannot
     lift a slider at rest); sensing_margin, multiple of the descent time the friction model
     expects; sensing_release_time [s], the ramp to 0 V after the steps; friction_tolerance,

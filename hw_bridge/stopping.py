@@ -42,6 +42,7 @@ from hw_bridge.servo import JointMove
 from prs3_env.robot import kinematics
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.dynamics.slider import step_response
+from prs3_env.robot.params import RobotParams
 
 #: kinds of stop
 CONTROLLED = "controlled"
@@ -152,21 +153,24 @@ class SensingStop(ServoMotion):
     second or leaves it stuck while the others go down, tilting the platform and unloading it
     further. So the descent is a train of short steps whose speed dry friction itself bounds:
 
-    * ``push``: ``n_push`` periods at the hold minus ``breakaway_margin`` times the robot
-      file's breakaway friction (every slider the breakaway holds starts to slide); as many
-      periods as keep the speed a push reaches on the robot file's friction (Stribeck curve,
-      viscous friction, the screw's loss) below ``pulse_speed``;
+    * ``push``: ``n_push`` periods at the hold minus the largest force whose speed stays under
+      ``pulse_speed`` on the least friction of the tolerance (Stribeck curve, viscous
+      friction, the screw's loss), and at least ``breakaway_margin`` times the robot file's
+      breakaway friction (every slider the breakaway holds starts to slide);
     * ``catch``: ``n_catch`` periods at the hold plus ``catch_share`` times the breakaway
       friction (below the breakaway: it cannot lift a slider at rest): as many periods as
       that friction model takes to stop the slider, and one more (the write comes a
       computation into the period); then the next push.
 
     All three sliders step together. Each step ends at rest whatever the step before did, so
-    errors of the model do not add up into speed: they only change how far a step goes. The
-    push's length and the catch's are planned on ``1 - friction_tolerance`` times the robot
-    file's friction (the fastest push, the longest catch), the number of steps on
-    ``1 + friction_tolerance`` times it (the shortest step), times ``sensing_margin``; then the
-    command ramps to 0 V over ``sensing_release_time``. The gravity hold under the steps is
+    errors of the model do not add up into speed: they only change how far a step goes.
+    :func:`plan_steps` plans them: the push and the catch on ``1 - friction_tolerance`` times
+    the robot file's friction (the fastest push, the longest catch), the push length (1 to 20
+    periods) for the fastest descent of the slowest slider on ``1 + friction_tolerance``
+    times it, and as many steps as that slider needs, times ``sensing_margin``; then the
+    command ramps to 0 V over ``sensing_release_time``. On the bundled robot file: a push of
+    96 N for one period, a catch of six, 62 s from home (a fixed push of 1.75 times the
+    breakaway for three periods took 126 s). The gravity hold under the steps is
     recomputed every period where the sliders are: the encoders not in ``suspect`` are read
     (an empty ``suspect``: none is), the others are taken where the steps should have brought
     them. As the sliders part, the platform's weight shifts onto the lowest: on the robot as
@@ -196,39 +200,18 @@ class SensingStop(ServoMotion):
         self.v_left = np.array(qd_good, dtype=float)
         self.brake_dv = decel * self.dt
         self.q_ref = q0.copy()
-        # the steps, planned on the model's gravity and masses and on the robot file's friction
-        # scaled across its tolerance: a push may last as long as it stays slow on the least
-        # friction, a catch as long as the least friction takes to stop the slider, and the
-        # descent as many steps as the most friction needs
         gravity = model.volts_to_force(self.hold_volts)
-        low, high = 1.0 - config.friction_tolerance, 1.0 + config.friction_tolerance
-        measured = np.asarray(config.friction_scale, dtype=float)   # 1: the robot file's
-        push = config.breakaway_margin * p.static_friction * measured
-        catch = config.catch_share * p.static_friction * measured
-        self.push_volts = self.model.force_to_volts(push)
-        self.catch_volts = self.model.force_to_volts(catch)
-        mass = self.observer.mass
-
-        def respond(pushes: int, catches: int, scale: float) -> tuple[NDArray, NDArray, NDArray]:
-            return step_response(p, mass, gravity, [gravity - push] * pushes
-                                 + [gravity + catch] * catches, self.dt,
-                                 friction_scale=scale * measured)
-
-        self.n_push = 1
-        while self.n_push < round(1.0 / self.dt):     # at most a second of push
-            if np.max(respond(self.n_push + 1, 0, low)[1]) > config.pulse_speed:
-                break
-            self.n_push += 1
-        self.n_catch = 1
-        while (np.any(respond(self.n_push, self.n_catch, low)[2] != 0.0)
-               and self.n_catch < round(1.0 / self.dt)):
-            self.n_catch += 1
-        self.n_catch += 1
-        _, self.step_peak, _ = respond(self.n_push, self.n_catch, low)
-        travel, _, _ = respond(self.n_push, self.n_catch, high)
+        plan = plan_steps(p, self.observer.mass, gravity,
+                          model.volts_to_force(np.full(3, config.motion_volts)), self.dt,
+                          config)
+        self.plan = plan
+        self.n_push, self.n_catch, self.step_peak = plan.n_push, plan.n_catch, plan.peak
+        self.push_volts = self.model.force_to_volts(plan.push)
+        self.catch_volts = self.model.force_to_volts(plan.catch)
+        travel = plan.travel_most
         #: a step's travel [m] on the robot file's own friction: where the hold expects a
         #: slider whose encoder it may not read
-        self.step_travel, _, _ = respond(self.n_push, self.n_catch, 1.0)
+        self.step_travel = plan.travel
         height = np.maximum(q0 - p.slider_min, 0.0) + config.overtravel
         #: number of steps of the descent (0: the friction model expects a step to move no slider)
         self.n_steps = (int(np.ceil(config.sensing_margin * np.max(height / travel)))
@@ -308,6 +291,82 @@ class SensingStop(ServoMotion):
         return self._feedforward(q, np.zeros(3), np.zeros(3))
 
 
+@dataclasses.dataclass(frozen=True)
+class StepPlan:
+    """The steps of a sensing stop's descent (per slider where an array; N, m, m/s).
+
+    push, catch: the force below and above the gravity hold [N]; n_push, n_catch: their
+    periods; peak: the speed a step reaches on the least friction of the tolerance;
+    travel_most, travel: how far a step goes on the most friction and on the robot file's
+    (times the measured scale).
+    """
+
+    push: NDArray
+    catch: NDArray
+    n_push: int
+    n_catch: int
+    peak: NDArray
+    travel_most: NDArray
+    travel: NDArray
+
+    @property
+    def rate(self) -> float:
+        """Descent rate of the slowest slider on the most friction [m per period]."""
+        return float(np.min(self.travel_most)) / (self.n_push + self.n_catch)
+
+
+def plan_steps(params: RobotParams, mass: ArrayLike, gravity: ArrayLike, clamp: ArrayLike,
+               dt: float, config: MotionConfig) -> StepPlan:
+    """The fastest steps the friction model allows (:func:`step_response`), per slider of
+    effective mass ``mass`` [kg] under ``gravity`` [N], the command clamped at ``clamp`` [N]
+    of drive force either way, across the friction's tolerance.
+
+    For each push length of 1 to 20 periods: the largest push [N] whose speed stays under
+    ``pulse_speed`` on the least friction (``1 - friction_tolerance`` times the robot file's,
+    times the measured ``friction_scale``), at least ``breakaway_margin`` times the breakaway
+    friction (it unsticks every slider the breakaway holds); the catch, ``catch_share`` times
+    the breakaway friction above the hold, for as many periods as the least friction takes to
+    stop the slider, and one more. The push length kept is the one whose steps take the
+    slowest slider down fastest on the most friction (``1 + friction_tolerance``). A longer
+    push needs a smaller force, a shorter one a longer catch: the search weighs the two.
+    """
+    p = params
+    low, high = 1.0 - config.friction_tolerance, 1.0 + config.friction_tolerance
+    measured = np.asarray(config.friction_scale, dtype=float)   # 1: the robot file's
+    g = np.broadcast_to(np.asarray(gravity, dtype=float), (3,))
+    floor = config.breakaway_margin * p.static_friction * measured
+    ceiling = np.maximum(g + np.asarray(clamp, dtype=float), floor)  # hold - push >= -clamp
+    catch = config.catch_share * p.static_friction * measured
+    longest = round(1.0 / dt)
+
+    def response(push: NDArray, n_push: int, n_catch: int, scale: float
+                 ) -> tuple[NDArray, NDArray, NDArray]:
+        return step_response(p, mass, g, [g - push] * n_push + [g + catch] * n_catch, dt,
+                             friction_scale=scale * measured)
+
+    best: StepPlan | None = None
+    for n_push in range(1, round(0.2 / dt) + 1):
+        if best is not None and np.max(response(floor, n_push, 0, low)[1]) > config.pulse_speed:
+            break                                 # even the least push is too fast now
+        lo, hi = floor.copy(), ceiling.copy()     # bisect the largest push that stays slow
+        for _ in range(16):
+            mid = 0.5 * (lo + hi)
+            slow = response(mid, n_push, 0, low)[1] <= config.pulse_speed
+            lo, hi = np.where(slow, mid, lo), np.where(slow, hi, mid)
+        push = lo
+        n_catch = 1
+        while np.any(response(push, n_push, n_catch, low)[2] != 0.0) and n_catch < longest:
+            n_catch += 1
+        n_catch += 1                              # the write comes a computation late
+        plan = StepPlan(push, catch, n_push, n_catch, response(push, n_push, n_catch, low)[1],
+                        response(push, n_push, n_catch, high)[0],
+                        response(push, n_push, n_catch, 1.0)[0])
+        if best is None or plan.rate > best.rate:
+            best = plan
+    assert best is not None
+    return best
+
+
 def stopping_distance(speed: ArrayLike, decel: ArrayLike, dt: float,
                       latency: float) -> NDArray[np.float64]:
     """Travel [m] of a slider moving at ``speed`` [m/s] before a brake of ``decel`` [m/s^2]
@@ -331,5 +390,5 @@ def largest_speed(t: ArrayLike, q: ArrayLike) -> float:
     return float(np.max(np.abs(np.diff(qa, axis=0)) / dt[:, None]))
 
 
-__all__ = ["CONTROLLED", "SENSING", "ControlledStop", "SensingStop", "largest_speed",
-           "step_response", "stopping_distance"]
+__all__ = ["CONTROLLED", "SENSING", "ControlledStop", "SensingStop", "StepPlan",
+           "largest_speed", "plan_steps", "step_response", "stopping_distance"]

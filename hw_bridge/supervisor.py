@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from hw_bridge.access import CardAccess
 from hw_bridge.backends import EmulatedBackend
-from hw_bridge.card_server import RemoteCards
+from hw_bridge.card_server import RemoteCards, write_atomically
 from hw_bridge.cycle_log import CycleLog
 from hw_bridge.heartbeat import Beat, Heartbeat, heartbeat_path
 from hw_bridge.motion import MotionConfig, ServoMotion, model_for
@@ -214,7 +214,7 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
         except Exception:  # noqa: BLE001
             pass
     outcome["why"] = why
-    Path(report).write_text(json.dumps(outcome, indent=1) + "\n")
+    write_atomically(report, json.dumps(outcome, indent=1) + "\n")
     if access.server is not None:
         RemoteCards(access.server).shutdown()
 

@@ -222,9 +222,10 @@ def test_the_open_loop_steps_settings_are_checked_by_name():
 def test_commissioned_friction_shortens_the_sensing_stop_on_the_robot_as_built(tmp_path):
     """`prs3 commission` on the emulated robot as built measures each slider's friction (its
     dry friction 1.07, 0.84 and 1.33 times the robot file's); a sensing stop planned on those
-    figures, within a narrower tolerance, covers the stickiest slider's friction (1.33 times
-    the file's, beyond the file's 1.3 band), still lands slowly and takes less time than one
-    planned on the robot file's friction and its whole tolerance (102 s against 126 s)."""
+    figures, within a narrower tolerance, covers every slider's friction (the stickiest one's
+    1.33 lies beyond the robot file's band of 0.7-1.3), lands slowly, and takes no longer
+    than one planned on the robot file's friction and its whole tolerance (58 s against 62 s
+    from home)."""
     from hw_bridge.hardware_file import HardwareReport
     from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
     from prs3_cli.main import main
@@ -250,4 +251,11 @@ def test_commissioned_friction_shortens_the_sensing_stop_on_the_robot_as_built(t
         assert stop.done and max(speed) < 0.03, (name, max(speed))
         assert plant.q.max() < P.slider_min + 1e-4, name
         times[name] = stop.descent_time
-    assert times["commissioned"] < 0.9 * times["robot file"], times
+    # the push's force and length searched for the fastest descent (plan_steps): 62 s from
+    # home on the robot file's friction; a fixed push of 1.75 times the breakaway over three
+    # periods needed 126 s
+    assert times["robot file"] < 70.0 and times["commissioned"] <= times["robot file"], times
+    true = np.array(BUILT.dry_friction_factor)
+    band = np.array(scales) * (1.0 + np.array([-1.0, 1.0])[:, None] * MEASURED_FRICTION_TOLERANCE)
+    assert np.all((band[0] <= true) & (true <= band[1])), (band, true)
+    assert true.max() > 1.0 + MotionConfig().friction_tolerance  # beyond the file's band
