@@ -195,6 +195,8 @@ class SensingStop(ServoMotion):
         p = self.params
         self.q_good = q0
         self.hold_volts = self._feedforward(q0, np.zeros(3), np.zeros(3))
+        #: the gravity hold where the sliders are now (:meth:`_hold_along`) [V]
+        self.hold_along = self.hold_volts.copy()
         decel = brake_deceleration(model, dataclasses.replace(config,
                                                               brake_volts=config.motion_volts), q0)
         self.v_left = np.array(qd_good, dtype=float)
@@ -288,7 +290,11 @@ class SensingStop(ServoMotion):
         planned = np.maximum(self.q_good - steps * self.step_travel, self.params.slider_min)
         read = self.trusted & np.isfinite(q_measured)
         q = np.where(read, q_measured, planned)
-        return self._feedforward(q, np.zeros(3), np.zeros(3))
+        try:
+            self.hold_along = self._feedforward(q, np.zeros(3), np.zeros(3))
+        except kinematics.KinematicsError:
+            pass  # no assembly there (a trusted encoder gone wrong too): the last hold stays
+        return self.hold_along
 
 
 @dataclasses.dataclass(frozen=True)

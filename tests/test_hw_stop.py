@@ -259,3 +259,17 @@ def test_commissioned_friction_shortens_the_sensing_stop_on_the_robot_as_built(t
     band = np.array(scales) * (1.0 + np.array([-1.0, 1.0])[:, None] * MEASURED_FRICTION_TOLERANCE)
     assert np.all((band[0] <= true) & (true <= band[1])), (band, true)
     assert true.max() > 1.0 + MotionConfig().friction_tolerance  # beyond the file's band
+
+
+def test_sensing_stop_keeps_its_hold_when_a_trusted_encoder_reads_no_assembly():
+    """The gravity hold reads the encoders the fault did not touch; one that reads a position
+    no assembly reaches leaves the last hold in place, and the stop goes on."""
+    q0 = np.array(rest_positions(P)) + 0.1
+    hold = MODEL.force_to_volts(MODEL.gravity(q0))
+    stop = SensingStop(MODEL, MotionConfig(), q0, np.zeros(3), hold, suspect=(0,))
+    volts = []
+    while stop.phase in ("brake", "hold", "step") and len(volts) < 200:
+        # slider 1 "trusted", but 0.9 m above the others: out of any assembly's reach
+        volts.append(stop.step(q0 + np.array([0.0, 0.9, 0.0]), 0.005))
+    assert stop.phase == "step" and np.all(np.isfinite(volts))
+    np.testing.assert_allclose(stop.hold_along, stop.hold_volts)
