@@ -13,12 +13,13 @@ or not the card latches the count.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hw_bridge.ports import PortIO, check_port
+from hw_bridge.ports import JournalEntry, PortIO, check_port
 from prs3_env.robot import sensors
 from prs3_env.robot.params import RobotParams
 
@@ -171,6 +172,18 @@ class PCI1720:
         codes = sensors.volts_to_dac_code(self.params, volts)
         self.write_codes(codes)
         return codes
+
+
+def last_dac_codes(journal: Iterable[JournalEntry], card: str = "pci1720") -> dict[int, int]:
+    """The last 12-bit code written to each PCI-1720 channel, from a register-write journal
+    (channel n's low byte at offset 2n, its high nibble at 2n + 1, as
+    :meth:`PCI1720._write_channel` writes them); channels never written are left out."""
+    low: dict[int, int] = {}
+    high: dict[int, int] = {}
+    for entry in journal:
+        if entry.card == card and entry.offset < 2 * PCI1720.N_CHANNELS:
+            (low if entry.offset % 2 == 0 else high)[entry.offset // 2] = entry.value
+    return {n: high[n] << 8 | low[n] for n in sorted(low.keys() & high.keys())}
 
 
 class PCL833:

@@ -178,25 +178,25 @@ def run(args: argparse.Namespace) -> int:
     if problem and not (args.force and args.backend != "emulated"):
         _say(f"prs3 deploy: {problem}", sys.stderr)
         return 2
-    friction: dict[str, object] = {}
+    friction_scale, friction_tolerance = (1.0, 1.0, 1.0), MotionConfig.friction_tolerance
     if args.hardware:
         # commissioning measured each slider's friction: the sensing stop plans on it
         from hw_bridge.hardware_file import HardwareFileError, HardwareReport
         from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
 
         try:
-            scales = HardwareReport.load(args.hardware).friction_scales(params)
-            friction = {"friction_scale": scales,
-                        "friction_tolerance": MEASURED_FRICTION_TOLERANCE}
+            friction_scale = HardwareReport.load(args.hardware).friction_scales(params)
+            friction_tolerance = MEASURED_FRICTION_TOLERANCE
             _say("prs3 deploy: each slider's friction as commissioned: " + ", ".join(
-                f"{x:.2f}" for x in scales) + " times the robot file's")
+                f"{x:.2f}" for x in friction_scale) + " times the robot file's")
         except HardwareFileError as exc:
             _say(f"prs3 deploy: --hardware {args.hardware}: {exc}; the sensing stop plans on "
                  "the robot file's friction", sys.stderr)
     try:
         safety = SafetyConfig(max_volts=args.max_volts)
         motion = MotionConfig(lower_speed=args.lower_speed, rise_speed=args.rise_speed,
-                              **friction)  # type: ignore[arg-type]
+                              friction_scale=friction_scale,
+                              friction_tolerance=friction_tolerance)
     except ValueError as exc:
         _say(f"prs3 deploy: {exc}", sys.stderr)
         return 2

@@ -7,20 +7,13 @@ import csv
 
 import pytest
 
+from hw_bridge.cards import last_dac_codes
 from hw_bridge.ports import journal_from_csv
 from hw_bridge.stopping import largest_speed
 from prs3_cli.main import main
 from prs3_env.robot.params import RobotParams
 
 P = RobotParams.default()
-
-
-def last_codes(journal) -> dict[int, int]:
-    low, high = {}, {}
-    for e in journal:
-        if e.card == "pci1720" and e.offset < 8:
-            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
-    return {n: high[n] << 8 | low[n] for n in range(4)}
 
 
 def test_deploy_rehearsal_rises_from_the_stops_runs_and_lands(tmp_path, capsys):
@@ -40,7 +33,7 @@ def test_deploy_rehearsal_rises_from_the_stops_runs_and_lands(tmp_path, capsys):
     q = [[float(r[f"q{i}"]) for i in range(3)] for r in stop][2:]
     assert largest_speed(t, q) < 0.03 and max(q[-1]) < P.slider_min + 0.5e-3
     entries = journal_from_csv(journal)
-    assert last_codes(entries) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert last_dac_codes(entries) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
     # immediate mode, and never the synchronized strobe
     assert not any(e.card == "pci1720" and e.offset == 0x09 for e in entries)
 
@@ -103,3 +96,18 @@ def test_the_emulator_moves_the_robot_as_built_and_refuses_another_drawing(tmp_p
     same = tmp_path / "drawing.toml"
     same.write_text(drawing.to_toml_string())
     assert emulated_robot(str(same), drawing) == drawing
+
+
+def test_deploy_plans_its_sensing_stop_on_the_commissioned_friction(tmp_path, capsys):
+    """With the hardware file of `prs3 commission`, deploy plans the sensing stop on each
+    slider's friction as the jog measured it on the robot as built (0.84 and 1.33 times the
+    robot file's on sliders 1 and 2)."""
+    assert main(["commission", "--out", str(tmp_path / "hw.toml")]) == 0
+    capsys.readouterr()
+    code = main(["deploy", "--policy", "paden_panja", "--backend", "emulated", "--duration",
+                 "0.3", "--start", "pose", "--hardware", str(tmp_path / "hw.toml")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    line = next(x for x in out.splitlines() if "friction as commissioned" in x)
+    scales = [float(x) for x in line.split(": ")[-1].split(" times")[0].split(", ")]
+    assert scales[1] < 0.9 < 1.1 < scales[2], scales

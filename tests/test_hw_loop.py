@@ -18,6 +18,7 @@ import prs3_env  # noqa: F401
 from experiments.harness import Task, evaluate
 from experiments.standard import tracking_reference
 from hw_bridge.backends import EmulatedBackend
+from hw_bridge.cards import last_dac_codes
 from hw_bridge.emulator import CardEmulator
 from hw_bridge.loop import START_POSE, START_REST, run
 from hw_bridge.motion import MotionConfig, rest_pose
@@ -50,15 +51,6 @@ def read_log(path):
         return list(csv.DictReader(fh))
 
 
-def final_dac_codes(emulator) -> dict[int, int]:
-    """The last code written to each of the four channels, from the journal."""
-    low, high = {}, {}
-    for e in emulator.journal:
-        if e.card == "pci1720" and e.offset < 8:
-            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
-    return {n: high[n] << 8 | low[n] for n in range(4)}
-
-
 def assert_landed(emulator, rows, summary):
     """The done-when of issue 12, from the run log's t and q0..q2 and the emulated cards."""
     stop = [r for r in rows if r["mode"] == "stop"]
@@ -73,7 +65,7 @@ def assert_landed(emulator, rows, summary):
     # resting on the lower stops, in the log and in the simulated robot
     assert max(q[-1]) < P.slider_min + 0.5e-3
     assert emulator.plant.q.max() < P.slider_min + 1e-4
-    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert last_dac_codes(emulator.journal) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
     assert np.array_equal(emulator.dac_codes, [0x800] * 4)
     q_end = emulator.plant.q
     emulator.advance(0.5)  # at 0 V it stays where it is: on its stops
@@ -317,7 +309,7 @@ def assert_landed_open_loop(emulator, summary, rows, truth):
     assert descent, "no descent in the log"
     assert max(truth[i][1] for i in descent) < LANDING_SPEED
     assert emulator.plant.q.max() < P.slider_min + 1e-4
-    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert last_dac_codes(emulator.journal) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
     q_end = emulator.plant.q
     emulator.advance(0.5)  # at 0 V it stays on its stops
     assert np.abs(emulator.plant.q - q_end).max() < 1e-5
@@ -371,7 +363,7 @@ def test_an_inverted_encoder_is_found_on_the_rise_within_millimetres(tmp_path, d
     # mm with it)
     assert "encoder 0 reads" in summary.ended and "inverted" in summary.ended
     assert max(top) - P.slider_min < 0.003
-    assert final_dac_codes(emulator) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
+    assert last_dac_codes(emulator.journal) == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}
     assert emulator.plant.q.max() < P.slider_min + 1e-4
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from hw_bridge.cards import last_dac_codes
 from hw_bridge.ports import journal_from_csv
 from hw_bridge.stopping import largest_speed
 from prs3_env.robot.params import RobotParams
@@ -60,21 +61,13 @@ def wait_for(predicate, what: str, proc: subprocess.Popen | None = None) -> None
         time.sleep(0.05)
 
 
-def last_codes(journal) -> dict[int, int]:
-    low, high = {}, {}
-    for e in journal:
-        if e.card == "pci1720" and e.offset < 8:
-            (low if e.offset % 2 == 0 else high)[e.offset // 2] = e.value
-    return {n: high[n] << 8 | low[n] for n in range(4)}
-
-
 def assert_cards_at_rest(paths: dict[str, Path]) -> None:
     wait_for(lambda: paths["state.json"].exists(), "the card server's final state")
     state = json.loads(paths["state.json"].read_text())
     assert state["dac_codes"] == [0x800] * 4 and state["output_volts"] == [0.0] * 4
     assert max(state["q"]) < P.slider_min + 1e-4       # resting on the lower stops
     assert max(abs(v) for v in state["qd"]) < 1e-3
-    assert last_codes(journal_from_csv(paths["journal.csv"])) == {0: 0x800, 1: 0x800,
+    assert last_dac_codes(journal_from_csv(paths["journal.csv"])) == {0: 0x800, 1: 0x800,
                                                                   2: 0x800, 3: 0x800}
 
 
