@@ -1,233 +1,60 @@
-"""Reproduce the paper's experiments on the virtual robot (Tables 5-6, Figs. 7-10).
+"""Reproduce the paper's experiments on the virtual robot (Tables 5-6, Figs. 7-10), and explain
+them with the paper's lab (``paper_lab``).
 
     python -m experiments.paper [--out docs/results]   (or: make paper)
 
 writes ``results.md`` with every table (the paper's numbers beside the simulated ones) and the
-figures as PNG in the output folder. The paper prints neither its references nor its gains, so
-the references are those of ``experiments/standard.py`` (of the figures' kind and scale) and the
-gains the tuned set of ``baselines/gains.toml`` (``prs3 tune``); see the page for where the
-numbers agree and why not.
+figures as PNG in the output folder, and prints the paper_lab ablation. The paper prints
+neither its references nor its gains, so the references are those of
+``experiments/standard.py`` (of the figures' kind and scale) and the gains the tuned set of
+``baselines/gains.toml`` (``prs3 tune``); see the page for where the numbers agree and why not.
+The runs are in ``paper_runs.py``, the figures in ``paper_figures.py``, the tables and computed
+sentences in ``paper_prose.py``, the paper_lab scenario in ``paper_lab.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.controllers import InverseDynamicsTracking
 from baselines.gains import load_gains
-from baselines.registry import resolve_model
 from experiments.harness import EpisodeResult, Task, evaluate, run_comparison
 from experiments.outputs import markdown_table
+from experiments.paper_figures import plot_fig10, plot_joints, plot_task
+from experiments.paper_lab import KIT_VELOCITY_CUTOFF_HZ, PAPER_COMPUTE_DELAY, PAYLOAD_KG
+from experiments.paper_prose import (
+    ablation_table,
+    findings_by_condition,
+    ingredient_verdicts,
+    paper_table,
+    yes,
+)
+from experiments.paper_runs import (
+    LABELS,
+    MAINS_230_BUS_VOLTAGE,
+    PAPER_TABLE5,
+    PAPER_TABLE6,
+    SCRATCH_LOAD_N,
+    SCRATCH_MASS_SCALE,
+    SWEEP_AMPLITUDES,
+    BundledModelPolicy,
+    ablation,
+    fig10,
+    printed_inverse_dynamics,
+    velocity_estimator_effect,
+)
 from experiments.standard import point_to_point_reference, tracking_reference
 from prs3_env.identification.physical import linear_equivalent
-from prs3_env.observation import ObsLayout
-from prs3_env.references import HeaveSine, paper_fig10_periods
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
-
-PAPER_TABLE5 = {  # point to point: mean and RMS error per slider q1, q6, q8 [m]
-    "pd_g": ((-0.00111, -0.00117, -0.00108), (0.01126, 0.01325, 0.01364)),
-    "pid": ((-0.00124, -0.00046, -0.00124), (0.00856, 0.00949, 0.00965)),
-    "inverse_dynamics_ptp": ((-0.00233, -0.00142, -0.00177), (0.01016, 0.00925, 0.01030)),
-}
-PAPER_TABLE6 = {  # tracking
-    "inverse_dynamics_tracking": ((-0.00239, -0.00145, -0.00186), (0.00343, 0.00300, 0.00234)),
-    "paden_panja": ((-0.00061, -0.00057, -0.00059), (0.00080, 0.00099, 0.00075)),
-}
-LABELS = {"pd_g": "PD+G", "pid": "PID", "inverse_dynamics_ptp": "Inv. dynamics",
-          "inverse_dynamics_tracking": "Inv. dynamics", "paden_panja": "Passivity (Paden-Panja)",
-          "printed_inverse_dynamics": "Inv. dynamics, as printed (-Kd qd)"}
-
-
-class PrintedInverseDynamicsTracking(InverseDynamicsTracking):
-    """Table 4's tracking law exactly as printed: ``v = qdd_d - Kd qd - Kp e`` (damping on the
-    velocity itself, not on its error): a hypothesis for the paper's larger inverse-dynamics
-    errors in Table 6."""
-
-    def law(self, q, qd, pose, q_ref, qd_ref, qdd_ref, i):
-        t = self.model.terms(q, qd, pose)
-        v = qdd_ref - self.gains["kd"] * qd - self.gains["kp"] * (q - q_ref)
-        return t.mass_matrix @ v + t.coriolis + t.gravity
-
-
-def printed_inverse_dynamics(params: RobotParams, layout: ObsLayout | None):
-    """The printed law as a policy factory for the harness (``(params, layout) -> Policy``)."""
-    return PrintedInverseDynamicsTracking(params, resolve_model(params, None), None, layout)
-
-
-printed_inverse_dynamics.__name__ = "printed_inverse_dynamics"
-
-
-def _paper_table(results: list[EpisodeResult], paper: dict, title: str,
-                 labels: dict[str, str] | None = None) -> str:
-    """The paper's rows beside the simulated ones; ``labels``: a sim row's note (which law)."""
-    labels = labels or {}
-    lines = [f"**{title}** (errors e = q - q_d in metres; paper: the real robot, Vallés et al. "
-             "2012; sim: this kit's virtual robot as built)", "",
-             "| controller | | mean q1 | mean q6 | mean q8 | RMS q1 | RMS q6 | RMS q8 |",
-             "| --- | --- |" + " ---: |" * 6]
-    for r in results:
-        m = r.metrics
-        if r.policy in paper:
-            mean, rms = paper[r.policy]
-            lines.append(f"| {LABELS.get(r.policy, r.policy)} | paper | "
-                         + " | ".join(f"{x:.5f}" for x in (*mean, *rms)) + " |")
-        lines.append(f"| {LABELS.get(r.policy, r.policy)} | sim{labels.get(r.policy, '')} | "
-                     + " | ".join(f"{x:.5f}" for x in (*m['mean_error_m'],
-                                                       *m['rms_error_m'])) + " |")
-    return "\n".join(lines)
-
-
-def _plot_joints(results: list[EpisodeResult], path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
-    ref = results[0].trace
-    assert ref is not None  # the paper's episodes keep their traces
-    colors = ["tab:red", "k", "tab:blue", "tab:orange"]
-    for i in range(3):
-        axes[0, i].plot(ref.t, ref.q_ref[:, i], "g", lw=2.5, label="reference")
-        for r, col in zip(results, colors, strict=False):
-            tr = r.trace
-            assert tr is not None
-            axes[0, i].plot(tr.t, tr.q_measured[:, i], color=col, lw=1.0,
-                            label=LABELS.get(r.policy, r.policy))
-            axes[1, i].plot(tr.t, tr.volts[:, i], color=col, lw=0.8)
-        axes[0, i].set_title(("q1", "q6", "q8")[i])
-        axes[0, i].set_ylabel("slider position [m]")
-        axes[1, i].set_ylabel("control action [V]")
-        axes[1, i].set_xlabel("time [s]")
-        for ax in axes[:, i]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=75)
-    plt.close(fig)
-    return path
-
-
-def _plot_task(result: EpisodeResult, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    tr = result.trace
-    assert tr is not None  # the paper's episodes keep their traces
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    scale = (1e3, np.degrees(1.0), np.degrees(1.0))
-    for k, (ax, name, unit) in enumerate(zip(axes, ("heave", "roll", "pitch"),
-                                             ("mm", "deg", "deg"), strict=True)):
-        ax.plot(tr.t, tr.pose_ref[:, k] * scale[k], "g", lw=2.5, label="reference")
-        ax.plot(tr.t, tr.pose[:, k] * scale[k], "b", lw=1.0, label="robot")
-        ax.set_ylabel(f"{name} [{unit}]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"Heave, roll and pitch: reference and response ({LABELS[result.policy]})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=75)
-    plt.close(fig)
-    return path
-
-
-@dataclass(frozen=True)
-class BundledModelPolicy:
-    """A baseline with the bundled identified model carried over to a robot file that differs
-    from the bundled drawing only in its drive's limits (a picklable policy factory)."""
-
-    controller: str
-
-    @property
-    def __name__(self) -> str:
-        return self.controller
-
-    def __call__(self, params: RobotParams, layout: ObsLayout | None):
-        import baselines
-
-        bundled = DynamicModel.default()
-        model = DynamicModel(params, bundled.base, bundled.values, bundled.std, bundled.source,
-                             bundled.metadata)
-        return baselines.make(self.controller, model=model, params=params, layout=layout)
-
-
-def fig10(params: RobotParams, amplitude: float = 0.02, periods_run: int = 6,
-          workers: int | None = None, policies: tuple = ("pid", "paden_panja"),
-          env_kwargs: dict | None = None) -> dict:
-    """RMS error against heave-sine frequency, PID and Paden-Panja, with fitted slopes.
-
-    ``amplitude`` [m] of the heave sines, ``periods_run`` periods each; ``policies``: the
-    point-to-point and the tracking controller (names or factories named ``pid`` and
-    ``paden_panja``); ``env_kwargs``: the environment's arguments (default: the kit's)."""
-    periods = paper_fig10_periods()
-    tasks = [Task(f"heave_{p:.3f}s", "PRS3-Track-v0",
-                  HeaveSine.about_home(params, amplitude, p, periods_run * p), seed=0,
-                  env_kwargs=dict(env_kwargs or {}))
-             for p in periods]
-    results = run_comparison(list(policies), tasks, workers=workers,
-                             keep_traces=False, progress=False)
-    freq = 1.0 / periods
-    out: dict = {"frequency_hz": freq.tolist(), "amplitude_m": amplitude}
-    for name in ("pid", "paden_panja"):
-        rms = np.array([np.sqrt(np.mean(np.square(r.metrics["rms_error_m"])))
-                        for r in results if r.policy == name])
-        slope, intercept = np.polyfit(freq, rms, 1)
-        out[name] = {"rms_m": rms.tolist(), "slope_m_per_hz": float(slope),
-                     "intercept_m": float(intercept)}
-    out["slope_ratio"] = out["pid"]["slope_m_per_hz"] / out["paden_panja"]["slope_m_per_hz"]
-    out["failures"] = sorted({r.metrics["failure"] for r in results if r.metrics["failure"]})
-    return out
-
-
-def peak_slider_speed(params: RobotParams, amplitude: float, frequency: float) -> float:
-    """Peak slider speed [m/s] of a heave sine about home: the heave rate divided by the
-    sliders' gear to heave there (d z / d q = 1 for a pure heave)."""
-    return 2.0 * np.pi * frequency * amplitude
-
-
-def _plot_fig10(data: dict, path: Path, large: dict | None = None) -> Path:
-    """Fig. 10 at the kit's amplitude, and beside it at a ``large`` amplitude if given."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = [data] if large is None or large is data else [data, large]
-    fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 4.5), squeeze=False)
-    for ax, d in zip(axes[0], panels, strict=True):
-        f = np.array(d["frequency_hz"])
-        for name, col in (("pid", "k"), ("paden_panja", "tab:red")):
-            rms = np.array(d[name]["rms_m"]) * 1e3
-            ax.plot(f, rms, "o", color=col, label=f"{LABELS[name]}")
-            ax.plot(f, (d[name]["intercept_m"] + d[name]["slope_m_per_hz"] * f) * 1e3, "-",
-                    color=col, lw=0.8,
-                    label=f"slope {d[name]['slope_m_per_hz'] * 1e3:.2f} mm/Hz")
-        ax.set_xlabel("heave sine frequency [Hz]")
-        ax.set_ylabel("RMS slider error [mm]")
-        ax.set_title(f"{1e3 * d['amplitude_m']:.0f} mm sines: slope ratio PID / Paden-Panja = "
-                     f"{d['slope_ratio']:.2f} (paper: about 2)", fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("Fig. 10: RMS error against heave-sine frequency")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
-
-
-SWEEP_AMPLITUDES = (0.01, 0.02, 0.04, 0.05)   # m: Fig. 10's heave sines, the paper's unknown
+from prs3_env.sim.plant import DEFAULT_COMPUTE_DELAY
 
 
 def _rms(r: EpisodeResult) -> NDArray:
@@ -236,6 +63,33 @@ def _rms(r: EpisodeResult) -> NDArray:
 
 def _mean(r: EpisodeResult) -> NDArray:
     return np.array(r.metrics["mean_error_m"])
+
+
+def _rigid_body_facts(params: RobotParams, truth: DynamicModel) -> dict[str, NDArray]:
+    """The rigid-body model against the bundled one and the truth at home: the eigenvalues of
+    M_full^-1 M_rigid, and the gravity forces [N]."""
+    from experiments.paper_lab import rigid_body_model
+
+    rigid, full = rigid_body_model(), DynamicModel.default()
+    q = np.full(3, params.home_slider_position)
+    ratio = np.sort(np.linalg.eigvals(np.linalg.solve(full.mass_matrix(q),
+                                                      rigid.mass_matrix(q))).real)
+    return {"mass_ratio": ratio, "gravity_rigid": rigid.gravity(q),
+            "gravity_full": full.gravity(q), "gravity_truth": truth.gravity(q),
+            "rigid_diag": np.diag(rigid.mass_matrix(q)),
+            "rotor": np.array([full.values[full.base.names.index(f"drive{i}.armature")]
+                               for i in range(3)])}
+
+
+def _cutoff_label(hz: float) -> str:
+    return "plain backward difference (no filter)" if math.isinf(hz) else f"{hz:.0f} Hz filter"
+
+
+def _ablation_json(rows) -> list[dict]:
+    return [{"name": r.name, "description": r.description, "table5": r.table5,
+             "table6": r.table6, "fig10_feasible_slope_ratio": r.fig10["feasible_slope_ratio"],
+             "fig10_slope_ratio": r.fig10["slope_ratio"], "failures": r.failures}
+            for r in rows]
 
 
 def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) -> Path:
@@ -257,21 +111,34 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
     printed = evaluate(printed_inverse_dynamics, track)
     everything = run_comparison(list(baselines.NAMES), [p2p, track], workers=workers,
                                 keep_traces=False, progress=False)
-    f8 = _plot_joints(table5, out / "fig8_point_to_point.png",
-                      "Fig. 8: point to point (reference green)")
-    f9 = _plot_joints(table6 + [printed], out / "fig9_tracking.png",
-                      "Fig. 9: tracking (reference green)")
-    f7 = _plot_task(next(r for r in table6 if r.policy == "paden_panja"),
-                    out / "fig7_task_space.png")
+    f8 = plot_joints(table5, out / "fig8_point_to_point.png",
+                     "Fig. 8: point to point (reference green)")
+    f9 = plot_joints(table6 + [printed], out / "fig9_tracking.png",
+                     "Fig. 9: tracking (reference green)")
+    f7 = plot_task(next(r for r in table6 if r.policy == "paden_panja"),
+                   out / "fig7_task_space.png")
     sweep = {a: fig10(params, amplitude=a, workers=workers) for a in SWEEP_AMPLITUDES}
     f10 = sweep[0.02]
-    unlimited = plant.replace(amplifier_bus_voltage=5000.0)
     large = max(SWEEP_AMPLITUDES)
+    unlimited = plant.replace(amplifier_bus_voltage=5000.0)
     no_limit = fig10(params, amplitude=large, workers=workers,
                      policies=(BundledModelPolicy("pid"), BundledModelPolicy("paden_panja")),
                      env_kwargs={"robot": unlimited})
+    mains_robot = plant.replace(amplifier_bus_voltage=MAINS_230_BUS_VOLTAGE)
+    mains = fig10(params, amplitude=large, workers=workers,
+                  policies=(BundledModelPolicy("pid"), BundledModelPolicy("paden_panja")),
+                  env_kwargs={"robot": mains_robot})
     closest = min(sweep, key=lambda a: abs(math.log(max(sweep[a]["slope_ratio"], 1e-9) / 2.0)))
-    f10_png = _plot_fig10(f10, out / "fig10_frequency.png", sweep[closest])
+    f10_png = plot_fig10([(f"{1e3 * f10['amplitude_m']:.0f} mm sines, "
+                           f"{params.amplifier_bus_voltage:.0f} V bus", f10),
+                          (f"{1e3 * large:.0f} mm sines, {params.amplifier_bus_voltage:.0f} V bus",
+                           sweep[large]),
+                          (f"{1e3 * large:.0f} mm sines, {MAINS_230_BUS_VOLTAGE:.0f} V bus "
+                           "(230 V mains)", mains)], out / "fig10_frequency.png")
+    cutoffs = (KIT_VELOCITY_CUTOFF_HZ, 50.0, math.inf)
+    velocity = velocity_estimator_effect(params, cutoffs, workers=workers)
+    rows = ablation(params, workers)
+    (out / "paper_lab.json").write_text(json.dumps(_ablation_json(rows), indent=1) + "\n")
     elapsed = time.perf_counter() - start
 
     def nine(task: str) -> str:
@@ -301,6 +168,7 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
                          None, "as-built truth")
     gravity_error = np.abs(weight - truth.gravity(q_home))
     paper_mean5 = max(abs(x) for n in names5 for x in PAPER_TABLE5[n][0])
+    rigid = _rigid_body_facts(params, truth)
     # --- Table 6
     id_over_pp_paper = np.array(PAPER_TABLE6["inverse_dynamics_tracking"][1]) / np.array(
         PAPER_TABLE6["paden_panja"][1])
@@ -311,12 +179,9 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
     ratio = f10["slope_ratio"]
     pid_worse = all(a > b for a, b in zip(f10["pid"]["rms_m"], f10["paden_panja"]["rms_m"],
                                           strict=True))
-    f_max = max(f10["frequency_hz"])
-    rated = params.motor_max_speed / params.screw_ratio
-
-    def yes(flag: bool) -> str:
-        return "yes" if flag else "no"
-
+    top_speed = f10["demand"][0]["top_speed_m_s"]
+    mains_top = mains["demand"][0]["top_speed_m_s"]
+    n_large_bad = sum(not ok for ok in sweep[large]["feasible"])
     findings = [
         ("Table 5: PD+G, PID and inverse dynamics of one order, set by the transients after "
          "each step",
@@ -339,30 +204,113 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
          yes(bool(np.all(pp_sim < 1e-3))),
          f"{1e3 * pp_sim.min():.2f}-{1e3 * pp_sim.max():.2f} mm (paper 0.75-0.99 mm)"),
         ("Fig. 10: the point-to-point PID worse at every frequency, its error steeper",
-         yes(pid_worse and ratio > 1.0), f"slope ratio {ratio:.1f} at 20 mm"),
-        ('Fig. 10: "a slope that is twice as big"',
-         f"at {1e3 * closest:.0f} mm" if 1.4 < sweep[closest]["slope_ratio"] < 2.9 else "no",
-         ", ".join(f"{1e3 * a:.0f} mm: "
-                   + (f"{sweep[a]['slope_ratio']:.1f}" if sweep[a]["slope_ratio"] < 100
-                      else "> 100") for a in sweep)),
+         yes(pid_worse and ratio > 1.0), f"slope ratio {ratio:.1f} at 20 mm (every point "
+         f"within the drives' limits)" if all(f10["feasible"]) else
+         f"slope ratio {f10['feasible_slope_ratio']:.1f} at 20 mm over the feasible points"),
+        ('Fig. 10: "a slope that is twice as big", on references the drives can follow',
+         ", ".join(f"at {1e3 * a:.0f} mm" for a in sweep
+                   if 1.4 < sweep[a]["feasible_slope_ratio"] < 2.9) or "no",
+         "over the feasible points: " + ", ".join(
+             f"{1e3 * a:.0f} mm: " + (f"{sweep[a]['feasible_slope_ratio']:.1f}"
+                                      if sweep[a]["feasible_slope_ratio"] < 100 else "> 100")
+             for a in sweep)
+         + f"; over all ten at {1e3 * closest:.0f} mm: {sweep[closest]['slope_ratio']:.1f}"),
     ]
     finding_rows = "\n".join(f"| {a} | {b} | {c} |" for a, b, c in findings)
+
+    def feasible_count(d: dict) -> str:
+        return f"{sum(d['feasible'])} of {len(d['feasible'])}"
+
     sweep_rows = "\n".join(
-        f"| {1e3 * a:.0f} | {peak_slider_speed(params, a, f_max):.2f} | "
+        f"| {1e3 * a:.0f} | {d['demand'][-1]['peak_speed_m_s']:.2f} | "
+        f"{d['demand'][-1]['peak_winding_voltage_v']:.0f} | {feasible_count(d)} | "
         f"{1e3 * d['pid']['slope_m_per_hz']:.2f} | {1e3 * d['paden_panja']['slope_m_per_hz']:.2f}"
-        f" | {d['slope_ratio']:.1f} | {1e3 * d['paden_panja']['rms_m'][-1]:.2f} |"
+        f" | {d['slope_ratio']:.1f} | {d['feasible_slope_ratio']:.1f} | "
+        f"{1e3 * d['paden_panja']['rms_m'][-1]:.2f} |"
         for a, d in sweep.items())
+    mains_row = (f"| {1e3 * large:.0f}, {MAINS_230_BUS_VOLTAGE:.0f} V bus | "
+                 f"{mains['demand'][-1]['peak_speed_m_s']:.2f} | "
+                 f"{mains['demand'][-1]['peak_winding_voltage_v']:.0f} | {feasible_count(mains)} | "
+                 f"{1e3 * mains['pid']['slope_m_per_hz']:.2f} | "
+                 f"{1e3 * mains['paden_panja']['slope_m_per_hz']:.2f} | "
+                 f"{mains['slope_ratio']:.1f} | {mains['feasible_slope_ratio']:.1f} | "
+                 f"{1e3 * mains['paden_panja']['rms_m'][-1]:.2f} |")
+    feasible_marks = " | ".join("yes" if ok else "**no**" for ok in f10["feasible"])
+    velocity_rows = "\n".join(
+        f"| {_cutoff_label(v['cutoff_hz'])} | {1e3 * v['identified_rms_m']:.2f} | "
+        f"{1e3 * v['rigid_body_rms_m']:.2f} |" for v in velocity)
+    alpha = math.exp(-2.0 * math.pi * KIT_VELOCITY_CUTOFF_HZ * params.control_period)
+    lag_ms = 1e3 * params.control_period * (0.5 + alpha / (1.0 - alpha))
+    m_rb = float(np.mean(rigid["rigid_diag"]))
+    r2 = params.screw_ratio ** 2
+    j_low, j_high = params.meta["rotor_inertia"].range or (math.nan, math.nan)
+    j_needed = m_rb * (1.0 / SCRATCH_MASS_SCALE - 1.0) / r2
+    rotor_text = (
+        f"On this robot file the rigid bodies put {m_rb:.1f} kg on each slider and the drive "
+        f"{params.reflected_inertia:.1f} kg of reflected rotor inertia (`rotor_inertia` "
+        f"{params.rotor_inertia:.1e} kg m^2, an estimate in [{j_low:.0e}, {j_high:.0e}]), so a "
+        f"rigid-body model holds {rigid['mass_ratio'].min():.2f}-"
+        f"{rigid['mass_ratio'].max():.2f} of M and makes the inverse-dynamics laws "
+        f"{1.0 / math.sqrt(float(np.mean(rigid['mass_ratio']))):.1f} times slower than their "
+        "gains say. The scratch's model of "
+        f"{SCRATCH_MASS_SCALE} M would be a rigid-body model's on a robot whose rotor reflects "
+        f"{m_rb * (1.0 / SCRATCH_MASS_SCALE - 1.0):.1f} kg (`rotor_inertia` {j_needed:.1e} kg "
+        "m^2" + (", inside the estimate's range" if j_low <= j_needed <= j_high else
+                 ", outside the estimate's range") + "): the paper does not print its rotor "
+        "inertia, so the size of its inverse-dynamics error is not determined by its text.")
+    kd_pp = float(load_gains("paden_panja")["kd"])
+    velocity_text = (
+        "Why the lighter model gains from the lag: Paden-Panja's damping "
+        "`-Kd (qd_est - qd_ref)` with an estimate late by tau reads `qd_est = qd - tau qdd`, "
+        f"so it adds `Kd tau qdd`: an inertia feed-forward of Kd tau = {kd_pp:.0f} N s/m x "
+        f"{lag_ms:.1f} ms = {kd_pp * lag_ms * 1e-3:.1f} kg per slider (with the plain "
+        f"difference's half period, {kd_pp * 0.5 * params.control_period:.1f} kg). The bundled "
+        f"model's feed-forward already has the full inertia, so the extra overshoots; the "
+        f"rigid-body model lacks {float(np.mean(rigid['rotor'])):.1f} kg, of which the lag "
+        "makes up a part. The estimator, not the model alone, sets these figures.")
+    ablation_text = ablation_table(rows)
+    verdicts = "\n".join(f"- {v}" for v in ingredient_verdicts(rows))
+    print(ablation_text)
+    print()
+    print(findings_by_condition(rows))
     labels6 = {"inverse_dynamics_tracking": " (standard law: damping on e')"}
     printed_row = " | ".join(f"{x:.5f}" for x in (*pr["mean_error_m"], *pr["rms_error_m"]))
-    sweep_head = ("| amplitude [mm] | peak slider speed at 2 Hz [m/s] | PID slope [mm/Hz] | "
-                  "Paden-Panja slope [mm/Hz] | ratio | Paden-Panja at 2 Hz [mm] |")
+    sweep_head = ("| amplitude [mm] | peak slider speed at 2 Hz [m/s] | winding voltage at 2 Hz "
+                  "[V] | feasible points | PID slope [mm/Hz] | Paden-Panja slope [mm/Hz] | "
+                  "ratio, all | ratio, feasible | Paden-Panja at 2 Hz [mm] |")
+    rigid_text = (
+        "identified from the same logs as the bundled model with the drive parameters held at "
+        "zero (`prs3_env/models/upv_3prs_rigid_body.json`): its mass matrix at home is "
+        f"{rigid['mass_ratio'].min():.3f}-{rigid['mass_ratio'].max():.3f} of the bundled "
+        f"model's (which holds {rigid['rotor'].min():.1f}-{rigid['rotor'].max():.1f} kg of "
+        "reflected rotor inertia per slider), its gravity "
+        f"{', '.join(f'{g:.1f}' for g in rigid['gravity_rigid'])} N where the truth's is "
+        f"{', '.join(f'{g:.1f}' for g in rigid['gravity_truth'])} N: without friction in its "
+        "structure the fit lowers the gravity")
+    ingredients = "\n".join([
+        "| ingredient | the paper's lab | the kit's standard | size and source |",
+        "| --- | --- | --- | --- |",
+        "| `rigid_body_model` | the controller's model is Eqs. 11-12, rigid bodies only | the "
+        f"bundled identified model, rotor inertia and friction included | {rigid_text} |",
+        "| `payload` | a load on the platform the model does not contain | none | "
+        f"{PAYLOAD_KG:.1f} kg, `estimate` in `upv_3prs_paper_lab.toml` (the upper end of the "
+        f"kit's documented payload range, 0-2 kg): about {PAYLOAD_KG * params.gravity / 3:.1f} "
+        "N down on each slider |",
+        f"| `loop_timing` | DAC written under {1e3 * PAPER_COMPUTE_DELAY:.0f} ms after the "
+        f"sample | {1e3 * DEFAULT_COMPUTE_DELAY:.0f} ms | {1e3 * PAPER_COMPUTE_DELAY:.0f} ms, "
+        "`paper` (sec. 4.3: mean execution time \"less than 4 ms\") |",
+        "| `velocity_estimator` | the paper names no filter: a plain backward difference of "
+        f"the encoder positions | {KIT_VELOCITY_CUTOFF_HZ:.0f} Hz first-order filter on the "
+        "difference | `velocity_cutoff_hz=inf` |"])
     page = f"""# The paper's experiments on the virtual robot
 
 Made by `python -m experiments.paper` (`make paper`) in {elapsed:.0f} s; every number below is
 measured on this kit's virtual robot **as built** (`upv_3prs_as_built.toml`: per-leg scatter in
 geometry, masses, friction and drive gains; Stribeck friction; drives with their speed and
-current limits; the DAC written 5 ms after the encoders are sampled), controlled with the model
-identified from that robot's logs (`DynamicModel.default()`, whose force error against the
+current limits; the DAC written {1e3 * DEFAULT_COMPUTE_DELAY:.0f} ms after the encoders are
+sampled, the kit's pessimistic default, where the paper measured a mean under
+{1e3 * PAPER_COMPUTE_DELAY:.0f} ms, which the paper_lab condition below uses), controlled with
+the model identified from that robot's logs (`DynamicModel.default()`, whose force error against the
 robot's truth is in [model_error.md](model_error.md)) and the tuned gains of
 `baselines/gains.toml` (`prs3 tune`: one procedure for every law, [robustness.md](robustness.md)).
 The paper's numbers come from the real prototype.
@@ -380,9 +328,38 @@ therefore cannot match; the orderings and ratios are the comparable part.
 | --- | --- | --- |
 {finding_rows}
 
+## The paper's lab (`paper_lab`): Table 6 ingredient by ingredient
+
+The kit's standard condition does not show the paper's Table 6 ranking or its negative means.
+`experiments/paper_lab.py` names the conditions of the paper's lab that the kit's standard
+condition does not have, each argued from the paper or from physics
+([simulation.md](../simulation.md#the-papers-lab-paper_lab)) and switchable:
+
+{ingredients}
+
+Measured (`python -m experiments.paper`; the same references, gains and robot as above; RMS and
+mean per slider q1 / q6 / q8; "Table 5 means": the range over PD+G, PID and inverse dynamics;
+"Fig. 10 ratio": the PID / Paden-Panja slope ratio over the feasible points of 20 mm sines;
+data in [paper_lab.json](paper_lab.json)):
+
+{ablation_text}
+
+The two `scratch` rows check the sizes of issue 21's scratch run (a model mass matrix of
+{SCRATCH_MASS_SCALE} M and {SCRATCH_LOAD_N:.0f} N per slider, sized there to match the paper): a
+sensitivity, not a part of `paper_lab`.
+
+Which finding each condition reproduces (each test is computed from the numbers above,
+`experiments/paper_prose.py`):
+
+{findings_by_condition(rows)}
+
+{verdicts}
+
+{rotor_text}
+
 ## Table 5 and Fig. 8: point to point
 
-{_paper_table(table5, PAPER_TABLE5, "Table 5")}
+{paper_table(table5, PAPER_TABLE5, "Table 5")}
 
 ![Fig. 8]({f8.name})
 
@@ -407,7 +384,7 @@ plant does not have.
 
 ## Table 6 and Fig. 9: tracking
 
-{_paper_table(table6, PAPER_TABLE6, "Table 6", labels6)}
+{paper_table(table6, PAPER_TABLE6, "Table 6", labels6)}
 | Inv. dynamics | sim (law as printed: damping on qd) | {printed_row} |
 
 The inverse-dynamics row marked "standard law" runs `v = qdd_d - Kd e' - Kp e`, the
@@ -434,12 +411,17 @@ size of the paper's inverse-dynamics error, not its sign.
 ## Fig. 10: RMS error against heave-sine frequency
 
 Heave sines of {1e3 * f10['amplitude_m']:.0f} mm at the ten periods from 1.3 s to 0.5 s, six
-periods each, PID (point-to-point) and Paden-Panja (tracking).
+periods each, PID (point-to-point) and Paden-Panja (tracking). A point is *feasible* when the
+drives can follow its reference: by the bundled model's inverse dynamics (friction included)
+the peak current stays within the amplifiers' {params.amplifier_peak_current:.0f} A and the
+winding voltage `|R I + K_e w|` within the {params.amplifier_bus_voltage:.0f} V bus (the no-load
+top speed is {top_speed:.3f} m/s at the slider).
 
 | frequency [Hz] | {' | '.join(f'{f:.2f}' for f in f10['frequency_hz'])} |
 | --- |{' ---: |' * len(f10['frequency_hz'])}
 | PID RMS [mm] | {' | '.join(f'{1e3 * x:.3f}' for x in f10['pid']['rms_m'])} |
 | Paden-Panja RMS [mm] | {' | '.join(f'{1e3 * x:.3f}' for x in f10['paden_panja']['rms_m'])} |
+| feasible | {feasible_marks} |
 
 Fitted slopes: PID {1e3 * f10['pid']['slope_m_per_hz']:.3f} mm/Hz, Paden-Panja
 {1e3 * f10['paden_panja']['slope_m_per_hz']:.3f} mm/Hz, ratio **{ratio:.1f}** (the paper: "a
@@ -447,29 +429,53 @@ slope that is twice as big"). The kind agrees: the point-to-point controller is 
 error grows faster with frequency, since it ignores the reference's velocity and acceleration.
 
 The size of the ratio depends on the sines' amplitude, which the paper does not print. Measured,
-the same sweep at other amplitudes (peak slider speed at 2 Hz beside the motors' rated
-{rated:.2f} m/s):
+the same sweep at other amplitudes, with the ratio over all ten points and over the feasible
+ones only (speed and winding voltage at 2 Hz):
 
 {sweep_head}
-| ---: | ---: | ---: | ---: | ---: | ---: |
+{"| ---: " * 9}|
 {sweep_rows}
+{mains_row}
 
 Small sines leave Paden-Panja's error nearly flat (its feed-forward supplies the force the
-motion needs) and the ratio large. Once the sines ask the sliders for more than the drives can
-give near their rated speed, the bus voltage runs out, the feed-forward is no longer delivered
-and Paden-Panja's error rises steeply with frequency: the ratio falls to the paper's 2 near
-{1e3 * closest:.0f} mm. The same {1e3 * large:.0f} mm sweep on the same robot with its speed
-limit removed (bus voltage 5 kV, the same identified model) gives PID
-{1e3 * no_limit['pid']['slope_m_per_hz']:.2f} and Paden-Panja
+motion needs) and the ratio large. The ratio over all ten points falls to
+{sweep[closest]['slope_ratio']:.1f} at {1e3 * closest:.0f} mm, but there {n_large_bad} of the ten
+references ask for more than the drives can give (the bus voltage runs out: the feed-forward is
+no longer delivered and Paden-Panja's error rises steeply): over the points the drives can
+follow, the ratio at {1e3 * large:.0f} mm is {sweep[large]['feasible_slope_ratio']:.1f}. The same
+{1e3 * large:.0f} mm sweep with the speed limit removed (bus voltage 5 kV, the same identified
+model) gives PID {1e3 * no_limit['pid']['slope_m_per_hz']:.2f} and Paden-Panja
 {1e3 * no_limit['paden_panja']['slope_m_per_hz']:.2f} mm/Hz, a ratio of
-{no_limit['slope_ratio']:.1f}: the drive's limit is what brings the ratio down, not the model's
-error (the kit's earlier explanation, that the simulated Paden-Panja was "fed an exact model",
-does not hold: here it runs on an identified model with the error reported above, and its
-slope at {1e3 * f10['amplitude_m']:.0f} mm stays small). The paper's ratio fits a reference
-that drives the motors near their speed limit at its upper frequencies; that is a reading of
-the measurement, not something the paper states.
+{no_limit['slope_ratio']:.1f}.
+
+A bus argued for 230 V mains: the BA10 is "completely self-contained, requiring only AC line
+power" (the paper); a 230 V line rectified charges its bus to the line's peak, 230 sqrt(2) =
+{MAINS_230_BUS_VOLTAGE:.0f} V DC unloaded, where the robot file's estimate is 160 V (115 V AC, the
+sibling BAL10's documented bus; the BA10's own rating is not in the kit's sources, so this run
+is a what-if beside the estimate, not a correction). The drive's top speed becomes
+{mains_top:.3f} m/s and the {1e3 * large:.0f} mm sweep is feasible at {feasible_count(mains)}
+points: ratio {mains['feasible_slope_ratio']:.1f} over the feasible points (last row above,
+right panel below). On references the drives can follow, the kit's ratio stays above the
+paper's 2 unless the paper's own sines were large enough to reach a lower bus's limit; that is
+a reading of the measurement, not something the paper states.
 
 ![Fig. 10]({f10_png.name})
+
+## The velocity estimator sets Paden-Panja's error on fast sines
+
+The environments estimate slider velocities as a first-order low-pass (default
+{KIT_VELOCITY_CUTOFF_HZ:.0f} Hz, `velocity_cutoff_hz`) of the backward difference of the encoder
+positions. The difference lags by half a period, the filter by `a / (1 - a)` periods more
+(`a = exp(-2 pi f_c dt)`): {lag_ms:.1f} ms in all at {KIT_VELOCITY_CUTOFF_HZ:.0f} Hz.
+Paden-Panja damps the velocity error, so the lag acts as a phase error that grows with the
+frequency. Measured on Fig. 10's fastest sine (20 mm, 2 Hz), RMS slider error [mm]:
+
+| velocity estimate | bundled identified model | rigid-body model |
+| --- | ---: | ---: |
+{velocity_rows}
+
+{velocity_text}
+
 
 ## The RL agent
 

@@ -116,7 +116,8 @@ class IdentificationResult:
 
 def least_squares(params: RobotParams, base: BaseParameters, data: IdentificationData,
                   max_condition: float = 1e4, relevance: float = 0.05,
-                  prior: NDArray | None = None) -> IdentificationResult:
+                  prior: NDArray | None = None,
+                  held: tuple[str, ...] = ()) -> IdentificationResult:
     """OLS, then WLS (axes weighted by their OLS residual variance) on the base regressor,
     keeping only the relevant parameters, as the paper's methodology does.
 
@@ -125,6 +126,10 @@ def least_squares(params: RobotParams, base: BaseParameters, data: Identificatio
     with the largest relative standard deviation ``std / |value|`` is fixed at its ``prior``
     value (default: the robot file's, ``base.of(standard_parameters(params))``) and the rest
     re-fitted, until every identified one has ``std / |value| <= relevance``.
+
+    ``held``: names of base parameters held at their ``prior`` from the start, whatever the
+    data say: a model structure without them (e.g. the drive parameters, for a rigid-body
+    model such as the paper's Eqs. 11-12, whose fit absorbs what it can of their forces).
     """
     idx = np.flatnonzero(data.mask)
     if len(idx) < 3 * base.rank:
@@ -147,7 +152,13 @@ def least_squares(params: RobotParams, base: BaseParameters, data: Identificatio
     res = (y - w @ ols).reshape(-1, 3)
     sigma_axis = np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-12)
     weights = np.tile(1.0 / sigma_axis, len(idx))
-    free = np.ones(base.rank, dtype=bool)
+    unknown = sorted(set(held) - set(base.names))
+    if unknown:
+        raise IdentificationError(f"held names no base parameter: {unknown}; the base "
+                                  f"parameters are {list(base.names)}")
+    free = np.array([n not in held for n in base.names])
+    if not free.any():
+        raise IdentificationError("held holds every base parameter: nothing left to fit")
     while True:
         fixed_force = w[:, ~free] @ prior[~free]
         ww = w[:, free] * weights[:, None]
@@ -170,6 +181,8 @@ def least_squares(params: RobotParams, base: BaseParameters, data: Identificatio
             "samples_used": int(len(idx)), "relevance": relevance,
             "identified": [n for n, f in zip(base.names, free, strict=True) if f],
             "fixed_at_prior": [n for n, f in zip(base.names, free, strict=True) if not f]}
+    if held:
+        meta["held"] = list(held)
     model = DynamicModel(params, base, values, std, source="identified", metadata=meta)
     return IdentificationResult(model, values, std, ols, cond,
                                 np.sqrt(np.mean(residual**2, axis=0)), int(len(idx)), meta)
@@ -182,3 +195,27 @@ def identify(params: RobotParams, log: RunLog, base: BaseParameters | None = Non
     data = prepare(params, log, base, cutoff_hz=cutoff_hz)
     return least_squares(params, base, data)
 
+
+
+def drive_parameter_names(base: BaseParameters) -> tuple[str, ...]:
+    """The base parameters of the drives (reflected rotor inertia, viscous and Coulomb
+    friction): what a rigid-body model such as the paper's Eqs. 11-12 does not have."""
+    return tuple(n for n in base.names if n.startswith("drive"))
+
+
+def rigid_body_least_squares(params: RobotParams, base: BaseParameters,
+                             data: IdentificationData) -> IdentificationResult:
+    """:func:`least_squares` with the model structure of the paper's Eqs. 11-12: rigid bodies
+    only, the drive parameters (:func:`drive_parameter_names`) held at zero. The rotor's
+    inertia force and the friction stay in the measured forces; the fit puts what it can of
+    them into the bodies' parameters (on the as-built logs: a lighter moving mass and a gravity
+    about 16 % below the truth's, ``docs/simulation.md``)."""
+    held = drive_parameter_names(base)
+    prior = base.of(standard_parameters(params))
+    prior[[base.names.index(n) for n in held]] = 0.0
+    result = least_squares(params, base, data, prior=prior, held=held)
+    model = DynamicModel(params, base, result.values, result.std,
+                         source="identified (rigid bodies only)", metadata=result.metadata)
+    return IdentificationResult(model, result.values, result.std, result.ols_values,
+                                result.condition, result.residual_rms, result.samples_used,
+                                result.metadata)

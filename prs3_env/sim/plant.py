@@ -41,11 +41,12 @@ from prs3_env.sim.mjcf import (
     sphere_site,
 )
 
-#: Time from the encoders' sampling to the DAC's write [s], the real loop's: the paper measured
-#: its controller's mean execution time, encoder reads and D/A conversions included, under 4 ms
-#: (section 4.3); with the cycles above the mean and the card accesses, the default takes half
-#: the period, which the physics step divides exactly. The environments and the emulated cards
-#: use it.
+#: Time from the encoders' sampling to the DAC's write [s]. The paper measured its controller's
+#: *mean* execution time, encoder reads and D/A conversions included, under 4 ms (section 4.3).
+#: This default is pessimistic on purpose: half the period, above the paper's mean, for the
+#: cycles above the mean and a non-real-time kernel's jitter (the physics step divides it
+#: exactly). The environments and the emulated cards use it; ``experiments/paper_lab.py`` runs
+#: the paper's 4 ms (``docs/simulation.md``, "The loop's timing").
 DEFAULT_COMPUTE_DELAY = 0.005
 
 
