@@ -30,6 +30,7 @@ from experiments.outputs import markdown_table
 from experiments.paper_figures import plot_fig10, plot_joints, plot_task
 from experiments.paper_lab import KIT_VELOCITY_CUTOFF_HZ, PAPER_COMPUTE_DELAY, PAYLOAD_KG
 from experiments.paper_prose import (
+    FINDINGS,
     ablation_table,
     findings_by_condition,
     ingredient_verdicts,
@@ -268,6 +269,21 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
         f"model's feed-forward already has the full inertia, so the extra overshoots; the "
         f"rigid-body model lacks {float(np.mean(rigid['rotor'])):.1f} kg, of which the lag "
         "makes up a part. The estimator, not the model alone, sets these figures.")
+    none_row = next(r for r in rows if r.name == "none")
+    ranking, bias = FINDINGS[2].holds(none_row), FINDINGS[3].holds(none_row)
+    standard_text = (
+        f"On the kit's standard condition the paper's Table 6 ranking "
+        f"{'appears' if ranking else 'does not appear'} ({FINDINGS[2].measured(none_row)}) and "
+        f"its negative means {'appear' if bias else 'do not'} ({FINDINGS[3].measured(none_row)}).")
+    feasible_ratios = [d["feasible_slope_ratio"] for d in (*sweep.values(), mains)]
+    feasible_text = (
+        f"Over the feasible points of every sweep here the ratio lies between "
+        f"{min(feasible_ratios):.1f} and {max(feasible_ratios):.1f}"
+        + (": the paper's 2 appears only where the drives cannot follow the reference. That "
+           "the paper's sines drove its motors to their limit is a reading of this "
+           "measurement, not something the paper states."
+           if min(feasible_ratios) > 2.9 else
+           ": a ratio near the paper's 2 appears on references the drives can follow."))
     ablation_text = ablation_table(rows)
     verdicts = "\n".join(f"- {v}" for v in ingredient_verdicts(rows))
     print(ablation_text)
@@ -330,7 +346,7 @@ therefore cannot match; the orderings and ratios are the comparable part.
 
 ## The paper's lab (`paper_lab`): Table 6 ingredient by ingredient
 
-The kit's standard condition does not show the paper's Table 6 ranking or its negative means.
+{standard_text}
 `experiments/paper_lab.py` names the conditions of the paper's lab that the kit's standard
 condition does not have, each argued from the paper or from physics
 ([simulation.md](../simulation.md#the-papers-lab-paper_lab)) and switchable:
@@ -339,7 +355,8 @@ condition does not have, each argued from the paper or from physics
 
 Measured (`python -m experiments.paper`; the same references, gains and robot as above; RMS and
 mean per slider q1 / q6 / q8; "Table 5 means": the range over PD+G, PID and inverse dynamics;
-"Fig. 10 ratio": the PID / Paden-Panja slope ratio over the feasible points of 20 mm sines;
+"Fig. 10 slopes": PID's and Paden-Panja's fitted slopes over the feasible points of 20 mm
+sines, and their ratio;
 data in [paper_lab.json](paper_lab.json)):
 
 {ablation_text}
@@ -455,9 +472,7 @@ sibling BAL10's documented bus; the BA10's own rating is not in the kit's source
 is a what-if beside the estimate, not a correction). The drive's top speed becomes
 {mains_top:.3f} m/s and the {1e3 * large:.0f} mm sweep is feasible at {feasible_count(mains)}
 points: ratio {mains['feasible_slope_ratio']:.1f} over the feasible points (last row above,
-right panel below). On references the drives can follow, the kit's ratio stays above the
-paper's 2 unless the paper's own sines were large enough to reach a lower bus's limit; that is
-a reading of the measurement, not something the paper states.
+right panel below). {feasible_text}
 
 ![Fig. 10]({f10_png.name})
 

@@ -47,7 +47,9 @@ class VelocityEstimator:
     default 20 Hz cut-off at dt = 10 ms (a = 0.285), white position noise such as the encoder's
     quantisation (0.25 mm/s steps in a plain difference for 2.5 um counts) comes out with
     ``(1 - a) / sqrt(1 + a)`` = 63 % of the plain difference's RMS, while the estimate lags a
-    real motion by a / (1 - a) = 0.4 periods more than a plain difference.
+    real motion by a / (1 - a) = 0.4 periods more than a plain difference: 4 ms, 9 ms in all
+    with the difference's half period. ``cutoff_hz = math.inf`` gives the plain difference
+    (``a = 0``: 5 ms of lag, the quantisation steps unfiltered).
     The hardware bridge uses this very class; its update is :func:`velocity_update`.
 
     ``state`` (optional): the array holding the estimator's :data:`VELOCITY_STATE` values (the
@@ -57,8 +59,9 @@ class VelocityEstimator:
     def __init__(self, dt: float, cutoff_hz: float = 20.0,
                  state: NDArray[np.float64] | None = None) -> None:
         if not (dt > 0.0 and cutoff_hz > 0.0):
-            raise ValueError(f"VelocityEstimator needs dt > 0 and cutoff_hz > 0, got {dt}, "
-                             f"{cutoff_hz}")
+            raise ValueError(f"VelocityEstimator needs dt > 0 and cutoff_hz > 0 (the "
+                             f"environments' velocity_cutoff_hz [Hz]; math.inf for the plain "
+                             f"backward difference), got {dt}, {cutoff_hz}")
         self.dt = dt
         self.cutoff_hz = cutoff_hz
         self.alpha = math.exp(-2.0 * math.pi * cutoff_hz * dt)

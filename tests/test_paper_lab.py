@@ -166,3 +166,30 @@ def test_drive_demand_marks_what_the_drives_cannot_follow():
     mains = drive_demand(DESIGN.replace(amplifier_bus_voltage=MAINS_230_BUS_VOLTAGE), 0.05, 2.0)
     assert MAINS_230_BUS_VOLTAGE == pytest.approx(325.3, abs=0.1)
     assert mains["feasible"] == 1.0
+
+
+def test_velocity_cutoff_is_an_environment_option_down_to_the_plain_difference():
+    import gymnasium as gym
+
+    import prs3_env  # noqa: F401  (registers the environments)
+
+    def run(cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+        env = gym.make("PRS3-Track-v0", velocity_cutoff_hz=cutoff)
+        obs, info = env.reset(seed=0)
+        layout = env.unwrapped.obs_layout
+        q_prev, diffs, estimates = info["q_measured"], [], []
+        for _ in range(20):
+            obs, _, _, _, info = env.step(np.full(3, 0.3, dtype=np.float32))
+            diffs.append((info["q_measured"] - q_prev) / DESIGN.control_period)
+            estimates.append(layout.get(obs, "qd"))
+            q_prev = info["q_measured"]
+        env.close()
+        return np.array(diffs), np.array(estimates)
+
+    diff, plain = run(math.inf)
+    np.testing.assert_allclose(plain, diff, atol=1e-4)       # float32 observation
+    assert np.max(np.abs(diff)) > 0.01                         # the sliders did move
+    _, filtered = run(20.0)
+    assert np.max(np.abs(filtered - diff)) > 10 * 1e-4         # the filter lags the difference
+    with pytest.raises(ValueError, match="velocity_cutoff_hz"):
+        gym.make("PRS3-Track-v0", velocity_cutoff_hz=0.0)

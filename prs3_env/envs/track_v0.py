@@ -142,7 +142,7 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `sim_options` | RK4, 5 ms (2 physics steps per control step, `env.unwrapped.frame_skip`) | `SimOptions`: integrator, physics step, constraint softness, friction model |
     | `reward` | `RewardOptions()`: 0.005 m, 1, 0.01 | `RewardOptions(tracking_scale, tracking_weight, effort_weight)`; the failure penalty follows from them |
     | `preview` | (1, 2, 5, 10) | preview times in control periods |
-    | `velocity_cutoff_hz` | 20 | cut-off of the velocity estimator |
+    | `velocity_cutoff_hz` | 20 | cut-off of the velocity estimator [Hz]: it lags 9 ms at 20 Hz (`docs/simulation.md`); `math.inf`: the plain backward difference (5 ms) |
     | `end_stop_margin` | 1e-4 m | distance to an end stop that ends the episode |
     | `width`, `height` | 480, 480 | rendering [pixels] |
     | `camera_name`, `camera_id` | "front", None | a camera of the model (give one of them); both None: the free camera of `default_camera_config` |
