@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY
+from prs3_env.envs.conditions import with_payload
 from prs3_env.observation import ObsLayout
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import ParamMeta, RobotParams
@@ -61,16 +62,6 @@ def paper_lab_robot() -> RobotParams:
     :data:`PAYLOAD_KG` payload on its platform (its design is the bundled drawing)."""
     text = resources.files("prs3_env.robot.files").joinpath(PAPER_LAB_ROBOT_FILE).read_text()
     return RobotParams.from_toml_string(text, origin=PAPER_LAB_ROBOT_FILE)
-
-
-def with_payload(robot: RobotParams, payload_kg: float) -> RobotParams:
-    """``robot`` with ``payload_kg`` [kg] more on its platform, spread like the platform (its
-    mass and inertias scale together, as :class:`prs3_env.envs.conditions.Condition` does)."""
-    if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
-        raise ValueError(f"payload_kg must be a non-negative mass [kg], got {payload_kg!r}")
-    mass = robot.platform_mass * robot.platform_mass_factor
-    return robot.replace(platform_mass_factor=robot.platform_mass_factor
-                         * (mass + payload_kg) / mass)
 
 
 PAPER_LAB_HEADER = (

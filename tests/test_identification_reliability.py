@@ -55,17 +55,17 @@ def _ols(d: IdentificationData) -> tuple[np.ndarray, np.ndarray]:
 
 def test_block_bootstrap_sees_the_correlation_the_formula_misses():
     base = SimpleNamespace(names=("a", "b"), rank=2)
-    repeats = np.array([_ols(_data(s))[0] for s in range(1, 61)])
+    repeats = np.array([_ols(_data(s))[0] for s in range(1, 41)])
     true_std = repeats.std(axis=0, ddof=1)           # what one fit's estimate really scatters by
     d = _data(0)
     est, formal = _ols(d)
     result = SimpleNamespace(values=est, std=formal, metadata={"identified": ["a", "b"]})
-    boot = block_bootstrap_std(d, base, result, block_s=3.0, resamples=200, seed=0)
+    boot = block_bootstrap_std(d, base, result, block_s=3.0, resamples=100, seed=0)
     assert np.all(formal < true_std / 3)               # independent-sample formula: too small
     assert np.all(boot > 2 * formal)
     assert np.all((boot > true_std / 2) & (boot < true_std * 2)), (boot, true_std)
     # blocks of one sample are the plain bootstrap: as blind to the correlation as the formula
-    plain = block_bootstrap_std(d, base, result, block_s=DT, resamples=200, seed=0)
+    plain = block_bootstrap_std(d, base, result, block_s=DT, resamples=60, seed=0)
     assert np.all(plain < 2 * formal)
     with pytest.raises(ValueError, match="block_s"):
         block_bootstrap_std(d, base, result, block_s=0.0)

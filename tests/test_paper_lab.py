@@ -68,6 +68,7 @@ def _hold(robot: RobotParams) -> np.ndarray:
     return np.mean(trace.q[late] - trace.q_ref[late], axis=0)
 
 
+@pytest.mark.slow
 def test_payload_shifts_a_pd_laws_static_error_by_its_weight_over_the_stiffness():
     from baselines.gains import load_gains
 

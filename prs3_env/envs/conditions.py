@@ -45,6 +45,16 @@ SET_SEEDS = {"train": 0, "eval": 1_000_000}
 SET_SIZE = 1_000_000
 
 
+def with_payload(robot: RobotParams, payload_kg: float) -> RobotParams:
+    """``robot`` with ``payload_kg`` [kg] more on its platform, spread like the platform itself
+    (its mass and inertias scale together: the ``[as_built]`` platform_mass_factor grows)."""
+    if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
+        raise ValueError(f"payload_kg must be a non-negative mass [kg], got {payload_kg!r}")
+    mass = robot.platform_mass * robot.platform_mass_factor
+    return robot.replace(platform_mass_factor=robot.platform_mass_factor
+                         * (mass + payload_kg) / mass)
+
+
 @dataclass(frozen=True)
 class Distribution:
     """The ranges of the plant and loop distribution (see the module table), SI units."""
@@ -90,9 +100,7 @@ class Condition:
         design = RobotParams.default()
         built = RobotParams.default_as_built() if self.seed is None else \
             draw_as_built(design, self.seed)
-        mass = built.platform_mass * built.platform_mass_factor
-        robot = built.replace(platform_mass_factor=built.platform_mass_factor
-                              * (mass + self.payload_kg) / mass)
+        robot = with_payload(built, self.payload_kg)
         object.__setattr__(self, "_robot", robot)
         return robot
 
