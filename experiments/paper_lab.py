@@ -68,7 +68,9 @@ PAPER_LAB_HEADER = (
     "# paper_lab: the bundled UPV 3-PRS as built (upv_3prs_as_built.toml) with a payload on\n"
     "# its platform that neither the drawing nor the identified model contains (a one-way load\n"
     "# on every slider). Written by python -m experiments.paper_lab --write (see\n"
-    "# docs/simulation.md, \"The paper's lab\").\n")
+    "# docs/simulation.md, \"The paper's lab\"). Its loop (set by paper_lab, not by a robot\n"
+    "# file): the DAC written 4 ms after the sample, the paper's measured mean (\"less than\n"
+    "# 4 ms\"), where the environments' default of 5 ms is pessimistic on purpose.\n")
 
 
 def paper_lab_robot_text(payload_kg: float = PAYLOAD_KG) -> str:
