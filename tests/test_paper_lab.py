@@ -194,3 +194,12 @@ def test_velocity_cutoff_is_an_environment_option_down_to_the_plain_difference()
     assert np.max(np.abs(filtered - diff)) > 10 * 1e-4         # the filter lags the difference
     with pytest.raises(ValueError, match="velocity_cutoff_hz"):
         gym.make("PRS3-Track-v0", velocity_cutoff_hz=0.0)
+
+
+@pytest.mark.slow
+def test_bundled_rigid_body_model_is_what_its_command_identifies():
+    from experiments.paper_lab import identify_rigid_body_model
+
+    fresh, shipped = identify_rigid_body_model(), rigid_body_model()
+    assert shipped.metadata["command"] == "python -m experiments.paper_lab --write"
+    np.testing.assert_allclose(fresh.values, shipped.values, rtol=1e-9, atol=1e-12)
