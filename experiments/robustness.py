@@ -2,14 +2,13 @@
 and margins.
 
 :func:`run_protocol` runs each policy on every (condition, reference) pair of the protocol's
-``eval`` set (:mod:`experiments.protocol`); :func:`summarize` gives per policy and task family
-the median, 90th percentile and worst of the RMS slider error (the encoders', as the paper
-measures it), of the platform's heave and tilt errors (the true pose), the failure rate, the
-effort, its period-to-period change (chatter) and the time in saturation, with bootstrap
-intervals (:mod:`experiments.statistics`; a failed episode counts as an infinite error).
+``eval`` set (:mod:`experiments.protocol`); ``prs3 compare`` runs every law twice, at its tuned
+gains and at the common (w, zeta) of :func:`common_gains` (:func:`common_gain_policies`).
 :func:`delay_margin` and :func:`model_margin` measure on the nominal condition how much loop
-delay and how much model error each law stands. :func:`report` writes it all as markdown,
-JSON and box plots.
+delay and how much model error each law stands. :func:`report` writes the episodes and margins
+as JSON (:func:`document`) and, computed from that document alone
+(:mod:`experiments.comparison_report`), the markdown page with its per-reference summaries,
+its per-episode ratios, its findings, and box plots with every episode drawn.
 """
 
 from __future__ import annotations
@@ -23,6 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from experiments.comparison_report import (
+    AGENT,
+    COMMON,
+    REFERENCE_LAW,
+    TUNED,
+    box_plot,
+    document_summaries,
+    page,
+)
 from experiments.harness import EpisodeResult, PolicySpec, Task, policy_name, run_comparison
 from experiments.protocol import (
     FAMILIES,
@@ -33,7 +41,7 @@ from experiments.protocol import (
     references,
     tasks,
 )
-from experiments.statistics import Spread, fmt
+from experiments.tuning import GainCandidate
 from prs3_env.references.presets import fig7_tracking
 from prs3_env.robot.params import RobotParams
 
@@ -82,61 +90,67 @@ def _tilt_deg(r: EpisodeResult) -> float:
     return float(np.hypot(r.metrics["roll_rms_deg"], r.metrics["pitch_rms_deg"]) / math.sqrt(2))
 
 
-@dataclass(frozen=True)
-class LawSummary:
-    """One policy's figures over a task family's episodes of the protocol."""
+def common_gains() -> tuple[float, float]:
+    """The common (w [rad/s], zeta) every law also runs at: Paden-Panja's tuned pair, read
+    from ``baselines/gains.toml`` (see :data:`COMMON_GAINS_WHY`)."""
+    from baselines.gains import gain_provenance
 
-    policy: str
-    family: str
-    episodes: int
-    failures: int
-    rms_joint_m: Spread
-    heave_mm: Spread
-    tilt_deg: Spread
-    effort_v: float            # median RMS voltage
-    chatter_v: float           # median RMS period-to-period voltage change
-    saturation: float          # median fraction of periods with a saturated DAC channel
+    prov = gain_provenance(REFERENCE_LAW)
+    return float(prov["omega"]), float(prov["zeta"])
+
+
+#: Why the common pair is Paden-Panja's tuned one (written on the page).
+COMMON_GAINS_WHY = (
+    "Paden-Panja's tuned pair: the paper's Table 6 ranks inverse dynamics against Paden-Panja, "
+    "so at this pair the comparison runs at Paden-Panja's own tuning, not the other law's; "
+    "its w is also the median of the nine laws' tuned bandwidths")
+
+
+@dataclass(frozen=True)
+class CommonGains(GainCandidate):
+    """A law at the common (w, zeta), named ``<law>@common`` in the results."""
 
     @property
-    def failure_rate(self) -> float:
-        return self.failures / self.episodes
+    def __name__(self) -> str:
+        return f"{self.law}{COMMON_SUFFIX}"
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"policy": self.policy, "family": self.family, "episodes": self.episodes,
-                "failures": self.failures, "rms_joint_m": self.rms_joint_m.to_dict(),
-                "heave_mm": self.heave_mm.to_dict(), "tilt_deg": self.tilt_deg.to_dict(),
-                "effort_rms_v": self.effort_v, "effort_change_rms_v": self.chatter_v,
-                "saturation_fraction": self.saturation}
+
+COMMON_SUFFIX = "@common"
+
+
+def common_gain_policies(laws: Sequence[str]) -> list[CommonGains]:
+    omega, zeta = common_gains()
+    return [CommonGains(law, omega, zeta) for law in laws]
+
+
+def _json_value(v: float) -> float | str:
+    return "inf" if v == math.inf else float(v)
+
+
+def episode_record(r: EpisodeResult, refs: Sequence[NamedReference],
+                   agents: Sequence[str]) -> dict[str, Any]:
+    """One episode as the comparison's JSON stores it: policy, gain set (``tuned``,
+    ``common`` or ``agent``), condition, reference, family, failure (the reason, or empty),
+    and its figures (errors +inf, stored as ``"inf"``, for a failure)."""
+    condition, reference = r.task.split("/", 1)
+    if r.policy.endswith(COMMON_SUFFIX):
+        policy, gains = r.policy[:-len(COMMON_SUFFIX)], COMMON
+    else:
+        policy, gains = r.policy, (AGENT if r.policy in agents else TUNED)
+    m = r.metrics
+    heave = math.inf if m["failure"] else m["heave_rms_mm"]
+    return {"policy": policy, "gains": gains, "condition": condition, "reference": reference,
+            "family": family_of(r.task, refs), "failure": m["failure"],
+            "rms_joint_m": _json_value(_rms_joint(r)), "heave_mm": _json_value(heave),
+            "tilt_deg": _json_value(_tilt_deg(r)), "effort_rms_v": m["effort_rms_v"],
+            "effort_change_rms_v": m["effort_change_rms_v"],
+            "saturation_fraction": m["saturation_fraction"]}
 
 
 def family_of(task_name: str, refs: Sequence[NamedReference]) -> str:
     """The task family of a protocol task ``condition/reference``."""
     ref = task_name.split("/", 1)[1]
     return next(r.family for r in refs if r.name == ref)
-
-
-def summarize(results: Sequence[EpisodeResult], refs: Sequence[NamedReference]
-              ) -> list[LawSummary]:
-    """Per policy and task family, in the order the policies first appear."""
-    out = []
-    order = list(dict.fromkeys(r.policy for r in results))
-    for family in FAMILIES:
-        for k, name in enumerate(order):
-            rs = [r for r in results if r.policy == name and family_of(r.task, refs) == family]
-            if not rs:
-                continue
-            ok = [r for r in rs if not r.metrics["failure"]] or rs
-            heave = [math.inf if r.metrics["failure"] else r.metrics["heave_rms_mm"]
-                     for r in rs]
-            out.append(LawSummary(
-                name, family, len(rs), sum(1 for r in rs if r.metrics["failure"]),
-                Spread.of([_rms_joint(r) for r in rs], seed=k),
-                Spread.of(heave, seed=k), Spread.of([_tilt_deg(r) for r in rs], seed=k),
-                float(np.median([r.metrics["effort_rms_v"] for r in ok])),
-                float(np.median([r.metrics["effort_change_rms_v"] for r in ok])),
-                float(np.median([r.metrics["saturation_fraction"] for r in ok]))))
-    return out
-
 
 @dataclass(frozen=True)
 class AgentSpec:
@@ -259,163 +273,33 @@ def model_margin(controllers: Sequence[str], gains: str = "tuned",
 
 # --- report --------------------------------------------------------------------------------
 
-def tables(summaries: Sequence[LawSummary], delays: dict[str, float],
-           models: dict[str, tuple[float, float]]) -> str:
-    """Markdown tables, one per task family."""
-    out = []
-    for family in FAMILIES:
-        rows = [s for s in summaries if s.family == family]
-        if not rows:
-            continue
-        n = rows[0].episodes
-        out += [f"### {family.replace('_', ' ')} ({n} episode{'s' if n > 1 else ''} per policy)",
-                "",
-                "| policy | RMS slider error [mm]: median [95 % CI] | p90 | worst | heave p90 "
-                "[mm] | tilt p90 [deg] | failures | effort [V] | chatter [V] | saturated | "
-                "delay margin [ms] | model margin |",
-                "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
-                " --- |"]
-        for s in sorted(rows, key=lambda r: (r.failures, r.rms_joint_m.median)):
-            d = delays.get(s.policy)
-            m = models.get(s.policy)
-            out.append(
-                f"| {s.policy} | {s.rms_joint_m.text(1e3)} | {fmt(s.rms_joint_m.p90, 1e3)} | "
-                f"{fmt(s.rms_joint_m.worst, 1e3)} | {fmt(s.heave_mm.p90)} | "
-                f"{fmt(s.tilt_deg.p90, digits=3)} | {s.failures}/{s.episodes} | "
-                f"{s.effort_v:.3f} | {s.chatter_v:.3f} | {100 * s.saturation:.1f} % | "
-                + ("-" if d is None else ("< 0" if d < 0 else f"{1e3 * d:.1f}")) + " | "
-                + ("-" if m is None else f"x{m[0]:g}-x{m[1]:g}") + " |")
-        out.append("")
-    return "\n".join(out)
-
-
-def box_plot(results: Sequence[EpisodeResult], refs: Sequence[NamedReference],
-             path: Path) -> Path:
-    """Box plots of the RMS slider error per policy, one panel per task family (failures
-    drawn at the top as crosses)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    order = list(dict.fromkeys(r.policy for r in results))
-    fig, axes = plt.subplots(1, len(FAMILIES), figsize=(7 * len(FAMILIES), 5), squeeze=False)
-    for ax, family in zip(axes[0], FAMILIES, strict=True):
-        data, fails = [], []
-        for name in order:
-            vals = [_rms_joint(r) * 1e3 for r in results
-                    if r.policy == name and family_of(r.task, refs) == family]
-            data.append([v for v in vals if np.isfinite(v)] or [np.nan])
-            fails.append(sum(1 for v in vals if not np.isfinite(v)))
-        ax.boxplot(data, orientation="horizontal", tick_labels=order, whis=(0, 100))
-        top = max((max(d) for d in data if np.isfinite(np.nanmax(d))), default=1.0)
-        for k, n in enumerate(fails):
-            if n:
-                ax.plot([top * 1.5] * 1, [k + 1], "rx")
-                ax.annotate(f"{n} failed", (top * 1.5, k + 1), fontsize=7)
-        ax.set_xscale("log")
-        ax.set_xlabel("RMS slider error [mm] (log scale)")
-        ax.set_title(family.replace("_", " "))
-        ax.grid(alpha=0.3, axis="x")
-    fig.suptitle("The robustness protocol: every eval plant, loop and reference")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
-
-
-def paired_ratio(results: Sequence[EpisodeResult], refs: Sequence[NamedReference], a: str,
-                 b: str, family: str) -> Spread | None:
-    """Per episode (the same condition and reference), policy ``a``'s RMS slider error over
-    ``b``'s: a paired comparison, with its spread; None if either is missing."""
-    def by_task(name: str) -> dict[str, float]:
-        return {r.task: _rms_joint(r) for r in results
-                if r.policy == name and family_of(r.task, refs) == family}
-
-    ea, eb = by_task(a), by_task(b)
-    common = sorted(set(ea) & set(eb))
-    if not common:
-        return None
-    ratios = [ea[t] / eb[t] if np.isfinite(ea[t]) and np.isfinite(eb[t]) else math.inf
-              for t in common]
-    return Spread.of(ratios)
-
-
-def _overlap(x: Spread, y: Spread) -> bool:
-    return x.median_ci[0] <= y.median_ci[1] and y.median_ci[0] <= x.median_ci[1]
-
-
-def findings(summaries: Sequence[LawSummary], results: Sequence[EpisodeResult],
+def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
              refs: Sequence[NamedReference], delays: dict[str, float],
-             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
-             baseline: str = "paden_panja") -> str:
-    """What the tables show, in sentences computed from them: the best law on each axis (with
-    the laws whose interval overlaps the best's), the paper's ranking, and each agent (by table
-    name) against ``baseline``."""
-    lines = ["## What it shows", ""]
-    laws = [s for s in summaries if s.policy not in agents]
-    for family in FAMILIES:
-        rows = [s for s in laws if s.family == family and s.failures == 0]
-        if not rows:
-            continue
-        best = min(rows, key=lambda r: r.rms_joint_m.median)
-        tied = [r.policy for r in rows if r is not best and _overlap(r.rms_joint_m,
-                                                                      best.rms_joint_m)]
-        calm = min(rows, key=lambda r: r.chatter_v)
-        lines.append(
-            f"* **Accuracy, {family.replace('_', ' ')}**: `{best.policy}`, median "
-            f"{best.rms_joint_m.text(1e3)} mm" + (
-                f"; within its 95 % interval: {', '.join(f'`{t}`' for t in tied)}" if tied
-                else "; no other law's interval overlaps it") +
-            f". **Effort**: the calmest command is `{calm.policy}`'s "
-            f"({calm.chatter_v:.3f} V RMS period-to-period change).")
-    if delays:
-        law_delays = {k: v for k, v in delays.items() if k not in agents}
-        top = max(law_delays.values())
-        most = [k for k, v in law_delays.items() if v == top]
-        least = min(law_delays, key=lambda k: law_delays[k])
-        lines.append(f"* **Robustness to loop delay**: {', '.join(f'`{k}`' for k in most)} "
-                     f"({1e3 * top:.1f} ms of total delay); the least, `{least}` "
-                     f"({1e3 * law_delays[least]:.1f} ms).")
-    if models:
-        widest = max(models, key=lambda k: models[k][1] / models[k][0])
-        narrowest = min(models, key=lambda k: models[k][1] / models[k][0])
-        lines.append(f"* **Robustness to model error**: `{widest}` stands its model's every "
-                     f"parameter scaled x{models[widest][0]:g}-x{models[widest][1]:g}; "
-                     f"`{narrowest}` only x{models[narrowest][0]:g}-x{models[narrowest][1]:g}.")
-    ratio = paired_ratio(results, refs, "inverse_dynamics_tracking", "paden_panja", "tracking")
-    if ratio is not None:
-        lo, hi = ratio.median_ci
-        verdict = ("appears" if lo > 1.5 else "appears weakly" if lo > 1.0 else
-                   "does not appear: inverse dynamics tracks better" if hi < 1.0 else
-                   "does not appear: the two are not distinguishable")
-        lines.append(f"* **The paper's tracking ranking** (passivity ahead of inverse dynamics, "
-                     f"about 3x in Table 6) {verdict} on this robot: inverse dynamics' error over "
-                     f"Paden-Panja's, paired per episode, median {ratio.median:.2f} "
-                     f"[{lo:.2f}, {hi:.2f}].")
-    for agent in agents:
-        if not any(s.policy == agent for s in summaries):
-            continue
-        for family in FAMILIES:
-            mine = next((s for s in summaries if s.policy == agent and s.family == family), None)
-            base = next((s for s in summaries if s.policy == baseline and s.family == family),
-                        None)
-            if mine is None or base is None:
-                continue
-            pr = paired_ratio(results, refs, agent, baseline, family)
-            assert pr is not None
-            lines.append(
-                f"* **`{agent}`, {family.replace('_', ' ')}**: {mine.failures} failures in "
-                f"{mine.episodes} episodes; median {mine.rms_joint_m.text(1e3)} mm against "
-                f"`{baseline}`'s {base.rms_joint_m.text(1e3)} mm, p90 "
-                f"{fmt(mine.rms_joint_m.p90, 1e3)} against {fmt(base.rms_joint_m.p90, 1e3)}; "
-                f"its error over its baseline's, paired per episode: median {pr.median:.2f} "
-                f"[{pr.median_ci[0]:.2f}, {pr.median_ci[1]:.2f}], worst {fmt(pr.worst)}; "
-                f"chatter {mine.chatter_v:.3f} V against {base.chatter_v:.3f} V.")
-        if agent in delays:
-            lines.append(f"  Its delay margin: {1e3 * delays[agent]:.1f} ms (`{baseline}`: "
-                         f"{1e3 * delays.get(baseline, math.nan):.1f} ms).")
-    return "\n".join(lines) + "\n"
+             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",)
+             ) -> dict[str, Any]:
+    """The comparison's JSON document: every episode, the margins, the gain sets; the page
+    and its summaries are computed from it (:mod:`experiments.comparison_report`)."""
+    from baselines.gains import gain_provenance
+    from baselines.registry import NAMES
+
+    omega, zeta = common_gains()
+    doc: dict[str, Any] = {
+        "schema": "prs3-robustness/2",
+        "statistics": "median: numpy.median; p90: linear 90th percentile (scipy.stats.quantile)"
+                      "; failures +inf; intervals: scipy.stats.bootstrap, BCa, else percentile "
+                      "(named per interval); summaries per reference, or of the per-episode "
+                      f"ratio to {REFERENCE_LAW} (tuned) on the same plant and reference",
+        "common_gains": {"omega": omega, "zeta": zeta, "why": COMMON_GAINS_WHY},
+        "tuned_gains": {law: {"omega": gain_provenance(law)["omega"],
+                              "zeta": gain_provenance(law)["zeta"]}
+                        for law in NAMES if gain_provenance(law)},
+        "agents": list(agents),
+        "delay_margin_s": dict(delays), "model_margin": {k: list(v) for k, v in models.items()},
+        "conditions": [c.describe() for c in conditions],
+        "references": [{"name": r.name, "family": r.family} for r in refs],
+        "episodes": [episode_record(r, refs, agents) for r in results]}
+    doc.update(document_summaries(doc))
+    return doc
 
 
 def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
@@ -427,36 +311,10 @@ def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
     with its baseline)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    summaries = summarize(results, refs)
-    png = box_plot(results, refs, out / "robustness.png")
-    cond_rows = "\n".join(
-        f"| {c.name} | {c.seed} | {c.payload_kg:.2f} | {c.friction_scale:.2f} | "
-        f"{c.gain_scale:.3f} | {1e3 * c.compute_delay_s:.2f} | {c.sensor_noise_counts:.2f} |"
-        for c in conditions)
-    text = "\n".join([
-        "# The robustness protocol", "",
-        "Every policy on every eval plant x reference (`experiments/protocol.py`: the "
-        "distribution, the disjoint train and eval sets); errors are the encoders' RMS slider "
-        "errors (root mean square over the three sliders), heave and tilt the true platform's; "
-        "a failed episode counts as an infinite error. Delay margin: the largest total loop "
-        "delay (computation delay plus whole periods) up to which the law stays stable on the "
-        "nominal plant; model margin: the range of factors on every parameter of its model "
-        "over which it does.", "",
-        tables(summaries, delays, models), f"![box plots]({png.name})", "",
-        findings(summaries, results, refs, delays, models, agents), "",
-        "## The eval conditions", "",
-        "| condition | seed | payload [kg] | friction | gain | delay [ms] | noise [counts] |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",
-        "References: " + ", ".join(f"`{r.name}` ({r.family})" for r in refs) + ".", ""])
-    md = out / "robustness.md"
-    md.write_text(text)
+    doc = document(results, conditions, refs, delays, models, agents)
     js = out / "robustness.json"
-    js.write_text(json.dumps({
-        "summaries": [s.to_dict() for s in summaries],
-        "delay_margin_s": delays, "model_margin": {k: list(v) for k, v in models.items()},
-        "conditions": [c.describe() for c in conditions],
-        "references": [{"name": r.name, "family": r.family} for r in refs],
-        "episodes": [{"policy": r.policy, "task": r.task, "rms_joint_m": _rms_joint(r)
-                      if np.isfinite(_rms_joint(r)) else None,
-                      "failure": r.metrics["failure"]} for r in results]}, indent=1) + "\n")
+    js.write_text(json.dumps(doc, indent=1) + "\n")
+    png = box_plot(doc, out / "robustness.png")
+    md = out / "robustness.md"
+    md.write_text(page(doc, png.name))
     return {"markdown": md, "json": js, "plot": png}

@@ -11,8 +11,9 @@ objective, on the robustness protocol's **train** set (never its eval set):
   Table 2's laws and inverse dynamics with ``v = -Kd qd - Kp e``, tracking for the others);
 * **cost of an episode**: its RMS slider error in millimetres plus its RMS period-to-period
   voltage change in tenths of a volt (``effort_weight``: a chattering loop pays for it);
-* **objective**: the 90th percentile of the episodes' costs; a candidate with any failed
-  episode is not robust and is rejected;
+* **objective**: the 90th percentile of the episodes' costs as an order statistic (numpy's
+  ``inverted_cdf``: the smallest cost with at least 90 % of the episodes at or below it, one of
+  the episodes' own costs); a candidate with any failed episode is not robust and is rejected;
 * **search**: ``w`` over a geometric grid (:data:`OMEGA_GRID`) at ``zeta = 1``, then ``zeta`` over
   :data:`ZETA_GRID` at the best ``w``; ties go to the lower bandwidth.
 

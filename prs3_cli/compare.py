@@ -24,6 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                       help="random eval references per task family, beside the standard ones")
     comp.add_argument("--no-margins", action="store_true",
                       help="skip the delay and model-error margins")
+    comp.add_argument("--no-common-gains", action="store_true",
+                      help="run the laws at their tuned gains only (not also at the common "
+                           "(w, zeta), Paden-Panja's tuned pair)")
     comp.add_argument("--nominal", action="store_true",
                       help="only one episode per standard task on the nominal robot (fast)")
     comp.add_argument("--seed", type=int, default=0, help="episode seed of --nominal")
@@ -46,14 +49,15 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     if args.nominal:
         return _nominal(args, names, executor, ray_address, start)
+    from experiments.comparison_report import tables
     from experiments.robustness import (
         ProtocolSize,
+        common_gain_policies,
         delay_margin,
+        document,
         model_margin,
         report,
         run_protocol,
-        summarize,
-        tables,
     )
 
     try:
@@ -61,9 +65,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"prs3 compare: {err}", file=sys.stderr)
         return 2
-    policies = list(names) + agents
+    common = [] if args.no_common_gains else common_gain_policies(names)
+    policies = list(names) + agents + common
     size = ProtocolSize(conditions=args.conditions, random_references=args.references)
-    print(f"prs3 compare: {len(policies)} policies on the robustness protocol "
+    print(f"prs3 compare: {len(names) + len(agents)} policies"
+          + ("" if args.no_common_gains else
+             f" (the {len(names)} laws also at the common gains, w = {common[0].omega:.2f} "
+               f"rad/s, zeta = {common[0].zeta:g})")
+          + " on the robustness protocol "
           f"({size.conditions} eval plants x {2 * (1 + size.random_references)} references; "
           f"{args.workers or 'all'} worker processes)")
     results, conditions, refs = run_protocol(policies, size, workers=args.workers,
@@ -71,11 +80,12 @@ def run(args: argparse.Namespace) -> int:
     delays: dict = {}
     models: dict = {}
     if not args.no_margins:
-        delays = delay_margin(policies, workers=args.workers)
+        delays = delay_margin(list(names) + agents, workers=args.workers)
         models = model_margin([n for n in names if n != "pid"], workers=args.workers)
+    agent_names = [a.name for a in agents]
     paths = report(results, conditions, refs, delays, models, args.out,
-                   agents=[a.name for a in agents])
-    print(tables(summarize(results, refs), delays, models))
+                   agents=agent_names)
+    print(tables(document(results, conditions, refs, delays, models, agent_names)))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in "
           f"{time.perf_counter() - start:.1f} s")
     return 0

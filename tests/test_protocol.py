@@ -1,8 +1,7 @@
-"""The robustness protocol's distribution, its disjoint sets and its statistics."""
+"""The robustness protocol's distribution and its disjoint sets (its statistics:
+tests/test_statistics.py)."""
 
 from __future__ import annotations
-
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +15,6 @@ from experiments.protocol import (
     references,
     tasks,
 )
-from experiments.statistics import Spread, bootstrap_interval, median, p90
 from prs3_env.robot.params import RobotParams
 
 
@@ -80,17 +78,3 @@ def test_bad_distributions_are_refused():
         Distribution(payload_kg=(2.0, 1.0))
 
 
-def test_bootstrap_intervals_cover_the_statistic_and_count_failures_as_worst():
-    rng = np.random.default_rng(0)
-    x = rng.normal(1.0, 0.2, 400)
-    lo, hi = bootstrap_interval(x, median)
-    assert lo < 1.0 < hi and hi - lo < 0.1      # 400 samples pin the median to a few %
-    # the interval shrinks as 1 / sqrt(n)
-    lo4, hi4 = bootstrap_interval(x[:100], median)
-    assert (hi4 - lo4) > 1.4 * (hi - lo)
-    # a failed episode is infinite: the p90 of a sample with 20 % failures is a failure
-    y = np.concatenate([np.ones(8), [math.inf, math.inf]])
-    assert median(y) == 1.0 and p90(y) == math.inf
-    s = Spread.of(y)
-    assert s.worst == math.inf and "fail" not in s.text() and s.median == 1.0
-    assert Spread.of([2.0]).median_ci == (2.0, 2.0)

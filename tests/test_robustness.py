@@ -23,19 +23,30 @@ def test_a_stiffer_loop_stands_less_delay():
     assert 45.0 * margins[stiff.__name__] < 1.0
 
 
+@pytest.mark.slow
 def test_compare_writes_the_protocol_tables(tmp_path):
+    """``prs3 compare`` (``make run``) at its smallest: per-reference tables whose medians are
+    numpy's of the stored episodes, every law also at the common gains."""
+    from test_comparison_report import check_protocol_document
+
     out = tmp_path / "cmp"
     assert main(["compare", "--controllers", "pd_g", "paden_panja", "--agent", "none",
-                 "--conditions", "1", "--references", "0", "--no-margins",
+                 "--conditions", "2", "--references", "0", "--no-margins",
                  "--out", str(out), "--workers", "1"]) == 0
     text = (out / "robustness.md").read_text()
-    assert "### tracking (1 episode per policy)" in text
-    assert "| paden_panja |" in text and "eval_0" in text
+    assert "### tracking: reference `fig7_like` (n = 2 episodes per row" in text
+    assert "| paden_panja |" in text and "eval_1" in text
+    assert "at common gains (w = 24.49 rad/s, zeta = 1.4)" in text
     doc = json.loads((out / "robustness.json").read_text())
-    by = {(s["policy"], s["family"]): s for s in doc["summaries"]}
+    assert check_protocol_document(doc) == 2 * 2 * 2 + 2 * 2 * 2   # summaries + ratios
+    by = {(s["policy"], s["gains"], s["reference"]): s for s in doc["summaries"]}
     # on the Fig. 7-like motion a tracking law beats a point-to-point one by far
-    assert by[("paden_panja", "tracking")]["rms_joint_m"]["median"] < \
-        0.3 * by[("pd_g", "tracking")]["rms_joint_m"]["median"]
+    assert by[("paden_panja", "tuned", "fig7_like")]["rms_joint_m"]["median"] < \
+        0.3 * by[("pd_g", "tuned", "fig7_like")]["rms_joint_m"]["median"]
+    # on set points (no reference velocity) Paden-Panja is PD+G: at equal gains the same loop
+    pp = by[("paden_panja", "tuned", "table5_like")]["rms_joint_m"]["median"]
+    assert by[("pd_g", "common", "table5_like")]["rms_joint_m"]["median"] == \
+        pytest.approx(pp, rel=0.02)
     assert (out / "robustness.png").stat().st_size > 5_000
     assert main(["compare", "--controllers", "nope"]) == 2
     assert callable(stable)
