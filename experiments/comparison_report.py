@@ -195,12 +195,14 @@ def _margins(doc: dict[str, Any], policy: str) -> tuple[str, str]:
             ("-" if m is None else f"x{m[0]:g}-x{m[1]:g}"))
 
 
-def tables(doc: dict[str, Any]) -> str:
+def tables(doc: dict[str, Any], rows: list[Summary] | None = None,
+           norms: list[Normalised] | None = None) -> str:
     """One table per reference (every law at its tuned gains beside the common gains), then
-    one table per task family of the per-episode ratio to the reference law."""
+    one table per task family of the per-episode ratio to the reference law (``rows`` and
+    ``norms``: the document's summaries, if already computed)."""
     common = doc["common_gains"]
     pair = f"w = {common['omega']:.2f} rad/s, zeta = {common['zeta']:g}"
-    rows = summaries(doc)
+    rows = summaries(doc) if rows is None else rows
     out = []
     for ref in doc["references"]:
         mine = [s for s in rows if s.reference == ref["name"]]
@@ -232,7 +234,7 @@ def tables(doc: dict[str, Any]) -> str:
                 f"{s.effort_v:.3f} | {s.chatter_v:.3f} | {100 * s.saturation:.1f} % | {d} | "
                 f"{m} |")
         out.append("")
-    norms = normalised(doc)
+    norms = normalised(doc) if norms is None else norms
     for family in FAMILY_ORDER:
         mine = [r for r in norms if r.family == family]
         if not mine:
@@ -268,14 +270,17 @@ def _names(xs: Sequence[str]) -> str:
     return ", ".join(f"`{x}`" for x in xs) if xs else "none"
 
 
-def findings(doc: dict[str, Any]) -> str:
+def findings(doc: dict[str, Any], rows: list[Summary] | None = None,
+             norm_list: list[Normalised] | None = None) -> str:
     """What the tables show, in sentences computed from the episodes (every number here is a
     statistic of the stored episodes or a stored margin)."""
     eps = Episodes.of(doc)
     agents = set(doc["agents"])
     laws = [p for p, g in eps.policies() if g == TUNED]
     has_common = any(g == COMMON for _, g in eps.policies())
-    norms = {(r.policy, r.gains, r.family): r for r in normalised(doc)}
+    rows = summaries(doc) if rows is None else rows
+    norm_list = normalised(doc) if norm_list is None else norm_list
+    norms = {(r.policy, r.gains, r.family): r for r in norm_list}
     lines = ["## What it shows", "",
              "Every sentence below is computed from the episodes in `robustness.json` "
              "(`tests/test_comparison_report.py` recomputes it); a paired ratio is a "
@@ -327,7 +332,7 @@ def findings(doc: dict[str, Any]) -> str:
         for ref in doc["references"]:
             if ref["family"] != family:
                 continue
-            rs = [s for s in summaries(doc) if s.reference == ref["name"] and s.gains == TUNED]
+            rs = [s for s in rows if s.reference == ref["name"] and s.gains == TUNED]
             if rs:
                 calm = min(rs, key=lambda s: s.chatter_v)
                 lines.append(f"* **Effort, `{ref['name']}`**: the calmest command is "
@@ -364,7 +369,6 @@ def findings(doc: dict[str, Any]) -> str:
                      f"model's every parameter scaled x{models[widest][0]:g}-"
                      f"x{models[widest][1]:g}; `{narrowest}` only x{models[narrowest][0]:g}-"
                      f"x{models[narrowest][1]:g}.")
-    rows = summaries(doc)
     for agent in doc["agents"]:
         for family in FAMILY_ORDER:
             got = paired(eps, (agent, AGENT), (REFERENCE_LAW, TUNED), family)
@@ -469,6 +473,7 @@ def box_plot(doc: dict[str, Any], path: Path) -> Path:
 def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
     """The markdown page of a comparison document."""
     common = doc["common_gains"]
+    rows, norms = summaries(doc), normalised(doc)
     cond_rows = "\n".join(
         f"| {c['name']} | {c['seed']} | {c['payload_kg']:.2f} | {c['friction_scale']:.2f} | "
         f"{c['gain_scale']:.3f} | {c['compute_delay_ms']:.2f} | "
@@ -493,8 +498,8 @@ def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
         "(computation delay plus whole periods) up to which the law stays stable on the "
         "nominal plant; model margin: the range of factors on every parameter of its model "
         "over which it does.", "",
-        tables(doc), f"![every episode over its box, per reference]({png_name})", "",
-        findings(doc), "",
+        tables(doc, rows, norms), f"![every episode over its box, per reference]({png_name})",
+        "", findings(doc, rows, norms), "",
         "## The eval conditions", "",
         "| condition | seed | payload [kg] | friction | gain | delay [ms] | noise [counts] |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",
