@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
 #: The protocol comparisons committed under docs/results (their commands: docs/controllers.md,
 #: docs/agents.md).
-PROTOCOL_RUNS = [RESULTS / "robustness.json"]
+PROTOCOL_RUNS = [RESULTS / "robustness.json", RESULTS / "agent_sweep" / "robustness.json"]
 
 
 def _load(path: Path) -> dict:
@@ -134,9 +134,10 @@ def test_the_conclusions_in_the_docs_quote_the_computed_pages():
     import re
 
     pages = "\n".join((RESULTS / p).read_text() for p in (
-        "robustness.md", "gain_sweep/gain_sweep.md", "agents.md"))
+        "robustness.md", "agent_sweep/robustness.md", "gain_sweep/gain_sweep.md", "agents.md"))
     docs = ROOT / "docs"
-    sections = [_section((docs / "controllers.md").read_text(), "### What it shows")]
+    sections = [_section((docs / "controllers.md").read_text(), "### What it shows"),
+                _section((docs / "agents.md").read_text(), "## The shipped agent")]
     quoted = [m for s in sections for m in re.findall(r"\d+\.\d+ \[\d+\.\d+, \d+\.\d+\]", s)]
     assert len(quoted) >= 6
     missing = [q for q in quoted if q not in pages]
