@@ -236,11 +236,11 @@ def tables(doc: dict[str, Any], rows: list[Summary] | None = None,
         out.append("")
     norms = normalised(doc) if norms is None else norms
     for family in FAMILY_ORDER:
-        mine = [r for r in norms if r.family == family]
-        if not mine:
+        fam_norms = [r for r in norms if r.family == family]
+        if not fam_norms:
             continue
-        n = mine[0].ratio.n
-        by_n = {(r.policy, r.gains): r for r in mine}
+        n = fam_norms[0].ratio.n
+        by_n = {(r.policy, r.gains): r for r in fam_norms}
         out += [f"### {family.replace('_', ' ')}: error relative to `{REFERENCE_LAW}` (n = {n} "
                 "episodes per row: every eval condition x reference of the family)", "",
                 f"Per episode, the policy's RMS slider error over `{REFERENCE_LAW}`'s at its "
@@ -249,13 +249,13 @@ def tables(doc: dict[str, Any], rows: list[Summary] | None = None,
                 f"| policy | ratio, tuned gains: median [95 % CI], n = {n} | p90 | worst | "
                 f"ratio, common gains ({pair}): median [95 % CI] | p90 | worst |",
                 "| --- | --- | ---: | ---: | --- | ---: | ---: |"]
-        for r in sorted((r for r in mine if r.gains != COMMON), key=lambda r: r.ratio.median):
-            c = by_n.get((r.policy, COMMON))
+        for r in sorted((r for r in fam_norms if r.gains != COMMON), key=lambda r: r.ratio.median):
+            cn = by_n.get((r.policy, COMMON))
             out.append(f"| {r.policy} | {r.ratio.text(digits=3)} | {fmt(r.ratio.p90, digits=3)} "
                        f"| {fmt(r.ratio.worst, digits=3)} | " + (
-                           "- | - | -" if c is None else
-                           f"{c.ratio.text(digits=3)} | {fmt(c.ratio.p90, digits=3)} | "
-                           f"{fmt(c.ratio.worst, digits=3)}") + " |")
+                           "- | - | -" if cn is None else
+                           f"{cn.ratio.text(digits=3)} | {fmt(cn.ratio.p90, digits=3)} | "
+                           f"{fmt(cn.ratio.worst, digits=3)}") + " |")
         out.append("")
     return "\n".join(out)
 
