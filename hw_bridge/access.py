@@ -11,10 +11,11 @@ and for both real ones the PCL-833's 16 ports through ``ioperm`` or ``/dev/port`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from hw_bridge.backends import EmulatedBackend, PortBackend, SplitPortIO
 from hw_bridge.card_server import RemoteCards, ServerAddress
+from hw_bridge.ownership import CardLock
 from hw_bridge.ports import DevPortIO, PortIO, SysfsResourceIO, open_isa_ports
 from prs3_env.robot.params import RobotParams
 
@@ -39,7 +40,8 @@ def isa_ports(base: int, how: str = "auto") -> PortIO:
 class CardAccess:
     """How to reach the cards: ``server`` (emulated), or the real ones by ``pci_resource``
     (registers) or ``comedi_device``, with the PCL-833 at ``pcl_base`` through
-    ``isa_access``; ``paced``: deadlines on the wall clock."""
+    ``isa_access``; ``paced``: deadlines on the wall clock; ``owner``: the lock on these cards
+    (:mod:`hw_bridge.ownership`), co-held by every process this description is handed to."""
 
     paced: bool
     server: ServerAddress | None = None
@@ -47,6 +49,7 @@ class CardAccess:
     comedi_device: str | None = None
     pcl_base: int = 0x300
     isa_access: str = "auto"
+    owner: CardLock | None = field(default=None, compare=False, repr=False)
 
     def open(self, params: RobotParams) -> EmulatedBackend | PortBackend:
         """A backend on these cards (nothing written to them yet)."""

@@ -22,6 +22,7 @@ import multiprocessing as mp
 import os
 import secrets
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -165,10 +166,14 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
         if time.monotonic() - last[0] > idle_timeout:
             stop.set()
     with lock:
-        if journal_path:
-            _write_journal(emulator.journal, journal_path)
-        if state_path:
-            write_atomically(state_path, json.dumps(_state(emulator), indent=1) + "\n")
+        try:
+            if journal_path:
+                _write_journal(emulator.journal, journal_path)
+            if state_path:
+                write_atomically(state_path, json.dumps(_state(emulator), indent=1) + "\n")
+        except OSError as exc:
+            print(f"prs3 card server: its journal or final state could not be written "
+                  f"({exc})", file=sys.stderr, flush=True)
     listener.close()
 
 
@@ -270,7 +275,36 @@ class RemoteCards:
         """Call one of the emulator's methods (a fault such as ``freeze_encoder``)."""
         return self._ask("call", method, args)
 
-    def shutdown(self) -> None:
-        """Tell the server to write its journal and state, and exit."""
-        self._ask("shutdown")
+    def shutdown(self, timeout: float = 30.0) -> bool:
+        """Tell the server to write its journal and state, and exit; False when it did not
+        answer within ``timeout`` [s] (or is gone)."""
+        writes, self._writes = self._writes, []
+        try:
+            self._conn.send((writes, ("shutdown",)))
+            answered = self._conn.poll(timeout)
+            if answered:
+                self._conn.recv()
+        except (EOFError, OSError):
+            answered = False
         self._conn.close()
+        return answered
+
+
+def stop_card_server(process: Any, address: ServerAddress, timeout: float = 30.0) -> str:
+    """End a card server: asked to write its journal and state and exit, then, after
+    ``timeout`` [s], terminated and killed. Returns "" or what went wrong (never raises)."""
+    problem = ""
+    try:
+        if process.is_alive() and not RemoteCards(address).shutdown(timeout):
+            problem = f"the card server did not answer its shutdown within {timeout:.0f} s"
+    except (OSError, EOFError) as exc:
+        problem = f"the card server could not be reached to shut it down ({exc})"
+    process.join(timeout)
+    if process.is_alive():
+        process.terminate()
+        process.join(2.0)
+    if process.is_alive():
+        process.kill()
+        process.join(5.0)
+        problem = problem or f"the card server did not exit within {timeout:.0f} s: killed"
+    return problem

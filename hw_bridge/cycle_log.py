@@ -1,93 +1,216 @@
 """The bridge's record of a run: every cycle to CSV while it runs, and the run in the
 identification's log format (:class:`~prs3_env.robot.run_log.RunLog`) at the end.
 
-:class:`CycleLog` writes the per-cycle CSV in chunks (a crash loses at most one chunk) and keeps
-the counts and codes for :meth:`CycleLog.save_run_log`; :func:`plot_run` plots a CSV.
+:class:`CycleLog` hands each cycle's row to a bounded ring in memory that a writer of its own
+empties to the CSV (:mod:`hw_bridge.log_writer`): adding a row never blocks and never raises,
+so no disk can stop a landing. A write error of the disk (ENOSPC, EIO, EROFS, ...) or a writer
+that falls a whole ring behind marks the log as lost (:attr:`CycleLog.lost`): the loop then
+lands the platform and says so. With ``survives_the_loop`` the writer is a process that writes
+every published row even after a SIGKILL of the loop.
+
+:func:`log_space_needed` estimates the bytes a run's logs take, :func:`check_log_target`
+refuses a log that would overwrite another run's or that its folder cannot hold;
+:func:`plot_run` plots a CSV.
 """
 
 from __future__ import annotations
 
 import csv
+import io
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hw_bridge.log_writer import NUMBERS, FileFault, RowWriter, open_log_file
 from prs3_env.robot.params import RobotParams
 from prs3_env.robot.run_log import RunLog
 
+#: the files a run with ``--log run.csv`` writes beside it (suffixes replacing ``.csv``)
+LOG_FAMILY = (".csv", ".npz", ".supervisor.csv", ".supervisor.json")
+
+
+class LogError(RuntimeError):
+    """The log cannot be written where asked (said before the cards are touched)."""
+
 
 class CycleLog:
-    """Every cycle to CSV, flushed in chunks of ``chunk`` cycles (a crash loses at most that).
+    """Every cycle to CSV through a bounded ring emptied by a writer of its own.
 
     Columns: k (cycle), t [s] (when the encoders were read, from the first cycle), counts,
     DAC codes, slider positions q [m], velocity estimate qd [m/s], reference q_ref [m] (the
     policy's reference row, or the rise's and the stop's own reference; empty when there is
     none), desired and applied volts [V], lateness_s (of the wake-up), write_late_s (of the
     DAC write against the cycle's deadline), compute_s (the policy's), mode (rise, run, stop)
-    and phase (e.g. ``stop:lower``)."""
+    and phase (e.g. ``stop:lower``).
+
+    ``slots``: rows the ring holds (8192: 82 s of cycles); ``survives_the_loop``: the writer is
+    a process (it writes every published row after a SIGKILL of the loop), else a thread;
+    ``fault``: a disk that fails (rehearsals, :class:`~hw_bridge.log_writer.FileFault`).
+    """
 
     COLUMNS = (["k", "t"] + [f"count{i}" for i in range(3)] + [f"code{i}" for i in range(3)]
                + [f"q{i}" for i in range(3)] + [f"qd{i}" for i in range(3)]
                + [f"q_ref{i}" for i in range(3)] + [f"v_desired{i}" for i in range(3)]
                + [f"v_applied{i}" for i in range(3)]
                + ["lateness_s", "write_late_s", "compute_s", "mode", "phase"])
+    #: columns written as integers (cycle, counts, codes)
+    INT_COLUMNS = frozenset({0, 2, 3, 4, 5, 6, 7})
 
-    def __init__(self, path: str | Path | None, chunk: int = 100) -> None:
+    def __init__(self, path: str | Path | None, slots: int = 8192,
+                 survives_the_loop: bool = False, fault: FileFault | None = None) -> None:
         self.path = None if path is None else Path(path)
-        self.chunk = chunk
-        self.rows: list[list[Any]] = []
         self.counts: list[NDArray] = []
         self.codes: list[NDArray] = []
         self.dac_delays: list[float] = []
-        self._fh = None
+        self.rows_added = 0
+        self._lost = ""
+        self._writer: RowWriter | None = None
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = self.path.open("w", newline="")
-            self._writer = csv.writer(self._fh)
-            self._writer.writerow(self.COLUMNS)
-        self._pending: list[list[Any]] = []
+            self._writer = RowWriter(self.path, list(self.COLUMNS), self.INT_COLUMNS, slots,
+                                     survives_the_loop, fault)
+
+    @property
+    def lost(self) -> str:
+        """"" while every row reaches the disk, else why the log stopped being written."""
+        if not self._lost and self._writer is not None:
+            failure = self._writer.ring.failure()
+            if failure:
+                self._lost = failure
+        return self._lost
+
+    @property
+    def rows_written(self) -> int:
+        """Rows the writer has taken from the ring (on disk, unless :attr:`lost`)."""
+        return 0 if self._writer is None else self._writer.ring.tail
 
     def add(self, row: list[Any], counts: NDArray, codes: NDArray,
             dac_delay: float | None = None) -> None:
         """One cycle: its CSV ``row`` (:attr:`COLUMNS`), counts, DAC codes and, where the
-        backend knows it, the time [s] from the encoders' sample to the DAC write."""
+        backend knows it, the time [s] from the encoders' sample to the DAC write. Never
+        blocks on the disk and never raises for it."""
         self.counts.append(counts)
         self.codes.append(codes)
         if dac_delay is not None:
             self.dac_delays.append(float(dac_delay))
-        self._pending.append(row)
-        if len(self._pending) >= self.chunk:
-            self.flush()
+        self.rows_added += 1
+        if self._writer is None or self._lost:
+            return
+        if len(row) != NUMBERS + 2:
+            raise ValueError(f"a cycle-log row has {NUMBERS + 2} columns, got {len(row)}")
+        numbers = [float(x) for x in row[:NUMBERS]]
+        if not self._writer.ring.publish(numbers, str(row[-2]), str(row[-1])):
+            ring = self._writer.ring
+            self._lost = (f"{self.path}: the log writer fell {ring.slots} rows behind the loop "
+                          "(a disk too slow); rows from cycle "
+                          f"{int(numbers[0])} on are not written")
 
     def flush(self) -> None:
-        if self._fh is not None and self._pending:
-            self._writer.writerows(self._pending)
-            self._fh.flush()
-        self._pending = []
+        """Rows reach the disk from the writer, as it goes (nothing to do here)."""
 
-    def close(self) -> None:
-        self.flush()
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+    def close(self, timeout: float = 10.0) -> None:
+        """Let the writer write every row added, and end it (at most ``timeout`` [s]); never
+        raises."""
+        if self._writer is not None:
+            self._writer.close(timeout)
+            self.lost  # noqa: B018 - takes the writer's last word
 
     def save_run_log(self, params: RobotParams, q_home: NDArray, path: str | Path) -> bool:
         """Write the run's counts and codes in the identification's format (``.npz``); False
-        when fewer than two cycles ran (nothing to identify from). Its ``extra`` records the
-        loop's DAC delay [s] (sample to write; median and largest over the cycles) where the
-        backend measured it: a model identified from the log must simulate the same timing."""
+        when fewer than two cycles ran (nothing to identify from) or the disk refused it
+        (then :attr:`lost` says why). Its ``extra`` records the loop's DAC delay [s] (sample
+        to write; median and largest over the cycles) where the backend measured it: a model
+        identified from the log must simulate the same timing."""
         if len(self.counts) < 2:
             return False
         extra: dict[str, str | float | int] = {}
         if self.dac_delays:
             extra = {"dac_delay_s": float(np.median(self.dac_delays)),
                      "dac_delay_max_s": float(np.max(self.dac_delays))}
-        RunLog.from_signals(params, q_home, np.array(self.counts), np.array(self.codes),
-                            params.file_hash(), "bridge", "prs3 deploy run",
-                            extra=extra).save(path)
+        try:
+            RunLog.from_signals(params, q_home, np.array(self.counts), np.array(self.codes),
+                                params.file_hash(), "bridge", "prs3 deploy run",
+                                extra=extra).save(path)
+        except OSError as exc:
+            self._lost = self._lost or f"{path}: {exc.strerror or exc}"
+            return False
         return True
+
+
+def _worst_row_bytes() -> int:
+    """Bytes of a CSV row whose every number takes its longest form."""
+    longest = -1.2345678901234567e-100
+    row = [longest] * NUMBERS
+    row[0] = 10**9
+    for i in CycleLog.INT_COLUMNS - {0}:
+        row[i] = -(2**62)
+    text = io.StringIO()
+    csv.writer(text).writerow([*row, "x" * 16, "x" * 32])
+    return len(text.getvalue().encode())
+
+
+#: an upper bound of one logged cycle [bytes]: the CSV row at its longest, and the ``.npz``'s
+#: counts and codes (six 64-bit integers, before compression)
+CYCLE_BYTES = _worst_row_bytes() + 6 * 8
+
+
+@dataclass(frozen=True)
+class LogSpace:
+    """A run's logs: ``cycles`` (loop and supervisor), ``needed`` and ``free`` [bytes]."""
+
+    cycles: int
+    needed: int
+    free: int
+
+
+def log_space_needed(cycles: int, margin: float = 1.5, fixed: int = 256 * 1024) -> int:
+    """Bytes the logs of ``cycles`` cycles may take: :data:`CYCLE_BYTES` a cycle, times
+    ``margin``, plus ``fixed`` (headers, the ``.npz``'s own, the supervisor's report)."""
+    return int(cycles * CYCLE_BYTES * margin) + fixed
+
+
+def check_log_target(path: str | Path, cycles: int, overwrite: bool = False,
+                     fault: FileFault | None = None) -> LogSpace:
+    """Refuse (:class:`LogError`, naming the file and the figures) a log that would overwrite
+    another run's (unless ``overwrite``: then its family, :data:`LOG_FAMILY`, is removed), a
+    folder that cannot be written, or one with less free space than ``cycles`` logged cycles
+    need (:func:`log_space_needed`). The log file is created empty (it is this run's)."""
+    target = Path(path)
+    if target.suffix != ".csv":
+        raise LogError(f"--log {target}: the cycle log is a CSV file (name it *.csv)")
+    family = [target.with_suffix(s) for s in LOG_FAMILY]
+    existing = [p for p in family if p.exists()]
+    if existing and not overwrite:
+        raise LogError(f"--log {target}: {existing[0]} exists (another run's log); choose "
+                       "another name or pass --overwrite")
+    folder = target.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for p in existing:
+            p.unlink()
+        probe = open_log_file(target, fault)  # the writable check is the write itself
+        probe.write(",".join(CycleLog.COLUMNS) + "\r\n")
+        probe.flush()
+        probe.close()
+    except OSError as exc:
+        raise LogError(f"--log {target}: the folder {folder} cannot be written "
+                       f"({exc.strerror or exc}); choose a writable folder") from exc
+    free = shutil.disk_usage(folder).free
+    if fault is not None and fault.after_bytes > 0:
+        free = min(free, fault.after_bytes)
+    needed = log_space_needed(cycles)
+    if free < needed:
+        try:
+            target.unlink()
+        except OSError:
+            pass
+        raise LogError(f"--log {target}: {free / 1e6:.3f} MB free in {folder}, the run's logs "
+                       f"need up to {needed / 1e6:.3f} MB ({cycles} cycles of at most "
+                       f"{CYCLE_BYTES} bytes, x1.5); free space or log elsewhere")
+    return LogSpace(cycles, needed, free)
 
 
 def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:

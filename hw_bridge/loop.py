@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -151,6 +152,7 @@ class RunSummary:
     rms_error_m: list[float] = field(default_factory=list)
     ignored_signals: list[str] = field(default_factory=list)
     log_path: str | None = None
+    log_lost: str = ""
 
 
 def _stats(values_s: list[float]) -> dict[str, float]:
@@ -179,7 +181,7 @@ class _Run:
                  motion: MotionConfig | None, model: DynamicModel | None,
                  log_path: str | Path | None, dry_run: bool, start: str, max_late_cycles: int,
                  late_threshold: float, watchdog: Watchdog | None,
-                 timing_stops: bool = True) -> None:
+                 timing_stops: bool = True, log: CycleLog | None = None) -> None:
         if start not in (START_REST, START_POSE):
             raise ValueError(f"start must be {START_REST!r} or {START_POSE!r}, got {start!r}")
         self.backend = backend
@@ -203,7 +205,7 @@ class _Run:
                                  brake_deceleration(self.model, self.motion_config),
                                  floor_for(params, safety or SafetyConfig(), start == START_REST,
                                            self.motion_config.max_overtravel))
-        self.logger = CycleLog(log_path)
+        self.logger = log if log is not None else CycleLog(log_path)
         self.log_path = log_path
         self.tracker = SliderObserver(self.model, self.motion_config.observer_alpha,
                                       self.motion_config.observer_beta)
@@ -346,6 +348,10 @@ class _Run:
                 self.begin_stop(CONTROLLED, f"signal {self.signals[0]}", q, qd_good)
             elif self.late_row > self.max_late_cycles:
                 self.begin_stop(CONTROLLED, f"{self.late_row} late cycles in a row", q, qd_good)
+            elif self.logger.lost:
+                # the record is gone: land rather than run unrecorded (the landing goes on
+                # whatever the disk does)
+                self.begin_stop(CONTROLLED, f"the log was lost: {self.logger.lost}", q, qd_good)
             elif self.mode == "run" and self.k >= self.n:
                 self.begin_stop(CONTROLLED, "completed", q, qd_good)
         if self.mode == "rise":
@@ -491,7 +497,8 @@ class _Run:
             late_cycles=self.late, skipped_periods=self.skipped,
             rms_error_m=np.sqrt(np.mean(err**2, axis=0)).tolist(),
             ignored_signals=list(self.ignored),
-            log_path=None if self.log_path is None else str(self.log_path))
+            log_path=None if self.log_path is None else str(self.log_path),
+            log_lost=self.logger.lost)
 
 
 def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *,
@@ -499,7 +506,8 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
         motion: MotionConfig | None = None, model: DynamicModel | None = None,
         log_path: str | Path | None = None, dry_run: bool = False, start: str = START_REST,
         max_late_cycles: int = 3, late_threshold: float = 0.5,
-        watchdog: Watchdog | None = None, timing_stops: bool = True) -> RunSummary:
+        watchdog: Watchdog | None = None, timing_stops: bool = True,
+        log: CycleLog | None = None) -> RunSummary:
     """Run ``policy`` on ``backend`` along ``reference`` for ``duration`` s (default: all of it).
 
     ``start``: "rest" (the platform rests on its lower stops, where the encoders are homed; it
@@ -516,12 +524,14 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
     compute times are reported). ``watchdog``: gets a heartbeat every cycle.
     ``timing_stops=False`` (a timing benchmark on the emulator only): overruns and late cycles
     are counted, held, and the run goes on; the policy is waited for without a deadline.
+    ``log``: the cycle log to write (default: a :class:`~hw_bridge.cycle_log.CycleLog` at
+    ``log_path``); a log lost to the disk ends the run with a controlled stop.
     """
     if not timing_stops and not isinstance(backend, EmulatedBackend):
         raise ValueError("timing_stops=False is for timing the emulator, never the real cards")
     state = _Run(policy, backend, reference, duration, safety, motion, model, log_path, dry_run,
                  start, 10**9 if not timing_stops else max_late_cycles, late_threshold,
-                 watchdog, timing_stops)
+                 watchdog, timing_stops, log)
     if dry_run:
         return _dry_run(state)
     previous = state.install_signals()
@@ -539,16 +549,27 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
                 pass
         raise
     finally:
-        state.logger.close()
-        if log_path is not None:
-            home = rest_positions(state.params) if state.start == START_REST else \
-                state.samples.q[0]
-            state.logger.save_run_log(state.params, home, Path(log_path).with_suffix(".npz"))
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        state.runner.close()
-        backend.close()
+        _close_run(state, previous, log_path)
     return state.summary()
+
+
+def _close_run(state: _Run, previous: dict[int, Any], log_path: str | Path | None) -> None:
+    """After the run, each step whatever the others do: the log (which never raises), the
+    signal handlers, the policy runner and the backend."""
+    state.logger.close()
+    if log_path is not None:
+        home = rest_positions(state.params) if state.start == START_REST else state.samples.q[0]
+        state.logger.save_run_log(state.params, home, Path(log_path).with_suffix(".npz"))
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    errors: list[BaseException] = []
+    for close in (state.runner.close, state.backend.close):
+        try:
+            close()
+        except Exception as exc:  # noqa: BLE001 - close the others, then say it
+            errors.append(exc)
+    if errors and sys.exc_info()[1] is None:  # an error in flight matters more
+        raise errors[0]
 
 
 def _dry_run(state: _Run) -> RunSummary:
@@ -566,6 +587,9 @@ def _dry_run(state: _Run) -> RunSummary:
         for k in range(state.n):
             if state.signals:
                 state.ended = f"signal {state.signals[0]}"
+                break
+            if state.logger.lost:
+                state.ended = f"the log was lost: {state.logger.lost}"
                 break
             if k > 0:
                 counts, q = backend.read()
@@ -590,10 +614,8 @@ def _dry_run(state: _Run) -> RunSummary:
             state.lateness.append(backend.wait_until(t0 + (k + 1) * dt))
         state.ended = state.ended or "completed"
     finally:
-        backend.zero()
-        state.logger.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        state.runner.close()
-        backend.close()
+        try:
+            backend.zero()
+        finally:
+            _close_run(state, previous, None)
     return state.summary()

@@ -4,7 +4,7 @@
   holds the interpreter lock, so a thread would not do): each cycle the loop sends the
   observation and waits for the answer at most until its deadline, never longer; a worker
   that misses it is killed and the loop lands the platform. The worker ignores the terminal's
-  signals (the loop handles them) and dies with the loop (``PR_SET_PDEATHSIG`` on Linux, and
+  signals SIGINT, SIGHUP and SIGQUIT (the loop handles them), ends on SIGTERM, and dies with the loop (``PR_SET_PDEATHSIG`` on Linux, and
   end of file on its pipe).
 * :class:`InlineRunner` calls the policy in the loop's own thread and measures its compute time
   on the loop's clock: for trusted policies and for tests whose policies "compute" on a
@@ -108,7 +108,9 @@ def _worker_main(conn: Connection, factory: PolicyFactory,
                  realtime: tuple[int, int] | None = None) -> None:
     """The worker process: build the policy, then answer observations until told to stop."""
     _die_with_parent()
-    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM):
+    # the terminal's signals are the loop's (it lands the platform on them); SIGTERM keeps its
+    # default: whoever sends it to the worker itself means it to end, even blocked in recv
+    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(sig, signal.SIG_IGN)
     if realtime is not None:
         from hw_bridge.realtime import realtime_setup

@@ -30,6 +30,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import sys
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -159,6 +160,19 @@ def _land(params: RobotParams, settings: SupervisorSettings, access: CardAccess,
                                                 [r[1] for r in rows[2:]])}
 
 
+def _write_report(report: str, outcome: dict[str, Any]) -> None:
+    """The report, or one line on stderr when the disk refuses it (the landing is done)."""
+    try:
+        write_atomically(report, json.dumps(outcome, indent=1) + "\n")
+    except OSError as exc:
+        try:
+            print(f"prs3 supervisor: {outcome.get('why', '')}; landed: "
+                  f"{outcome.get('landed')}; its report {report} could not be written "
+                  f"({exc.strerror or exc})", file=sys.stderr, flush=True)
+        except OSError:
+            pass
+
+
 def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
                settings: SupervisorSettings, report: str) -> None:
     """The supervisor process."""
@@ -214,7 +228,7 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
         except Exception:  # noqa: BLE001
             pass
     outcome["why"] = why
-    write_atomically(report, json.dumps(outcome, indent=1) + "\n")
+    _write_report(report, outcome)
     if access.server is not None:
         RemoteCards(access.server).shutdown()
 

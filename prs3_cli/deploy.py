@@ -7,13 +7,17 @@ the robot model, the observation pipeline, the policy and the bridge.
 from __future__ import annotations
 
 import argparse
-import functools
-import os
+import dataclasses
 import sys
+from typing import TYPE_CHECKING
 
 from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
+
+if TYPE_CHECKING:
+    from hw_bridge.deploy import DeploySettings
+    from hw_bridge.loop import RunSummary
 
 BACKENDS = ("emulated", "devport", "comedi")
 
@@ -27,7 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="tracking, point_to_point, hold, or a CSV table (t, z, roll, pitch)")
     dep.add_argument("--duration", type=float, default=None, help="seconds (default: the "
                                                                   "reference's)")
-    dep.add_argument("--log", help="per-cycle CSV log")
+    dep.add_argument("--log", help="per-cycle CSV log (with its .npz beside it; refused when "
+                                   "another run's log is there, unless --overwrite)")
+    dep.add_argument("--overwrite", action="store_true",
+                     help="replace the logs of an earlier run at --log")
     dep.add_argument("--journal", help="emulated backend: register-write journal (CSV)")
     dep.add_argument("--emulator-state",
                      help="emulated backend: the cards' and the plant's final state (JSON)")
@@ -124,175 +131,27 @@ def _confirm_dry_run(args: argparse.Namespace) -> bool:
     return answer.strip().lower() == "disabled"
 
 
-def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
-    """Why the run may not start for want of a commissioned hardware file ("" if it may)."""
-    from hw_bridge.commission import resource_problem
-    from hw_bridge.hardware_file import HardwareFileError, HardwareReport
-
-    real = args.backend != "emulated"
-    if args.backend == "devport" and args.pci_resource and not args.dry_run and not args.force:
-        problem = resource_problem(args.pci_resource)
-        if problem:
-            return problem + " (--force runs anyway)"
-    if args.hardware:
-        try:
-            report = HardwareReport.load(args.hardware)
-            report.check_for(params, args.pcl_base, args.pci_resource if real else None)
-        except HardwareFileError as exc:
-            return f"--hardware {args.hardware}: {exc}" + (" (--force runs anyway)" if real
-                                                           else "")
-        return ""
-    if real and not args.dry_run and not args.force:
-        return ("the real cards need the hardware file of `prs3 commission` (--hardware FILE): "
-                "wiring, encoder signs and the cards' addresses checked before the first run "
-                "(--force runs without it)")
-    return ""
+def _confirm(question: str) -> bool:
+    return input(f"{question} Type 'yes' to start: ").strip().lower() == "yes"
 
 
-def run(args: argparse.Namespace) -> int:
-    from agents.resolve import make_policy
-    from hw_bridge.access import CardAccess
-    from hw_bridge.loop import Backend
-    from hw_bridge.loop import run as run_loop
-    from hw_bridge.motion import MotionConfig
-    from hw_bridge.policy_worker import PolicyRunner, ProcessRunner, WorkerError
-    from hw_bridge.realtime import default_loop_cpu, realtime_setup
-    from hw_bridge.safety import SafetyConfig
-    from hw_bridge.supervisor import Supervisor
-    from prs3_env.policy import Policy, PolicyError
+def settings_of(args: argparse.Namespace, params: RobotParams) -> DeploySettings:
+    """The library's settings from the command line (``ValueError`` for a robot file or a
+    reference that cannot be read)."""
+    from hw_bridge.deploy import DeploySettings
 
-    params = load_robot(args.robot)
-    if args.dac_delay is not None and not 0.0 <= args.dac_delay < params.control_period:
-        print(f"prs3 deploy: --dac-delay must lie in [0, {params.control_period}) s (a DAC "
-              f"write within the period of its sample), got {args.dac_delay}", file=sys.stderr)
-        return 2
-    reference = reference_of(args.reference, params, args.duration)
-    if args.dry_run and not _confirm_dry_run(args):
-        _say("prs3 deploy: not started", sys.stderr)
-        return 1
-    if args.timing_only and args.backend != "emulated":
-        _say("prs3 deploy: --timing-only is for the emulator: on the real cards overruns and "
-             "late cycles always stop the run", sys.stderr)
-        return 2
-    problem = _hardware_problem(args, params)
-    if problem and not (args.force and args.backend != "emulated"):
-        _say(f"prs3 deploy: {problem}", sys.stderr)
-        return 2
-    friction_scale, friction_tolerance = (1.0, 1.0, 1.0), MotionConfig.friction_tolerance
-    if args.hardware:
-        # commissioning measured each slider's friction: the sensing stop plans on it
-        from hw_bridge.hardware_file import HardwareFileError, HardwareReport
-        from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
-
-        try:
-            friction_scale = HardwareReport.load(args.hardware).friction_scales(params)
-            friction_tolerance = MEASURED_FRICTION_TOLERANCE
-            _say("prs3 deploy: each slider's friction as commissioned: " + ", ".join(
-                f"{x:.2f}" for x in friction_scale) + " times the robot file's")
-        except HardwareFileError as exc:
-            _say(f"prs3 deploy: --hardware {args.hardware}: {exc}; the sensing stop plans on "
-                 "the robot file's friction", sys.stderr)
+    built = emulated_robot(args.emulated_robot, params) if args.backend == "emulated" else None
     try:
-        safety = SafetyConfig(max_volts=args.max_volts)
-        motion = MotionConfig(lower_speed=args.lower_speed, rise_speed=args.rise_speed,
-                              friction_scale=friction_scale,
-                              friction_tolerance=friction_tolerance)
-    except ValueError as exc:
-        _say(f"prs3 deploy: {exc}", sys.stderr)
-        return 2
-    cards = server = None
-    backend: Backend
-    cpu = default_loop_cpu() if args.cpu is None else args.cpu
-    # paced: the loop (and its policy) on its CPU, the supervisor and the emulated cards on
-    # another where there is one
-    others = sorted(set(os.sched_getaffinity(0)) - {cpu})
-    side_cpu = others[0] if others else cpu
-    if args.backend == "emulated":
-        from hw_bridge.backends import EmulatedBackend
-        from hw_bridge.card_server import EmulatorSpec, RemoteCards, start_card_server
-        from hw_bridge.motion import rest_pose
+        reference = reference_of(args.reference, params, args.duration)
+    except (OSError, KeyError) as exc:
+        raise ValueError(f"--reference {args.reference}: {exc}") from exc
+    names = {f.name for f in dataclasses.fields(DeploySettings)} - {
+        "reference", "params", "emulated_robot", "card_server", "log_fault"}
+    return DeploySettings(reference=reference, params=params, emulated_robot=built,
+                          **{name: getattr(args, name) for name in names})
 
-        # the robot rests on its lower stops, or is held at the reference's start; its cards
-        # are served by a process of their own, as real cards outlive the loop
-        pose = rest_pose(params) if args.start == "rest" else reference.initial_pose()
-        z, roll, pitch = (float(x) for x in pose)
-        options: dict[str, object] = {"amplifiers_enabled": not args.dry_run}
-        if args.dac_delay is not None:
-            options["dac_delay"] = args.dac_delay
-        try:
-            built = emulated_robot(args.emulated_robot, params)
-        except ValueError as exc:
-            _say(f"prs3 deploy: {exc}", sys.stderr)
-            return 2
-        spec = EmulatorSpec(built.to_toml_string(), (z, roll, pitch), options)
-        server, address = start_card_server(spec, args.journal, args.emulator_state,
-                                            realtime=(70, side_cpu) if args.realtime else None)
-        cards = RemoteCards(address)
-        access = CardAccess(args.realtime, server=address)
-        backend = EmulatedBackend(params, cards, realtime=args.realtime)
-    else:
-        from hw_bridge.cards import check_isa_base
-        from hw_bridge.comedi import ComediError
-        from hw_bridge.ports import PortOpenError
 
-        if args.backend == "devport" and not args.pci_resource:
-            _say("prs3 deploy: --backend devport needs --pci-resource (the PCI-1720's BAR2 "
-                 "resource file in /sys/bus/pci/devices/...)", sys.stderr)
-            return 2
-        try:
-            check_isa_base(args.pcl_base)
-        except ValueError as exc:
-            _say(f"prs3 deploy: --pcl-base: {exc}", sys.stderr)
-            return 2
-        access = CardAccess(True, pci_resource=args.pci_resource if args.backend == "devport"
-                            else None,
-                            comedi_device=args.comedi_device if args.backend == "comedi"
-                            else None, pcl_base=args.pcl_base, isa_access=args.isa_access)
-        if not args.yes and not args.dry_run:
-            answer = input(f"The robot will rise off its lower stops, run for "
-                           f"{args.duration or reference.duration} s under {args.policy} "
-                           f"(commands clamped at {args.max_volts} V) and land. Is the "
-                           "emergency stop in reach? Type 'yes' to start: ")
-            if answer.strip().lower() != "yes":
-                _say("prs3 deploy: not started", sys.stderr)
-                return 1
-        try:
-            backend = access.open(params)
-        except (PortOpenError, ComediError) as exc:
-            _say(f"prs3 deploy: {exc}", sys.stderr)
-            return 2
-    paced = backend.paced
-    policy: Policy | PolicyRunner
-    try:
-        if args.in_process:
-            policy = make_policy(args.policy, params)
-        else:
-            make_policy(args.policy, params)  # a bad spec fails here, with its message
-            policy = ProcessRunner(functools.partial(make_policy, args.policy, params), params,
-                                   backend.clock, hang_timeout=args.hang_timeout,
-                                   realtime=(79, cpu) if paced else None)
-    except (PolicyError, WorkerError) as exc:
-        _say(f"prs3 deploy: {exc}", sys.stderr)
-        return 2
-    watchdog = None
-    if not args.dry_run:
-        watchdog = Supervisor(params, access, motion, safety, args.log,
-                              timeout=args.watchdog_timeout, cpu=side_cpu if paced else None)
-    if paced:
-        for item in realtime_setup(cpu=cpu):
-            _say(f"prs3 deploy: running without {item}", sys.stderr)
-    try:
-        summary = run_loop(policy, backend, reference, duration=args.duration, safety=safety,
-                           motion=motion, log_path=args.log, dry_run=args.dry_run,
-                           start=args.start, watchdog=watchdog,
-                           max_late_cycles=args.max_late_cycles,
-                           timing_stops=not args.timing_only)
-    finally:
-        if watchdog is not None:
-            watchdog.close()
-        if cards is not None and server is not None:
-            cards.shutdown()   # the server writes the journal and the final state
-            server.join(60.0)
+def _report(summary: RunSummary, log: str | None) -> None:
     _say(f"{summary.cycles} cycles ({summary.duration_s:.2f} s), {summary.run_cycles} under "
          f"the policy: {summary.ended}")
     if summary.stop_kind:
@@ -306,6 +165,43 @@ def run(args: argparse.Namespace) -> int:
          f"late policy cycles {summary.late_cycles}, skipped periods {summary.skipped_periods}")
     if summary.ignored_signals:
         _say(f"signals during the landing (it went on): {', '.join(summary.ignored_signals)}")
-    if args.log:
-        _say(f"log: {args.log}")
-    return 0 if summary.ended == "completed" else 3
+    if summary.log_lost:
+        _say(f"log LOST: {summary.log_lost}", sys.stderr)
+    elif log:
+        _say(f"log: {log}")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hw_bridge.deploy import FAILED, STOPPED, DeployError, deploy
+
+    if args.dry_run and not _confirm_dry_run(args):
+        _say("prs3 deploy: not started", sys.stderr)
+        return 1
+    params = load_robot(args.robot)
+    try:
+        settings = settings_of(args, params)
+        if args.dry_run:
+            settings = dataclasses.replace(settings, amplifiers_disabled=True)
+        summary = deploy(settings, say=lambda text: _say(f"prs3 deploy: {text}"),
+                         warn=lambda text: _say(f"prs3 deploy: {text}", sys.stderr),
+                         confirm=None if args.yes else _confirm)
+    except (DeployError, ValueError) as exc:
+        _say(f"prs3 deploy: {exc}", sys.stderr)
+        return exc.code if isinstance(exc, DeployError) else 2
+    except KeyboardInterrupt:
+        _say("prs3 deploy: interrupted before the run; nothing moved", sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - one line, the traceback in a file
+        import tempfile
+        import traceback
+
+        with tempfile.NamedTemporaryFile("w", prefix="prs3-deploy-error-", suffix=".txt",
+                                         delete=False) as fh:
+            traceback.print_exc(file=fh)
+        _say(f"prs3 deploy: {type(exc).__name__}: {exc} (traceback: {fh.name})", sys.stderr)
+        return FAILED
+    _report(summary, args.log)
+    if summary.log_lost:
+        _say(f"prs3 deploy: the run was stopped because its log was lost: {summary.log_lost}",
+             sys.stderr)
+    return 0 if summary.ended == "completed" and not summary.log_lost else STOPPED
