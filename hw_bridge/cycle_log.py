@@ -199,8 +199,6 @@ def check_log_target(path: str | Path, cycles: int, overwrite: bool = False,
         raise LogError(f"--log {target}: the folder {folder} cannot be written "
                        f"({exc.strerror or exc}); choose a writable folder") from exc
     free = shutil.disk_usage(folder).free
-    if fault is not None and fault.after_bytes > 0:
-        free = min(free, fault.after_bytes)
     needed = log_space_needed(cycles)
     if free < needed:
         try:

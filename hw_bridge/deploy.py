@@ -364,6 +364,13 @@ def _open_cards(s: DeploySettings, procs: _Processes, side_cpu: int, reference: 
         raise DeployError(str(exc)) from exc
 
 
+def _unclaim(log: str) -> None:
+    try:
+        os.unlink(log)
+    except OSError:
+        pass
+
+
 def _lock(names: list[str]) -> CardLock:
     try:
         return CardLock(names, role="prs3 deploy")
@@ -448,4 +455,7 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
         procs.stop()
         for problem in procs.problems:
             warn(problem)
+        if summary is None and s.log is not None and (procs.log is None
+                                                      or procs.log.rows_added == 0):
+            _unclaim(s.log)  # refused before the first cycle: the log was never this run's
     return dataclasses.replace(summary, log_lost=procs.log.lost if procs.log else "")

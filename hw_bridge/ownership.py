@@ -158,12 +158,15 @@ class CardLock:
 
     def release(self) -> None:
         """Close this process's hold (the lock is free once no process holds it)."""
-        fds, self._fds = self._fds, []
+        fds, self._fds = getattr(self, "_fds", []), []
         for fd in fds:
             try:
                 os.close(fd)
             except OSError:
                 pass
+
+    def __del__(self) -> None:
+        self.release()
 
     def __reduce__(self) -> tuple[Any, ...]:
         # handed to a child process (multiprocessing): the same open files, so the same locks

@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if args.backend != "emulated":
         from hw_bridge.access import CardAccess
         from hw_bridge.comedi import ComediError
+        from hw_bridge.ownership import CardLock, CardsBusy, card_names
 
         resource = args.pci_resource or (pci.resource if pci is not None else None)
         if resource is None and args.backend == "devport":
@@ -130,9 +131,17 @@ def run(args: argparse.Namespace) -> int:
             if answer.strip().lower() != "yes":
                 print("prs3 commission: not started", file=sys.stderr)
                 return 1
-        access = CardAccess(True, pci_resource=resource if args.backend == "devport" else None,
-                            comedi_device=args.comedi_device if args.backend == "comedi"
-                            else None, pcl_base=args.pcl_base, isa_access=args.isa_access)
+        pci_file = resource if args.backend == "devport" else None
+        comedi = args.comedi_device if args.backend == "comedi" else None
+        try:
+            # one owner per card set: refused while a run (or another commissioning) holds them
+            owner = CardLock(card_names(pci_resource=pci_file, comedi_device=comedi,
+                                        pcl_base=args.pcl_base), role="prs3 commission")
+        except (CardsBusy, OSError) as exc:
+            print(f"prs3 commission: {exc}", file=sys.stderr)
+            return 2
+        access = CardAccess(True, pci_resource=pci_file, comedi_device=comedi,
+                            pcl_base=args.pcl_base, isa_access=args.isa_access, owner=owner)
         try:
             backend = access.open(params)
         except (PortOpenError, ComediError, ValueError) as exc:
