@@ -285,7 +285,7 @@ class _Processes:
             steps.append(("the log writer", self.log.close))
         if self.server is not None and self.address is not None:
             server, address = self.server, self.address
-            steps.append(("the card server", lambda: stop_card_server(server, address)))
+            steps.append(("the card server", lambda: stop_card_server(server, address, 10.0)))
         if self.lock is not None:
             steps.append(("the cards' lock", self.lock.release))
         for what, step in steps:
@@ -318,6 +318,7 @@ def _open_cards(s: DeploySettings, procs: _Processes, side_cpu: int, reference: 
 
         address = s.card_server
         if s.emulator_state is not None or address is not None:
+            # the emulator by its state file and its server: a run on either is refused
             procs.lock = _lock(card_names(emulator_state=s.emulator_state,
                                           card_server=None if address is None
                                           else address.path))
@@ -333,8 +334,7 @@ def _open_cards(s: DeploySettings, procs: _Processes, side_cpu: int, reference: 
                 spec, s.journal, s.emulator_state,
                 realtime=(70, side_cpu) if s.realtime else None)
             procs.address = address
-            if procs.lock is None:
-                procs.lock = _lock(card_names(card_server=address.path))
+            procs.lock = _lock(card_names(card_server=address.path), procs.lock)
         access = CardAccess(s.realtime, server=address, owner=procs.lock)
         return access, EmulatedBackend(s.params, RemoteCards(address), realtime=s.realtime)
     from hw_bridge.cards import check_isa_base
@@ -371,9 +371,13 @@ def _unclaim(log: str) -> None:
         pass
 
 
-def _lock(names: list[str]) -> CardLock:
+def _lock(names: list[str], lock: CardLock | None = None) -> CardLock:
+    """``names`` locked (into ``lock``, or a new lock); :class:`DeployError` if held."""
     try:
-        return CardLock(names, role="prs3 deploy")
+        if lock is None:
+            return CardLock(names, role="prs3 deploy")
+        lock.add(names)
+        return lock
     except CardsBusy as exc:
         raise DeployError(str(exc)) from exc
     except OSError as exc:

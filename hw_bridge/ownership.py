@@ -79,7 +79,7 @@ def card_names(*, pci_resource: str | None = None, comedi_device: str | None = N
     names: list[str] = []
     if emulator_state is not None:
         names.append("emulator-" + os.path.realpath(emulator_state))
-    elif card_server is not None:
+    if card_server is not None:
         names.append("card-server-" + os.path.realpath(card_server))
     if pci_resource is not None:
         names.append(_resource_pci(pci_resource))
@@ -121,17 +121,25 @@ class CardLock:
 
     def __init__(self, names: list[str], role: str = "prs3 deploy",
                  folder: str | Path | None = None) -> None:
-        self.names = list(names)
-        self.files = [lock_file_of(n, folder) for n in self.names]
+        self.names: list[str] = []
+        self.files: list[Path] = []
+        self.role, self.folder = role, folder
         self._fds: list[int] = []
+        self.add(names)
+
+    def add(self, names: list[str]) -> None:
+        """Take the locks of more cards too (all of them, or :class:`CardsBusy` and none of
+        them): e.g. an emulator's card server once it is started."""
+        role, kept = self.role, len(self._fds)
+        files = [lock_file_of(n, self.folder) for n in names]
         try:
-            for name, path in zip(self.names, self.files, strict=True):
+            for name, path in zip(names, files, strict=True):
                 fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
                     os.close(fd)
-                    who = ", ".join(f"PID {pid} ({role})" for pid, role in holders(path))
+                    who = ", ".join(f"PID {pid} ({what})" for pid, what in holders(path))
                     raise CardsBusy(f"the cards {name} are held by {who or 'another process'} "
                                     f"(lock {path}); wait for that run to land, or end it "
                                     "(a second bridge on the same cards would fight it for "
@@ -140,8 +148,12 @@ class CardLock:
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, f"{os.getpid()} {role}\n".encode(), 0)
         except BaseException:
-            self.release()
+            for fd in self._fds[kept:]:
+                os.close(fd)
+            del self._fds[kept:]
             raise
+        self.names += list(names)
+        self.files += files
 
     @property
     def held(self) -> bool:
@@ -181,6 +193,7 @@ class CardLock:
 def _rebuilt(names: list[str], files: list[Path], duplicates: list[Any]) -> CardLock:
     lock = CardLock.__new__(CardLock)
     lock.names, lock.files = list(names), list(files)
+    lock.role, lock.folder = "supervisor", None
     lock._fds = [d.detach() for d in duplicates]
     lock.add_holder("supervisor")
     return lock

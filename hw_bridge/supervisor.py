@@ -166,9 +166,9 @@ def _write_report(report: str, outcome: dict[str, Any]) -> None:
         write_atomically(report, json.dumps(outcome, indent=1) + "\n")
     except OSError as exc:
         try:
-            print(f"prs3 supervisor: {outcome.get('why', '')}; landed: "
-                  f"{outcome.get('landed')}; its report {report} could not be written "
-                  f"({exc.strerror or exc})", file=sys.stderr, flush=True)
+            print(f"prs3 supervisor: its report {report} could not be written "
+                  f"({exc.strerror or exc}): {json.dumps(outcome)}", file=sys.stderr,
+                  flush=True)
         except OSError:
             pass
 

@@ -185,11 +185,12 @@ def _settings(tmp_path: Path, **extra):
     from hw_bridge.deploy import DeploySettings
     from prs3_env.references.presets import fig7_tracking
 
-    return DeploySettings(policy="paden_panja", reference=fig7_tracking(P), params=P,
-                          emulated_robot=RobotParams.default_as_built(), start="pose",
-                          duration=3.0, log=str(tmp_path / "logs" / "run.csv"),
-                          journal=str(tmp_path / "journal.csv"),
-                          emulator_state=str(tmp_path / "state.json"), **extra)
+    options = dict(policy="paden_panja", reference=fig7_tracking(P), params=P,
+                   emulated_robot=RobotParams.default_as_built(), start="pose", duration=3.0,
+                   log=str(tmp_path / "logs" / "run.csv"),
+                   journal=str(tmp_path / "journal.csv"),
+                   emulator_state=str(tmp_path / "state.json"))
+    return DeploySettings(**{**options, **extra})
 
 
 def assert_cards_at_rest(tmp_path: Path) -> None:
@@ -349,3 +350,103 @@ def test_a_second_deploy_on_cards_a_run_holds_is_refused_with_its_pid(tmp_path, 
         if proc.poll() is None:
             proc.kill()
             proc.wait(30)
+
+
+def test_a_second_bridge_on_a_card_server_a_run_holds_is_refused(tmp_path):
+    from hw_bridge.card_server import EmulatorSpec, start_card_server, stop_card_server
+    from hw_bridge.deploy import DeployError, deploy
+
+    server, address = start_card_server(EmulatorSpec(P.to_toml_string(), P.home_pose),
+                                        journal_path=str(tmp_path / "journal.csv"))
+    held = CardLock(card_names(card_server=address.path))  # as the run that started it holds
+    try:
+        with pytest.raises(DeployError, match=f"held by PID {os.getpid()}") as caught:
+            deploy(_settings(tmp_path, card_server=address, emulator_state=None))
+        assert caught.value.code == 2
+    finally:
+        held.release()
+        stop_card_server(server, address)
+    from hw_bridge.ports import journal_from_csv
+
+    assert journal_from_csv(tmp_path / "journal.csv") == []   # no register was written
+
+
+@pytest.mark.slow
+def test_cards_that_die_mid_run_end_deploy_within_seconds_with_nothing_left_running(
+        tmp_path):
+    """The card server is killed 1 s into the run: the loop cannot read its encoders, gives
+    the cards to the supervisor (which cannot reach them either), and deploy raises one error
+    with every process it started ended."""
+    import multiprocessing as mp
+
+    from hw_bridge.card_server import EmulatorSpec, start_card_server
+    from hw_bridge.deploy import FAILED, DeployError, deploy
+    from prs3_env.references.presets import fig7_tracking
+
+    pose = tuple(float(x) for x in fig7_tracking(P).initial_pose())
+    server, address = start_card_server(EmulatorSpec(
+        RobotParams.default_as_built().to_toml_string(), pose))
+    log = tmp_path / "logs" / "run.csv"
+    killed = []
+
+    def kill_the_cards() -> None:
+        deadline = time.monotonic() + WAIT
+        while len(rows_of(log)) < 100 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        killed.append(time.monotonic())
+        server.kill()
+
+    threading.Thread(target=kill_the_cards, daemon=True).start()
+    with pytest.raises(DeployError) as caught:
+        deploy(_settings(tmp_path, card_server=address, emulator_state=None, duration=20.0),
+               say=lambda text: None, warn=lambda text: None)
+    ended = time.monotonic()
+    assert killed and ended - killed[0] < 30.0          # a generous guard on "seconds"
+    assert caught.value.code == FAILED and "the run failed" in str(caught.value)
+    assert [p for p in mp.active_children() if p.pid != server.pid] == []
+    assert 100 <= len(rows_of(log))                      # the log up to the failure
+
+
+def _fill(folder: Path) -> None:
+    try:
+        with open(folder / "filler", "wb") as fh:
+            while True:
+                fh.write(bytes(1 << 20))
+    except OSError:
+        pass
+
+
+@pytest.mark.slow
+def test_the_supervisor_lands_on_a_full_disk(tmp_path):
+    """The log's disk fills and the loop is killed (SIGKILL) at once: the supervisor lands the
+    platform with no disk for its log or its report (it says so on stderr)."""
+    logs = tmp_path / "logs"
+    if not _mount_tmpfs(logs, "size=40m"):
+        pytest.skip("this host does not let the test mount a tmpfs")
+    try:
+        cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
+               "--start", "pose", "--duration", "8", "--log", str(logs / "run.csv"),
+               "--journal", str(tmp_path / "journal.csv"), "--emulator-state",
+               str(tmp_path / "state.json")]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        start = time.monotonic()
+        while len(rows_of(logs / "run.csv")) < 100:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() - start < WAIT
+            time.sleep(0.02)
+        _fill(logs)
+        os.kill(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=WAIT)   # ends once the supervisor is gone
+        line = next(x for x in err.splitlines() if x.startswith("prs3 supervisor:"))
+        assert "No space left on device" in line
+        outcome = json.loads(line.split("): ", 1)[1])
+        assert outcome["landed"] and outcome["stop_max_speed_m_s"] <= 0.03
+        start = time.monotonic()
+        while not (tmp_path / "state.json").exists() and time.monotonic() - start < WAIT:
+            time.sleep(0.05)
+        assert_cards_at_rest(tmp_path)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        _unmount(logs)
