@@ -249,6 +249,26 @@ def _check_policy(s: DeploySettings) -> None:
         raise DeployError(f"--policy {s.policy}: {exc}") from exc
 
 
+def check_outputs(s: DeploySettings) -> None:
+    """The emulator's journal and state files can be written where asked (a file made and
+    removed in their folder: a read-only mount refuses it, whatever the permission bits say
+    to root)."""
+    import tempfile
+    from pathlib import Path
+
+    for option, path in (("--journal", s.journal), ("--emulator-state", s.emulator_state)):
+        if path is None or s.real:
+            continue
+        folder = Path(path).parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=folder, prefix=".prs3-probe-"):
+                pass
+        except OSError as exc:
+            raise DeployError(f"{option} {path}: the folder {folder} cannot be written "
+                              f"({exc.strerror or exc}); choose a writable folder") from exc
+
+
 def check_log(s: DeploySettings, motion: MotionConfig) -> LogSpace | None:
     """The log's target (:func:`~hw_bridge.cycle_log.check_log_target`) for this run."""
     if s.log is None:
@@ -408,6 +428,7 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
     safety, motion = _configs(s, say, warn)
     check_reference(s, safety)
     _check_policy(s)
+    check_outputs(s)
     space = check_log(s, motion)
     if space is not None:
         say(f"log: {s.log}, up to {space.needed / 1e6:.1f} MB for at most {space.cycles} cycles "

@@ -450,3 +450,43 @@ def test_the_supervisor_lands_on_a_full_disk(tmp_path):
         if proc.poll() is None:
             proc.kill()
         _unmount(logs)
+
+
+@pytest.mark.slow
+def test_the_supervisor_holds_the_cards_while_it_lands_after_a_sigkill(tmp_path):
+    state = tmp_path / "state.json"
+    names = card_names(emulator_state=str(state))
+    cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
+           "--start", "pose", "--duration", "8", "--log", str(tmp_path / "run.csv"),
+           "--journal", str(tmp_path / "journal.csv"), "--emulator-state", str(state)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        start = time.monotonic()
+        while len(rows_of(tmp_path / "run.csv")) < 200:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() - start < WAIT
+            time.sleep(0.02)
+        with pytest.raises(CardsBusy, match=f"PID {proc.pid} \\(prs3 deploy\\)"):
+            CardLock(names)
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(30) == -signal.SIGKILL
+        with pytest.raises(CardsBusy, match=r"\(supervisor\)"):   # the loop is gone
+            CardLock(names)
+        report = tmp_path / "run.supervisor.json"
+        while not report.exists():
+            assert time.monotonic() - start < WAIT
+            time.sleep(0.05)
+        assert json.loads(report.read_text())["landed"]
+        while True:  # free once the supervisor has ended
+            try:
+                CardLock(names).release()
+                break
+            except CardsBusy:
+                assert time.monotonic() - start < WAIT
+                time.sleep(0.1)
+        assert_cards_at_rest(tmp_path)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)
