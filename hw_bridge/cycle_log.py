@@ -49,7 +49,8 @@ class CycleLog:
 
     ``slots``: rows the ring holds (8192: 82 s of cycles); ``survives_the_loop``: the writer is
     a process (it writes every published row after a SIGKILL of the loop), else a thread;
-    ``fault``: a disk that fails (rehearsals, :class:`~hw_bridge.log_writer.FileFault`).
+    ``fault``: a disk that fails (rehearsals, :class:`~hw_bridge.log_writer.FileFault`);
+    ``cpu``: the writer process's CPU (a paced run keeps it off the loop's).
     """
 
     COLUMNS = (["k", "t"] + [f"count{i}" for i in range(3)] + [f"code{i}" for i in range(3)]
@@ -61,7 +62,8 @@ class CycleLog:
     INT_COLUMNS = frozenset({0, 2, 3, 4, 5, 6, 7})
 
     def __init__(self, path: str | Path | None, slots: int = 8192,
-                 survives_the_loop: bool = False, fault: FileFault | None = None) -> None:
+                 survives_the_loop: bool = False, fault: FileFault | None = None,
+                 cpu: int | None = None) -> None:
         self.path = None if path is None else Path(path)
         self.counts: list[NDArray] = []
         self.codes: list[NDArray] = []
@@ -71,7 +73,7 @@ class CycleLog:
         self._writer: RowWriter | None = None
         if self.path is not None:
             self._writer = RowWriter(self.path, list(self.COLUMNS), self.INT_COLUMNS, slots,
-                                     survives_the_loop, fault)
+                                     survives_the_loop, fault, cpu)
 
     @property
     def lost(self) -> str:

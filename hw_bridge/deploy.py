@@ -443,7 +443,8 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
     try:
         access, backend = _open_cards(s, procs, side_cpu, s.reference, confirm)
         if s.log is not None:
-            procs.log = CycleLog(s.log, survives_the_loop=True, fault=s.log_fault)
+            procs.log = CycleLog(s.log, survives_the_loop=True, fault=s.log_fault,
+                                 cpu=side_cpu if backend.paced else None)
             if procs.log.lost:
                 raise DeployError(f"--log: {procs.log.lost}")
         paced = backend.paced

@@ -201,11 +201,16 @@ def drain(ring: RowRing, path: str, columns: list[str], int_columns: frozenset[i
 
 def _writer_process(conn: Connection, ring_path: str, slots: int, path: str,
                     columns: list[str], int_columns: frozenset[int],
-                    fault: FileFault | None) -> None:
+                    fault: FileFault | None, cpu: int | None) -> None:
     """The writer process: the terminal's signals are the loop's; it ends when told to or when
     the loop's process is gone (its pipe at end of file), after the last published row."""
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGQUIT):
         signal.signal(sig, signal.SIG_IGN)
+    if cpu is not None:  # off the loop's CPU in a paced run
+        try:
+            os.sched_setaffinity(0, {cpu})
+        except OSError:
+            pass
     ring = RowRing(slots, ring_path)
     conn.send("ready")
 
@@ -228,11 +233,11 @@ def _writer_process(conn: Connection, ring_path: str, slots: int, path: str,
 
 class RowWriter:
     """A ring and its writer: a thread (``in_process=False``) or a process that outlives the
-    loop's SIGKILL (``True``)."""
+    loop's SIGKILL (``True``), on CPU ``cpu`` (None: any)."""
 
     def __init__(self, path: str | Path, columns: list[str], int_columns: frozenset[int],
                  slots: int = 8192, in_process: bool = False,
-                 fault: FileFault | None = None) -> None:
+                 fault: FileFault | None = None, cpu: int | None = None) -> None:
         self.path = str(path)
         self._thread: threading.Thread | None = None
         self._process: Any = None
@@ -254,7 +259,8 @@ class RowWriter:
             self._conn, child = ctx.Pipe(duplex=True)
             self._process = ctx.Process(target=_writer_process, name="prs3-log-writer",
                                         daemon=True, args=(child, ring_path, slots, self.path,
-                                                           columns, int_columns, fault))
+                                                           columns, int_columns, fault,
+                                                           cpu))
             self._process.start()
             child.close()
             try:
