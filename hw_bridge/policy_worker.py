@@ -4,8 +4,8 @@
   holds the interpreter lock, so a thread would not do): each cycle the loop sends the
   observation and waits for the answer at most until its deadline, never longer; a worker
   that misses it is killed and the loop lands the platform. The worker ignores the terminal's
-  signals SIGINT, SIGHUP and SIGQUIT (the loop handles them), ends on SIGTERM, and dies with the loop (``PR_SET_PDEATHSIG`` on Linux, and
-  end of file on its pipe).
+  signals SIGINT, SIGHUP and SIGQUIT (the loop handles them), ends on SIGTERM, and dies with
+  the loop (``PR_SET_PDEATHSIG`` on Linux, and end of file on its pipe).
 * :class:`InlineRunner` calls the policy in the loop's own thread and measures its compute time
   on the loop's clock: for trusted policies and for tests whose policies "compute" on a
   :class:`~hw_bridge.realtime.ManualClock`. It cannot survive a policy that never returns.

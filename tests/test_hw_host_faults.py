@@ -303,7 +303,7 @@ def test_a_read_only_log_folder_is_refused_before_the_cards_are_touched(tmp_path
 def test_a_reference_out_of_the_workspace_is_refused_before_the_cards(tmp_path, capsys):
     table = tmp_path / "ref.csv"
     z = P.home_pose[0]
-    table.write_text("t,z,roll,pitch\n0,{0},0,0\n1,{0},0,0\n2,{1},0,0\n".format(z, z + 0.5))
+    table.write_text(f"t,z,roll,pitch\n0,{z},0,0\n1,{z},0,0\n2,{z + 0.5},0,0\n")
     start = time.monotonic()
     code = main(["deploy", "--policy", "pd_g", "--reference", str(table), "--log",
                  str(tmp_path / "run.csv"), "--journal", str(tmp_path / "journal.csv")])
