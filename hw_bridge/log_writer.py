@@ -5,7 +5,9 @@ thread or a process of their own, so that a slow, full or read-only disk never b
   for a writer process, anonymous memory for a thread). The loop publishes a row by filling the
   next slot and only then moving the ring's head; the writer turns the rows between its tail
   and the head into CSV and moves its tail. A row killed half-written (SIGKILL of the loop) has
-  not moved the head: it is never read.
+  not moved the head: it is never read. (That the head's store is seen after the row's relies
+  on the processor keeping stores in order, as x86, the only PC with the robot's ISA slot,
+  does.)
 * the writer (:func:`drain`) stops writing at the first error of the disk (ENOSPC, EIO, EROFS,
   ...) and records it in the ring's header, where the loop reads it without a system call: the
   loop then lands the platform (a controlled stop) and says the log was lost.
