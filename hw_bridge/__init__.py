@@ -12,7 +12,10 @@
 * :mod:`hw_bridge.loop`: the 10 ms loop; :mod:`hw_bridge.policy_worker`: the policy behind a
   deadline; :mod:`hw_bridge.heartbeat`, :mod:`hw_bridge.supervisor`: the watchdog outside the
   loop; :mod:`hw_bridge.realtime`: clocks and real-time settings; :mod:`hw_bridge.backends`:
-  the drivers on the emulator or on the real cards; :mod:`hw_bridge.cycle_log`: the run log;
+  the drivers on the emulator or on the real cards; :mod:`hw_bridge.cycle_log`,
+  :mod:`hw_bridge.log_writer`: the run log, written off the loop;
+* :mod:`hw_bridge.ownership`: one owner per card set (a lock per card);
+  :mod:`hw_bridge.deploy`: the bridge assembled (what ``prs3 deploy`` runs);
 * :mod:`hw_bridge.commission`, :mod:`hw_bridge.hardware_file`: commissioning and its file.
 
 The observation comes from :class:`prs3_env.observation.ObservationBuilder` and the encoder and

@@ -384,6 +384,23 @@ def _open_cards(s: DeploySettings, procs: _Processes, side_cpu: int, reference: 
         raise DeployError(str(exc)) from exc
 
 
+def _takeover(watchdog: Any) -> str:
+    """What became of the platform after the loop gave the cards up."""
+    import json
+
+    if watchdog is None:
+        return "0 V written (no supervisor)"
+    try:
+        outcome = json.loads(watchdog.report.read_text())
+    except (OSError, ValueError):
+        return "the supervisor took over (its report could not be read)"
+    if outcome.get("landed"):
+        return (f"the supervisor landed the platform "
+                f"({1e3 * outcome.get('stop_max_speed_m_s', float('nan')):.1f} mm/s after the "
+                "brake)")
+    return f"the supervisor could not land it: {outcome.get('error', 'rest not confirmed')}"
+
+
 def _unclaim(log: str) -> None:
     try:
         os.unlink(log)
@@ -473,10 +490,8 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
                                max_late_cycles=s.max_late_cycles,
                                timing_stops=not s.timing_only, log=procs.log)
         except Exception as exc:
-            landed = ("the supervisor lands the platform" if procs.watchdog is not None
-                      else "0 V written")
-            raise DeployError(f"the run failed ({type(exc).__name__}: {exc}); {landed}",
-                              FAILED) from exc
+            raise DeployError(f"the run failed ({type(exc).__name__}: {exc}); "
+                              f"{_takeover(procs.watchdog)}", FAILED) from exc
     finally:
         procs.stop()
         for problem in procs.problems:

@@ -403,6 +403,7 @@ def test_cards_that_die_mid_run_end_deploy_within_seconds_with_nothing_left_runn
     ended = time.monotonic()
     assert killed and ended - killed[0] < 30.0          # a generous guard on "seconds"
     assert caught.value.code == FAILED and "the run failed" in str(caught.value)
+    assert "the supervisor could not land it" in str(caught.value)   # no cards to reach
     assert [p for p in mp.active_children() if p.pid != server.pid] == []
     assert 100 <= len(rows_of(log))                      # the log up to the failure
 
