@@ -291,12 +291,15 @@ class _Processes:
         self.address: ServerAddress | None = None
         self.runner: Any = None
         self.watchdog: Any = None
+        self.backend: Any = None      # opened, and not yet handed to the loop (which closes it)
         self.problems: list[str] = []
 
     def stop(self) -> None:
         from hw_bridge.card_server import stop_card_server
 
         steps: list[tuple[str, Callable[[], Any]]] = []
+        if self.backend is not None:
+            steps.append(("the cards' backend", self.backend.close))
         if self.runner is not None:
             steps.append(("the policy worker", self.runner.close))
         if self.watchdog is not None:
@@ -459,6 +462,7 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
     summary: RunSummary | None = None
     try:
         access, backend = _open_cards(s, procs, side_cpu, s.reference, confirm)
+        procs.backend = backend
         if s.log is not None:
             procs.log = CycleLog(s.log, survives_the_loop=True, fault=s.log_fault,
                                  cpu=side_cpu if backend.paced else None)
@@ -483,6 +487,7 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
         if paced:
             for item in realtime_setup(cpu=cpu):
                 warn(f"running without {item}")
+        procs.backend = None  # the loop closes it
         try:
             summary = run_loop(policy, backend, s.reference, duration=s.duration,
                                safety=safety, motion=motion, log_path=s.log,
