@@ -64,16 +64,23 @@ def test_a_disk_that_fills_marks_the_log_lost_and_adding_never_raises(tmp_path, 
     assert log.rows_added == 400                     # the run log (.npz) keeps every cycle
 
 
-def test_a_writer_a_whole_ring_behind_marks_the_log_lost(tmp_path):
+def test_a_writer_a_whole_ring_behind_marks_the_log_lost(tmp_path, monkeypatch):
+    from hw_bridge import log_writer
+
+    hung = threading.Event()
+
+    def hung_disk(ring, path, columns, int_columns, stop_requested, fault=None):  # noqa: ANN001
+        hung.wait(60.0)   # a write that does not return: the writer takes no row
+        return 0
+
+    monkeypatch.setattr(log_writer, "drain", hung_disk)
     log = CycleLog(tmp_path / "run.csv", slots=8)
-    log._writer.ring.set_tail(0)  # noqa: SLF001
-    stalled = threading.Event()
-    # a disk that hangs: the writer thread cannot take rows while the ring fills
-    log._writer._stop.wait = lambda timeout: stalled.wait(30.0)  # noqa: SLF001
-    for k in range(40):
+    for k in range(8):
         log.add(row(k), np.zeros(3), np.zeros(3))
-    assert "fell 8 rows behind" in log.lost
-    stalled.set()
+    assert log.lost == ""                               # the ring holds 8 rows
+    log.add(row(8), np.zeros(3), np.zeros(3))            # the ninth finds it full
+    assert "fell 8 rows behind" in log.lost and "from cycle 8 on" in log.lost
+    hung.set()
     log.close()
 
 
