@@ -93,7 +93,8 @@ class CycleLog:
             dac_delay: float | None = None) -> None:
         """One cycle: its CSV ``row`` (:attr:`COLUMNS`), counts, DAC codes and, where the
         backend knows it, the time [s] from the encoders' sample to the DAC write. Never
-        blocks on the disk and never raises for it."""
+        blocks and never raises: a disk that fails, a ring that is full or a malformed row
+        marks the log as :attr:`lost`."""
         self.counts.append(counts)
         self.codes.append(codes)
         if dac_delay is not None:
@@ -101,9 +102,14 @@ class CycleLog:
         self.rows_added += 1
         if self._writer is None or self._lost:
             return
-        if len(row) != NUMBERS + 2:
-            raise ValueError(f"a cycle-log row has {NUMBERS + 2} columns, got {len(row)}")
-        numbers = [float(x) for x in row[:NUMBERS]]
+        try:
+            if len(row) != NUMBERS + 2:
+                raise ValueError(f"{NUMBERS + 2} columns expected, got {len(row)}")
+            numbers = [float(x) for x in row[:NUMBERS]]
+        except (TypeError, ValueError) as exc:  # a caller's bug must not stop a landing either
+            self._lost = f"{self.path}: a row of cycle {row[0] if row else '?'} is malformed " \
+                         f"({exc}); rows from it on are not written"
+            return
         if not self._writer.ring.publish(numbers, str(row[-2]), str(row[-1])):
             ring = self._writer.ring
             self._lost = (f"{self.path}: the log writer fell {ring.slots} rows behind the loop "

@@ -62,6 +62,10 @@ def test_a_disk_that_fills_marks_the_log_lost_and_adding_never_raises(tmp_path, 
     assert [int(r["k"]) for r in written] == list(range(len(written)))
     assert float(written[-1]["q0"]) == pytest.approx(0.001 * (len(written) - 1))
     assert log.rows_added == 400                     # the run log (.npz) keeps every cycle
+    malformed = CycleLog(tmp_path / "short.csv")
+    malformed.add(row(0)[:-3], np.zeros(3), np.zeros(3))   # a caller's bug: lost, no raise
+    malformed.close()
+    assert "malformed (28 columns expected, got 25)" in malformed.lost
 
 
 def test_a_writer_a_whole_ring_behind_marks_the_log_lost(tmp_path, monkeypatch):
