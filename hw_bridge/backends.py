@@ -162,14 +162,20 @@ class EmulatedBackend(CardBackend):
         return self.clock.now() - self._clock0
 
     def write(self, volts: NDArray) -> NDArray:
-        """Write the DAC; when paced, tell the emulator when within the period it happened
-        (the clock's time since the period's deadline), so that its plant sees the DAC change
-        then."""
+        """Write the DAC (at once, also through a card server); when paced, tell the emulator
+        when within the period it happened (the clock's time since the period's deadline), so
+        that its plant sees the DAC change then."""
         if self.paced:
             offset = self.elapsed() - self._period_start
             self.emulator.set_write_time(offset)
             self._delay = self._bounded(offset)
-        return super().write(volts)
+        codes = super().write(volts)
+        # a card server's client batches writes: send them now, so that the DAC holds them from
+        # the write on, as the real card does (a loop killed right after its write leaves them)
+        flush = getattr(self.emulator, "flush", None)
+        if flush is not None:
+            flush()
+        return codes
 
     def wait_until(self, deadline: float) -> float:
         self.emulator.advance(self.params.control_period)

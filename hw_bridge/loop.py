@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -106,10 +107,16 @@ class Backend(Protocol):
 
 
 class Watchdog(Protocol):
-    """What the loop tells the process that watches it (:mod:`hw_bridge.supervisor`)."""
+    """What the loop tells the process that watches it (:mod:`hw_bridge.supervisor`), and
+    asks it: ``beat`` after every DAC write (the sample's time ``t`` [s] on the backend's
+    clock, the velocity estimate at it, what the DAC holds and held before, the sample-to-write
+    ``delay`` [s]); ``lost`` says why the watchdog no longer watches ("" while it does)."""
 
     def beat(self, mode: str, cycle: int, raw: NDArray, counts: NDArray, q_offset: NDArray,
-             q: NDArray, qd: NDArray, volts: NDArray) -> None: ...
+             q: NDArray, qd: NDArray, volts: NDArray, volts_before: NDArray | None = None,
+             t: float = 0.0, delay: float = 0.0) -> None: ...
+
+    def lost(self) -> str: ...
 
     def abandon(self) -> None: ...     # the loop gives the cards up: take over now
 
@@ -211,6 +218,7 @@ class _Run:
         self.dry_run, self.start = dry_run, start
         self.max_late_cycles, self.late_threshold = max_late_cycles, late_threshold
         self.watchdog = watchdog
+        self.watchdog_lost = ""          # why the watchdog no longer watches ("": it does)
         self.timing_stops = timing_stops
         self.signals: list[str] = []
         self.ignored: list[str] = []
@@ -252,6 +260,26 @@ class _Run:
             except ValueError:  # not the main thread: signals stay with the caller
                 pass
         return previous
+
+    def watch_watchdog(self) -> None:
+        """The watchdog watches the loop, the loop the watchdog: once it is gone (a SIGKILL of
+        the supervisor) nothing would land the platform if the loop died too, so the loop lands
+        it now (a controlled stop from the next cycle on) and says why on stderr."""
+        assert self.watchdog is not None
+        if self.watchdog_lost:
+            return
+        lost = self.watchdog.lost()
+        if not lost:
+            return
+        self.watchdog_lost = lost
+        landing = self.mode == "stop"
+        try:
+            print(f"prs3: {lost}: {'the landing goes on' if landing else 'landing the platform'}"
+                  " without a watchdog", file=sys.stderr, flush=True)
+        except OSError:  # the terminal is gone
+            pass
+        if landing:
+            self.ended = f"{self.ended}; {lost} during the landing"
 
     # --- the stop --------------------------------------------------------------------------
     def begin_stop(self, kind: str, reason: str, q: NDArray, qd_good: NDArray,
@@ -344,6 +372,8 @@ class _Run:
         if self.mode in ("rise", "run"):
             if self.signals:
                 self.begin_stop(CONTROLLED, f"signal {self.signals[0]}", q, qd_good)
+            elif self.watchdog_lost:
+                self.begin_stop(CONTROLLED, f"{self.watchdog_lost}: no watchdog", q, qd_good)
             elif self.late_row > self.max_late_cycles:
                 self.begin_stop(CONTROLLED, f"{self.late_row} late cycles in a row", q, qd_good)
             elif self.mode == "run" and self.k >= self.n:
@@ -453,7 +483,9 @@ class _Run:
             if self.watchdog is not None:
                 raw, cts, origin = backend.encoder_state()
                 self.watchdog.beat(self.mode, self.cycle, raw, cts, origin, q,
-                                   self.tracker.qd, self.applied)
+                                   self.tracker.qd, self.applied, self.applied_before, t0 + t,
+                                   backend.dac_delay())
+                self.watch_watchdog()
             if self.stop is not None and self.stop.done:
                 break
             self.cycle += 1

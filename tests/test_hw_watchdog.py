@@ -144,7 +144,7 @@ def test_a_heartbeat_torn_by_a_kill_mid_write_leaves_the_previous_beat(tmp_path)
 
     import numpy as np
 
-    from hw_bridge.heartbeat import Heartbeat
+    from hw_bridge.heartbeat import _SLOT, Heartbeat
 
     hb = Heartbeat(tmp_path / "hb")
     assert hb.read() is None
@@ -155,7 +155,7 @@ def test_a_heartbeat_torn_by_a_kill_mid_write_leaves_the_previous_beat(tmp_path)
     assert reader.read().cycle == 42
     # the writer dies after marking its next slot busy (odd sequence), before finishing it
     torn = hb._seq + 1 | 1
-    slot = (torn // 2 % 2) * struct.calcsize("<QBxxxxxxxqdq3q3q3d3d3d3d")
+    slot = (torn // 2 % 2) * _SLOT
     struct.pack_into("<Q", hb._map, slot, torn)
     beat = reader.read()
     assert beat is not None and beat.cycle == 42 and beat.counts.tolist() == [40, 50, 60]
