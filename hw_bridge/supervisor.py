@@ -46,7 +46,6 @@ import math
 import multiprocessing as mp
 import os
 import signal
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
@@ -63,7 +62,7 @@ from hw_bridge.cycle_log import CycleLog
 from hw_bridge.heartbeat import Beat, Heartbeat, heartbeat_path
 from hw_bridge.motion import MotionConfig, ServoMotion, model_for
 from hw_bridge.observer import SliderObserver
-from hw_bridge.realtime import MonotonicClock, realtime_setup
+from hw_bridge.realtime import Clock, MonotonicClock, realtime_setup
 from hw_bridge.safety import SafetyConfig, SafetyLayer
 from hw_bridge.stopping import CONTROLLED, ControlledStop, SensingStop, largest_speed
 from prs3_env.robot import kinematics, sensors
@@ -159,8 +158,8 @@ def _ignore_terminal() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
-def _first_sample(params: RobotParams, backend: CardBackend, paced: bool, beat: Beat,
-                  hang: bool) -> int:
+def first_sample(params: RobotParams, backend: CardBackend, paced: bool, beat: Beat,
+                 hang: bool, clock: Clock) -> int:
     """Wait for the first period boundary of the loop's schedule after now and return how many
     periods it lies after the last beat's sample (at least 1).
 
@@ -168,24 +167,27 @@ def _first_sample(params: RobotParams, backend: CardBackend, paced: bool, beat: 
     write). In simulated time the boundary after the beat is the next: a dead loop is seen at
     once, and a hung one after ``PACED_TIMEOUT`` as a paced supervisor would see it. On the
     emulator nothing moves while no process advances the plant, so it is advanced to that
-    boundary under the DAC's output, as the real robot would have gone on."""
+    boundary under the DAC's output, as the real robot would have gone on. ``clock``: the
+    clock of the beats' ``wall`` times (``time.monotonic``)."""
     dt = params.control_period
     if paced:
         sample_wall = beat.wall - beat.delay
-        n = max(math.ceil((time.monotonic() - sample_wall) / dt - 1e-6), 1)
-        MonotonicClock().sleep_until(sample_wall + n * dt)
+        n = max(math.ceil((clock.now() - sample_wall) / dt - 1e-6), 1)
+        clock.sleep_until(sample_wall + n * dt)
     else:
         n = 1 + (max(math.ceil(PACED_TIMEOUT / dt - 1e-9), 1) if hang else 0)
     if isinstance(backend, EmulatedBackend):
-        behind = round((beat.t + n * dt - backend.now()) / dt)
+        # the emulator's own clock: a paced backend's now() would fix its origin here
+        emulator = backend.emulator
+        behind = round((beat.t + n * dt - emulator.clock()) / dt)
         if behind > 0:
-            backend.emulator.advance(behind * dt)
+            emulator.advance(behind * dt)
         # the loop advances its plant only after its beat: never more than a period ahead
-        n = max(round((backend.now() - beat.t) / dt), 1)
+        n = max(round((emulator.clock() - beat.t) / dt), 1)
     return n
 
 
-def _predicted(model: DynamicModel, motion: MotionConfig, beat: Beat, q: NDArray,
+def predicted(model: DynamicModel, motion: MotionConfig, beat: Beat, q: NDArray,
                n: int) -> tuple[NDArray, NDArray, NDArray]:
     """The sliders' velocity [m/s] at the supervisor's first sample, ``n`` periods after the
     last beat's, predicted from the beat's state through the commands the DAC held (the one
@@ -216,16 +218,20 @@ def _predicted(model: DynamicModel, motion: MotionConfig, beat: Beat, q: NDArray
     return observer.qd.copy(), q_pred, qd_pred
 
 
-def _land(params: RobotParams, settings: SupervisorSettings, backend: CardBackend,
-          paced: bool, beat: Beat, hang: bool) -> dict[str, Any]:
-    """Take the cards over from the last beat and land the platform; returns a summary."""
+def take_over(params: RobotParams, settings: SupervisorSettings, backend: CardBackend,
+              paced: bool, beat: Beat, hang: bool = False,
+              clock: Clock | None = None) -> dict[str, Any]:
+    """Take the cards over from the last ``beat`` and land the platform (``paced``: the
+    loop's deadlines were on the wall clock ``clock``, default the monotonic one; ``hang``:
+    the loop was found hung, not dead); returns the report's figures."""
     model = model_for(params)
     backend.resume(beat.raw, beat.counts, beat.q_offset)
     dt = params.control_period
-    seen = time.monotonic()
-    n = _first_sample(params, backend, paced, beat, hang)
+    clock = clock if clock is not None else MonotonicClock()
+    seen = clock.now()
+    n = first_sample(params, backend, paced, beat, hang, clock)
     counts, q = backend.read()
-    qd, q_pred, qd_pred = _predicted(model, settings.motion, beat, q, n)
+    qd, q_pred, qd_pred = predicted(model, settings.motion, beat, q, n)
     guard = SafetyLayer(params, settings.safety, model)
     guard.start(q, beat.volts)
     guard.qd_good = qd.copy()
@@ -352,7 +358,7 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
             backend.zero()
             outcome = {"stop_kind": "", "landed": False}
         else:
-            outcome = _land(params, settings, backend, access.paced, beat, hang)
+            outcome = take_over(params, settings, backend, access.paced, beat, hang)
     except Exception as exc:  # noqa: BLE001 - say why; 0 V is all that is left
         outcome = {"stop_kind": "", "landed": False,
                    "error": f"{type(exc).__name__}: {exc}"}
