@@ -1,6 +1,6 @@
 """SIGKILL of the bridge's loop at moments spread over a whole run, and the supervisor's landing.
 
-``python -m experiments.kill_sweep [--kills 20] [--dac-delay 0.005] [--json FILE]``
+``python -m experiments.kill_sweep [--kills 20] [--dac-delay 0.005] [--parallel 1] [--json FILE]``
 
 One run of the Paden-Panja controller on the emulated cards (served by a card server, as for
 ``prs3 deploy``; the bundled robot as built, the bridge knowing its drawing; simulated time, so
@@ -250,16 +250,36 @@ def schedule(dac_delay: float = DEFAULT_COMPUTE_DELAY, duration: float = 1.5) ->
         return [r["phase"] for r in _rows(log)]
 
 
+def _kill_row(kill: Kill, phases: list[str], dac_delay: float,
+              duration: float) -> dict[str, Any]:
+    return landing_figures(kill, phases, one_run(kill, dac_delay, duration))
+
+
 def sweep(kills: int = 20, dac_delay: float = DEFAULT_COMPUTE_DELAY,
-          duration: float = 1.5, progress: bool = False) -> tuple[list[str], list[dict]]:
-    """The schedule's run, then ``kills`` killed runs: (the phases of the schedule's cycles,
-    one row per kill, :func:`landing_figures`)."""
+          duration: float = 1.5, parallel: int = 1,
+          progress: bool = False) -> tuple[list[str], list[dict]]:
+    """The schedule's run, then ``kills`` killed runs, ``parallel`` at a time (each in a
+    process of its own, with its own card server and supervisor: they share nothing): (the
+    phases of the schedule's cycles, one row per kill, :func:`landing_figures`)."""
     phases = schedule(dac_delay, duration)
-    rows = []
-    for kill in kill_cycles(phases, kills):
-        rows.append(landing_figures(kill, phases, one_run(kill, dac_delay, duration)))
-        if progress:
-            _print(rows[-1])
+    moments = kill_cycles(phases, kills)
+    if parallel <= 1:
+        rows = []
+        for kill in moments:
+            rows.append(_kill_row(kill, phases, dac_delay, duration))
+            if progress:
+                _print(rows[-1])
+        return phases, rows
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(parallel, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(_kill_row, kill, phases, dac_delay, duration)
+                   for kill in moments]
+        rows = []
+        for future in futures:
+            rows.append(future.result())
+            if progress:
+                _print(rows[-1])
     return phases, rows
 
 
@@ -277,10 +297,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kills", type=int, default=20)
     parser.add_argument("--dac-delay", type=float, default=DEFAULT_COMPUTE_DELAY,
                         help="[s] from the encoders' sample to the DAC write, each period")
+    parser.add_argument("--parallel", type=int, default=1,
+                        help="kills run at a time (each with its own cards and supervisor)")
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
     start = time.monotonic()
-    phases, rows = sweep(args.kills, args.dac_delay, progress=True)
+    phases, rows = sweep(args.kills, args.dac_delay, parallel=args.parallel, progress=True)
     worst = max(r["after_brake"] for r in rows)
     print(f"{len(rows)} kills over {len(phases)} cycles ({len(phases) * P.control_period:.1f} s "
           f"of simulated time): largest speed after the brake {worst * 1e3:.1f} mm/s; all on "

@@ -59,7 +59,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "policy that hangs; for trusted policies)")
     dep.add_argument("--watchdog-timeout", type=float, default=None,
                      help="seconds without a heartbeat before the supervisor takes over "
-                          "(default 0.05 when paced, 5 in simulated time)")
+                          "(default 0.05 when paced; none in simulated time, where a dead loop "
+                          "is taken over at once and a stopped one after 0.2 s)")
     dep.add_argument("--hang-timeout", type=float, default=2.0,
                      help="simulated time: seconds of wall clock after which a policy that "
                           "has not answered is taken as hung")

@@ -97,6 +97,7 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
         wait_for(report.exists, "the supervisor's report")
         outcome = json.loads(report.read_text())
         assert "ended without landing" in outcome["why"]
+        assert outcome["takeover"]["periods_after_beat"] == 1   # no blind period
         assert outcome["stop_kind"] == "controlled" and outcome["landed"]
         assert outcome["stop_max_speed_m_s"] < 0.03
         assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
@@ -107,7 +108,8 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
 
 @pytest.mark.slow
 def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
-    proc, paths = launch(tmp_path, "--watchdog-timeout", "2")
+    # simulated time: no wall-clock deadline, the stopped process itself is the hang
+    proc, paths = launch(tmp_path)
     try:
         wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGSTOP)   # the loop hangs: no more heartbeats
@@ -115,7 +117,10 @@ def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
         wait_for(report.exists, "the supervisor's report")
         assert proc.wait(30) == -signal.SIGKILL  # the supervisor killed it first
         outcome = json.loads(report.read_text())
-        assert "the loop hangs" in outcome["why"] and outcome["landed"]
+        assert "stopped (state T)" in outcome["why"] and "the loop hangs" in outcome["why"]
+        assert outcome["landed"] and outcome["stop_max_speed_m_s"] < 0.03
+        # the plant went on under the last command for the 50 ms a paced supervisor waits
+        assert outcome["takeover"]["periods_after_beat"] == 6
         assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
         assert_cards_at_rest(paths)
     finally:
