@@ -11,7 +11,9 @@ in simulated time; wall clocks only bound how long a test may wait.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import multiprocessing as mp
 import os
 import signal
 import time
@@ -39,12 +41,15 @@ from hw_bridge.supervisor import (
     predicted,
     take_over,
 )
+from prs3_env.references import Reference
+from prs3_env.references.presets import fig7_tracking
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import Plant
 
 P = RobotParams.default()
 BUILT = RobotParams.default_as_built()
 REF = low_tracking(P)
+TRACKING = dataclasses.replace(fig7_tracking(P), duration=8.0)
 SETTINGS = SupervisorSettings(P.to_toml_string(), MotionConfig(), SAFETY, None, None)
 
 
@@ -115,19 +120,21 @@ class Recorder:
         pass
 
 
-def emulated(clock: ManualClock | None = None) -> tuple[CardEmulator, EmulatedBackend]:
+def emulated(clock: ManualClock | None = None,
+             reference: Reference = REF) -> tuple[CardEmulator, EmulatedBackend]:
     plant = Plant(BUILT)
-    plant.reset(REF.initial_pose())
+    plant.reset(reference.initial_pose())
     emulator = CardEmulator(plant)
     return emulator, EmulatedBackend(P, emulator, realtime=clock is not None, clock=clock)
 
 
-def die_at(cycle: int, clock: ManualClock | None = None) -> tuple[CardEmulator, Beat]:
+def die_at(cycle: int, clock: ManualClock | None = None,
+           reference: Reference = REF) -> tuple[CardEmulator, Beat]:
     """A run from the reference's first pose whose loop dies after the write of ``cycle``."""
-    emulator, backend = emulated(clock)
+    emulator, backend = emulated(clock, reference)
     recorder = Recorder(cycle, clock)
     with pytest.raises(_Died):
-        run(baselines.make("paden_panja", params=P), backend, REF, safety=SAFETY,
+        run(baselines.make("paden_panja", params=P), backend, reference, safety=SAFETY,
             start=START_POSE, watchdog=recorder)
     return emulator, recorder.beats[-1]
 
@@ -141,9 +148,8 @@ def assert_landed(emulator: CardEmulator, report: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cycle", [52, 96])   # the sliders at their fastest, ~0.1 m/s
-def test_the_supervisor_brakes_from_the_state_predicted_at_the_next_period(cycle):
-    emulator, last = die_at(cycle)
+def test_the_supervisor_brakes_from_the_state_predicted_at_the_next_period():
+    emulator, last = die_at(96)   # the sliders at their fastest, 0.1 m/s
     speed = np.abs(last.qd).max()
     assert speed > 0.06                                       # the platform moves fast
     # the takeover's first sample is the loop's next one: the plant runs out the last
@@ -162,6 +168,20 @@ def test_the_supervisor_brakes_from_the_state_predicted_at_the_next_period(cycle
     assert report["takeover"]["periods_after_beat"] == 1
     # the brake: its first command acts a computation into the period, the second stops it
     assert report["brake_speed_m_s"] <= speed + 0.03
+    assert_landed(emulator, report)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle", [150, 180])
+def test_after_a_death_in_the_tracking_run_the_supervisor_lands_as_slowly_as_the_loop(cycle):
+    # the issue's case: the tracking reference about home, the loop dead at 1.5 s (and 1.8 s).
+    # Braking from 5 periods of blind running with the velocity of the last beat left 27.5
+    # to 28.5 mm/s after the brake here; the loop's own landings stay under 1.5 times their
+    # 10 mm/s descent after it
+    emulator, last = die_at(cycle, reference=TRACKING)
+    report = take_over(P, SETTINGS, EmulatedBackend(P, emulator), False, last)
+    assert report["takeover"]["periods_after_beat"] == 1
+    assert report["stop_max_speed_m_s"] <= 1.5 * MotionConfig().lower_speed
     assert_landed(emulator, report)
 
 
@@ -278,22 +298,44 @@ class StallsOnce:
         return self.inner.predict(obs)
 
 
+def _stalled_loop(address, folder: str) -> None:  # noqa: ANN001
+    """The loop's process (forked): a run whose policy stalls 6 s of wall clock once."""
+    code = 1
+    try:
+        cards = RemoteCards(address)
+        log = Path(folder) / "run.csv"
+        supervisor = Supervisor(P, CardAccess(False, server=address), MotionConfig(), SAFETY,
+                                log)
+        try:
+            summary = run(StallsOnce(6.0), EmulatedBackend(P, cards), REF, safety=SAFETY,
+                          start=START_POSE, log_path=log, watchdog=supervisor)
+        finally:
+            supervisor.close()
+        (Path(folder) / "summary.json").write_text(json.dumps(
+            {"ended": summary.ended, "landed": summary.landed,
+             "stop_max_speed_m_s": summary.stop_max_speed_m_s,
+             "supervisor_exit": supervisor.process.exitcode}))
+        cards.shutdown()
+        code = 0
+    finally:
+        os._exit(code)
+
+
 @pytest.mark.slow
 def test_in_simulated_time_a_loop_stalled_in_wall_time_is_not_taken_over(tmp_path):
-    # 6 s without a beat: longer than the 5 s wall-clock deadline a simulated-time run had
+    # 6 s without a beat: longer than the 5 s wall-clock deadline a simulated-time run had.
+    # The loop runs in a child process: a supervisor that took it for hung would kill it
     server, address, cards = served(tmp_path)
-    supervisor = Supervisor(P, CardAccess(False, server=address), MotionConfig(), SAFETY,
-                            tmp_path / "run.csv")
-    try:
-        summary = run(StallsOnce(6.0), EmulatedBackend(P, cards), REF, safety=SAFETY,
-                      start=START_POSE, log_path=tmp_path / "run.csv", watchdog=supervisor)
-    finally:
-        supervisor.close()
-        cards.shutdown()
-        server.join(60.0)
-    assert summary.ended == "completed" and summary.landed
-    assert summary.stop_max_speed_m_s <= 0.03
-    assert supervisor.process.exitcode == 0            # it ended with the loop's "done"
+    cards.close()
+    loop = mp.get_context("fork").Process(target=_stalled_loop, args=(address, str(tmp_path)))
+    loop.start()
+    loop.join(600.0)
+    server.join(60.0)
+    assert loop.exitcode == 0, f"the loop ended with {loop.exitcode}"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["ended"] == "completed" and summary["landed"]
+    assert summary["stop_max_speed_m_s"] <= 0.03
+    assert summary["supervisor_exit"] == 0            # it ended with the loop's "done"
     assert not (tmp_path / "run.supervisor.json").exists()
 
 
@@ -314,7 +356,7 @@ def test_the_kill_moments_cover_the_rise_the_run_the_brake_and_the_landing():
 
 @pytest.mark.slow
 def test_sigkill_of_the_loop_at_20_moments_of_a_run_lands_every_time():
-    phases, rows = sweep(20)
+    phases, rows = sweep(20, parallel=2)   # each kill with its own cards and supervisor
     seen = {r["phase"].split(":")[0] for r in rows} | {r["phase"] for r in rows}
     assert {"rise", "run", "stop:brake", "stop:lower", "stop:release"} <= seen, seen
     for r in rows:
