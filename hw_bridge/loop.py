@@ -21,7 +21,8 @@ real one):
 * every policy command passes through :class:`hw_bridge.safety.SafetyLayer`;
 * every cycle, stop included, goes to :class:`hw_bridge.cycle_log.CycleLog`;
 * a watchdog (:mod:`hw_bridge.supervisor`) gets a heartbeat every cycle and lands the platform
-  itself if the loop stops beating (a hang, a crash, SIGKILL).
+  itself if the loop stops beating (a hang, a crash, SIGKILL); a loop whose watchdog is gone
+  lands the platform itself.
 
 Time comes from the backend's clock (:mod:`hw_bridge.realtime`), so a test can inject a
 :class:`~hw_bridge.realtime.ManualClock`; the motions count periods, not seconds of the host.

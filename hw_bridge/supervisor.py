@@ -112,7 +112,8 @@ class Liveness:
     ``timeout`` [s]: wall-clock seconds a heartbeat may stay unchanged once beats have begun
     (None: no such deadline; simulated time, where the host's speed is not the robot's);
     ``loop_pid``: the loop's process, whose kernel state ``state_of`` reads (a stopped loop,
-    SIGSTOP, is a hang whatever the clock: after ``stopped_grace`` seconds)."""
+    SIGSTOP, is a hang whatever the clock: after ``stopped_grace`` seconds). ``hung``: the
+    last verdict found a living loop that does not beat (to be killed before a takeover)."""
 
     timeout: float | None
     loop_pid: int
@@ -121,6 +122,7 @@ class Liveness:
     last_seq: int = -1
     last_change: float | None = None
     stopped_since: float | None = None
+    hung: bool = False
 
     def judge(self, beat: Beat | None, dead: bool, now: float) -> str:
         """Why the supervisor must take over now ("" while the loop is alive): ``beat`` the
@@ -136,12 +138,14 @@ class Liveness:
                 self.last_seq = beat.seq
         silent = now - self.last_change
         if self.timeout is not None and beat is not None and silent > self.timeout:
+            self.hung = True
             return f"no heartbeat for {silent:.3f} s: the loop hangs or stalls"
         state = self.state_of(self.loop_pid) if self.loop_pid > 0 else ""
         if state in ("T", "t"):
             if self.stopped_since is None:
                 self.stopped_since = now
             if now - self.stopped_since >= self.stopped_grace:
+                self.hung = True
                 return (f"the loop's process is stopped (state {state}) for "
                         f"{now - self.stopped_since:.2f} s: the loop hangs")
         else:
@@ -340,7 +344,7 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
         if beat is not None and beat.mode == "done":
             return
         why = liveness.judge(beat, dead, clock.now())
-    hang = "hangs" in why
+    hang = liveness.hung
     if hang:
         try:
             # one writer of the DAC only

@@ -74,14 +74,15 @@ def test_a_stopped_loop_is_taken_over_after_the_grace_and_paced_a_silent_one_aft
     stopped = Liveness(timeout=None, loop_pid=4242, stopped_grace=0.2, state_of=lambda pid: "T")
     assert stopped.judge(beat(2), False, 0.0) == ""
     assert stopped.judge(beat(2), False, 0.19) == ""
-    assert "stopped (state T)" in stopped.judge(beat(2), False, 0.2)
+    assert not stopped.hung
+    assert "stopped (state T)" in stopped.judge(beat(2), False, 0.2) and stopped.hung
     paced = Liveness(timeout=PACED_TIMEOUT, loop_pid=4242, state_of=lambda pid: "R")
     assert paced.judge(None, False, 0.0) == ""       # no deadline before the first beat
     assert paced.judge(None, False, 10.0) == ""
     assert paced.judge(beat(1), False, 10.0) == ""
     assert paced.judge(beat(2), False, 10.04) == ""  # a new beat: the deadline moves on
     assert paced.judge(beat(2), False, 10.089) == ""
-    assert "no heartbeat for 0.05" in paced.judge(beat(2), False, 10.0905)
+    assert "no heartbeat for 0.05" in paced.judge(beat(2), False, 10.0905) and paced.hung
     assert "gave the cards up" in paced.judge(beat(3, "abandoned"), False, 10.1)
 
 
