@@ -1,6 +1,7 @@
 """How fast the bridge's stops land the platform on the emulated cards, over computation delays.
 
-``python -m experiments.bridge_landings [--delays 0 0.005 0.008] [--sigkill] [--plant drawing]``
+``python -m experiments.bridge_landings [--delays 0 0.005 0.008] [--sigkill [--realtime]]
+[--plant drawing]``
 
 For each delay [s] (the time from the encoders' sample to the DAC write, which the emulator
 applies each period) and each way a run ends, a tracking run of the Paden-Panja controller on
@@ -11,9 +12,11 @@ on the DAC. Sensing stops are judged on the emulated robot's true speeds instead
 they distrust may read anything): after the brake, and over the steps down and the release.
 The inverted encoder reports how far its slider really rose. ``--sigkill`` adds the SIGKILL of
 a ``prs3 deploy`` loop and the supervisor's landing (subprocesses; the kill's moment depends on
-the host, the landing's figures do not). The emulated robot is the bundled robot as built (its
-friction 0.84-1.33 times the robot file's, 3 % heavier, its motors within 4 %), the bridge
-knowing only its drawing; ``--plant drawing`` emulates the drawing itself.
+the host, the landing's figures do not; ``--realtime`` paces those runs by the wall clock, and
+then the takeover's periods after the last beat depend on the host too). The emulated robot is
+the bundled robot as built (its friction 0.84-1.33 times the robot file's, 3 % heavier, its
+motors within 4 %), the bridge knowing only its drawing; ``--plant drawing`` emulates the
+drawing itself.
 """
 
 from __future__ import annotations
@@ -149,9 +152,11 @@ def one_path(path: str, delay: float, plant_name: str = "as-built") -> dict[str,
 
 
 
-def sigkill(delay: float, plant_name: str = "as-built") -> dict[str, Any]:
-    """``prs3 deploy`` on the emulated cards (robot ``plant_name``), its loop killed with
-    SIGKILL after 200 logged cycles: the supervisor's landing (its report and log)."""
+def sigkill(delay: float, plant_name: str = "as-built", realtime: bool = False) -> dict[str, Any]:
+    """``prs3 deploy`` on the emulated cards (robot ``plant_name``; ``realtime``: paced by the
+    wall clock), its loop killed with SIGKILL after 200 logged cycles: the supervisor's landing
+    (its report and log) and its takeover (periods from the last beat's sample to its first,
+    and the wall-clock time from that beat until it saw the loop gone)."""
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as folder:
         f = Path(folder)
@@ -163,6 +168,8 @@ def sigkill(delay: float, plant_name: str = "as-built") -> dict[str, Any]:
             drawing = f / "drawing.toml"
             drawing.write_text(P.to_toml_string())
             cmd += ["--emulated-robot", str(drawing)]
+        if realtime:
+            cmd.append("--realtime")
         proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         try:
@@ -184,11 +191,16 @@ def sigkill(delay: float, plant_name: str = "as-built") -> dict[str, Any]:
         finally:
             if proc.poll() is None:
                 proc.kill()
-    return {"plant": plant_name, "path": "SIGKILL (supervisor)", "delay_ms": delay * 1e3,
+    takeover = outcome.get("takeover", {})
+    return {"plant": plant_name,
+            "path": "SIGKILL (supervisor)" + (", paced" if realtime else ""),
+            "delay_ms": delay * 1e3,
             "kind": outcome["stop_kind"], "ended": outcome["why"][:60],
             "brake": outcome["brake_speed_m_s"], "after_brake": outcome["stop_max_speed_m_s"],
             "on_stops": max(state["q"]) < P.slider_min + 1e-4,
-            "dac_0x800": state["dac_codes"] == [0x800] * 4}
+            "dac_0x800": state["dac_codes"] == [0x800] * 4,
+            "takeover_periods": takeover.get("periods_after_beat", -1),
+            "seen_after_beat_ms": takeover.get("seen_after_beat_s", float("nan")) * 1e3}
 
 
 PATHS = ("completed", "SIGINT", "SIGTERM", "SIGHUP", "raise", "hang", "glitch", "freeze",
@@ -201,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
                         default=[0.0, DEFAULT_COMPUTE_DELAY, 0.008])
     parser.add_argument("--paths", nargs="+", default=list(PATHS), choices=PATHS)
     parser.add_argument("--sigkill", action="store_true")
+    parser.add_argument("--realtime", action="store_true",
+                        help="the --sigkill runs paced by the wall clock")
     parser.add_argument("--plant", choices=sorted(PLANTS), default="as-built",
                         help="the robot the emulator moves (the bridge knows the drawing)")
     parser.add_argument("--json", help="also write the rows to this file")
@@ -211,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(one_path(path, delay, args.plant))
             _print(rows[-1])
         if args.sigkill:
-            rows.append(sigkill(delay, args.plant))
+            rows.append(sigkill(delay, args.plant, args.realtime))
             _print(rows[-1])
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")

@@ -4,19 +4,19 @@
 
 One run of the Paden-Panja controller on the emulated cards (served by a card server, as for
 ``prs3 deploy``; the bundled robot as built, the bridge knowing its drawing; simulated time, so
-no figure depends on the host's speed): the platform rises off its lower stops to a low centre
-pose, tracks heave, roll and pitch sines there (94 mm/s of heave at most) for 1.5 s, and
-lands. A first run without a kill, on the emulator in this process, gives the schedule (which
-cycle is in which phase: the run is deterministic in simulated time). Then, for each of
-``kills`` moments spread over it (the rise, the run, the stop's brake, hold and descent, the
-settling and the release), a fresh run whose loop sends itself SIGKILL at that cycle, either
-just after its DAC write and heartbeat (the command on the DAC, the period not yet run) or just
-before its write (the encoders sampled, the command not written). The supervisor takes over;
-each row gives the phase of the kill, the periods from the last heartbeat's sample to the
-supervisor's first, the predicted speed at the takeover, the largest slider speed over the
-brake's two periods and after it (from the supervisor's log), and whether the platform ended on
-its lower stops with 0x800 on all four DAC channels (the card server's final state and its
-register journal).
+no figure depends on the host's speed): the platform rises off its lower stops at 30 mm/s to a
+low centre pose, tracks heave, roll and pitch sines there (94 mm/s of heave at most) for 1 s,
+and lands (the supervisor with the default motions: a 10 mm/s descent). A first run without a
+kill, on the emulator in this process, gives the schedule (which cycle is in which phase: the
+run is deterministic in simulated time). Then, for each of ``kills`` moments spread over it
+(the rise, the run, the stop's brake, hold and descent, the settling and the release), a fresh
+run whose loop sends itself SIGKILL at that cycle, either just after its DAC write and
+heartbeat (the command on the DAC, the period not yet run) or just before its write (the
+encoders sampled, the command not written). The supervisor takes over; each row gives the phase
+of the kill, the periods from the last heartbeat's sample to the supervisor's first, the
+predicted speed at the takeover, the largest slider speed over the brake's two periods and
+after it (from the supervisor's log), and whether the platform ended on its lower stops with
+0x800 on all four DAC channels (the card server's final state and its register journal).
 
 The loop runs in a process forked from this one (nothing to import again), the supervisor and
 the card server in processes of their own (spawned, as ``prs3 deploy`` starts them).
@@ -61,10 +61,13 @@ P = RobotParams.default()
 AFTER_WRITE, BEFORE_WRITE = "after write", "before write"
 #: the tracking sines are faster than the default speed limit allows near their peaks
 SAFETY = SafetyConfig(max_volts=10.0, max_slew=1e4, max_speed=0.34)
-WAIT = 300.0  # [s] of wall clock: only keeps a hung host from hanging the sweep
+WAIT = 600.0  # [s] of wall clock: only keeps a hung host from hanging the sweep
+#: the loop's motions: a rise at 30 mm/s (a short run-up to the kills); the supervisor lands
+#: with the defaults, as ``prs3 deploy``'s does
+LOOP_MOTION = MotionConfig(rise_speed=0.03)
 
 
-def low_tracking(params: RobotParams = P, duration: float = 1.5) -> MultiSine:
+def low_tracking(params: RobotParams = P, duration: float = 1.0) -> MultiSine:
     """Heave 15 mm at 1 s (94 mm/s at most), roll and pitch 0.03 rad at 1.5 and 1.7 s, about
     the pose 30 mm of slider travel above the lower stops (a short rise and landing)."""
     centre = rest_pose(params) + np.array([0.03, 0.0, 0.0])
@@ -133,8 +136,8 @@ def _loop(address: ServerAddress, kill: Kill, folder: str, duration: float) -> N
             supervisor, kill.cycle if kill.where == AFTER_WRITE else None)
         try:
             summary = run(baselines.make("paden_panja", params=P), backend,
-                          low_tracking(P, duration), safety=SAFETY, log_path=log,
-                          start=START_REST, watchdog=watchdog)
+                          low_tracking(P, duration), safety=SAFETY, motion=LOOP_MOTION,
+                          log_path=log, start=START_REST, watchdog=watchdog)
         finally:
             supervisor.close()
         (Path(folder) / "summary.json").write_text(json.dumps(asdict(summary)))
@@ -155,7 +158,7 @@ def _wait(predicate: Any, what: str) -> None:
 
 
 def one_run(kill: Kill, dac_delay: float = DEFAULT_COMPUTE_DELAY,
-            duration: float = 1.5) -> dict[str, Any]:
+            duration: float = 1.0) -> dict[str, Any]:
     """One run on fresh emulated cards, its loop killed as ``kill`` says; returns the
     supervisor's report and log rows (or, without a kill, the loop's log rows and summary), and
     the cards' final state and last DAC codes."""
@@ -232,7 +235,7 @@ def landing_figures(kill: Kill, phases: list[str], outcome: dict[str, Any]) -> d
             and outcome["dac"] == {0: 0x800, 1: 0x800, 2: 0x800, 3: 0x800}}
 
 
-def schedule(dac_delay: float = DEFAULT_COMPUTE_DELAY, duration: float = 1.5) -> list[str]:
+def schedule(dac_delay: float = DEFAULT_COMPUTE_DELAY, duration: float = 1.0) -> list[str]:
     """The phase of each cycle of the run without a kill (the emulator in this process: the
     same plant and loop as through a card server, cycle for cycle)."""
     from hw_bridge.emulator import CardEmulator
@@ -244,7 +247,8 @@ def schedule(dac_delay: float = DEFAULT_COMPUTE_DELAY, duration: float = 1.5) ->
     with tempfile.TemporaryDirectory(prefix="prs3-kill-") as folder:
         log = Path(folder) / "run.csv"
         summary = run(baselines.make("paden_panja", params=P), backend,
-                      low_tracking(P, duration), safety=SAFETY, log_path=log, start=START_REST)
+                      low_tracking(P, duration), safety=SAFETY, motion=LOOP_MOTION,
+                      log_path=log, start=START_REST)
         if summary.ended != "completed" or not summary.landed:
             raise RuntimeError(f"the run without a kill did not complete and land: {summary}")
         return [r["phase"] for r in _rows(log)]
@@ -256,7 +260,7 @@ def _kill_row(kill: Kill, phases: list[str], dac_delay: float,
 
 
 def sweep(kills: int = 20, dac_delay: float = DEFAULT_COMPUTE_DELAY,
-          duration: float = 1.5, parallel: int = 1,
+          duration: float = 1.0, parallel: int = 1,
           progress: bool = False) -> tuple[list[str], list[dict]]:
     """The schedule's run, then ``kills`` killed runs, ``parallel`` at a time (each in a
     process of its own, with its own card server and supervisor: they share nothing): (the
