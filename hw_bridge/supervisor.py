@@ -414,9 +414,15 @@ class Supervisor:
                                          str(self.report)))
         self.process.start()
         watch.close()
-        if not self._alive.poll(300.0) or self._alive.recv() != "watching":
+        try:
+            started = self._alive.poll(300.0) and self._alive.recv() == "watching"
+        except (EOFError, OSError):   # it died first (e.g. the cards could not be opened)
+            started = False
+        if not started:
             self.process.kill()
-            raise RuntimeError("the supervisor process did not start")
+            self.process.join(10.0)
+            raise RuntimeError(f"the supervisor process did not start (exit code "
+                               f"{self.process.exitcode}); it cannot watch the loop")
         self._lost = ""
 
     def beat(self, mode: str, cycle: int, raw: NDArray, counts: NDArray, q_offset: NDArray,
