@@ -97,6 +97,7 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
         wait_for(report.exists, "the supervisor's report")
         outcome = json.loads(report.read_text())
         assert "ended without landing" in outcome["why"]
+        assert outcome["takeover"]["periods_after_beat"] == 1   # no blind period
         assert outcome["stop_kind"] == "controlled" and outcome["landed"]
         assert outcome["stop_max_speed_m_s"] < 0.03
         assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
@@ -107,7 +108,8 @@ def test_sigkill_of_the_loop_is_followed_by_the_supervisors_landing(tmp_path, de
 
 @pytest.mark.slow
 def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
-    proc, paths = launch(tmp_path, "--watchdog-timeout", "2")
+    # simulated time: no wall-clock deadline, the stopped process itself is the hang
+    proc, paths = launch(tmp_path)
     try:
         wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGSTOP)   # the loop hangs: no more heartbeats
@@ -115,7 +117,10 @@ def test_a_hung_loop_is_killed_and_landed_by_the_supervisor(tmp_path):
         wait_for(report.exists, "the supervisor's report")
         assert proc.wait(30) == -signal.SIGKILL  # the supervisor killed it first
         outcome = json.loads(report.read_text())
-        assert "the loop hangs" in outcome["why"] and outcome["landed"]
+        assert "stopped (state T)" in outcome["why"] and "the loop hangs" in outcome["why"]
+        assert outcome["landed"] and outcome["stop_max_speed_m_s"] < 0.03
+        # the plant went on under the last command for the 50 ms a paced supervisor waits
+        assert outcome["takeover"]["periods_after_beat"] == 6
         assert_landing_log(rows_of(tmp_path / "run.supervisor.csv"))
         assert_cards_at_rest(paths)
     finally:
@@ -144,7 +149,7 @@ def test_a_heartbeat_torn_by_a_kill_mid_write_leaves_the_previous_beat(tmp_path)
 
     import numpy as np
 
-    from hw_bridge.heartbeat import Heartbeat
+    from hw_bridge.heartbeat import _SLOT, Heartbeat
 
     hb = Heartbeat(tmp_path / "hb")
     assert hb.read() is None
@@ -155,7 +160,7 @@ def test_a_heartbeat_torn_by_a_kill_mid_write_leaves_the_previous_beat(tmp_path)
     assert reader.read().cycle == 42
     # the writer dies after marking its next slot busy (odd sequence), before finishing it
     torn = hb._seq + 1 | 1
-    slot = (torn // 2 % 2) * struct.calcsize("<QBxxxxxxxqdq3q3q3d3d3d3d")
+    slot = (torn // 2 % 2) * _SLOT
     struct.pack_into("<Q", hb._map, slot, torn)
     beat = reader.read()
     assert beat is not None and beat.cycle == 42 and beat.counts.tolist() == [40, 50, 60]
