@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hw_bridge.cards import PCI1720, PCL833, CardError, check_isa_base
-from hw_bridge.hardware_file import AxisReport, HardwareReport
+from hw_bridge.hardware_file import AxisReport, HardwareReport, value_problems
 from hw_bridge.motion import model_for, rest_positions
 from hw_bridge.observer import SliderObserver
 from hw_bridge.servo import JointMove, ServoGains, SliderServo
@@ -198,14 +198,13 @@ class OperatorRuler:
 @dataclass(frozen=True)
 class JogSettings:
     """The jogs: at most ``max_volts`` [V]; open-loop ramp ``ramp_rate`` [V/s]; lift of
-    ``jog_height`` [m] at ``jog_speed`` [m/s]; counts per millimetre within ``scale_tolerance``
-    of the robot file's."""
+    ``jog_height`` [m] at ``jog_speed`` [m/s]. What they measure is checked against the robot
+    file's ``[tolerance]`` bands (:func:`hw_bridge.hardware_file.value_problems`)."""
 
     max_volts: float = 1.0
     ramp_rate: float = 0.25
     jog_height: float = 0.008
     jog_speed: float = 0.005
-    scale_tolerance: float = 0.02
 
 
 class Commissioning:
@@ -313,7 +312,7 @@ class Commissioning:
                     report.counts_per_mm = travel_counts / (measured * 1e3)
         self._settle(0.5)
         v_up, v_down = means
-        report.jog_speed = s.jog_speed
+        report.jog_speed, report.jog_height = s.jog_speed, s.jog_height
         report.gravity_volts = 0.5 * (v_up + v_down)
         report.friction_volts = 0.5 * (v_up - v_down)
         q_top = rest_positions(p).copy()
@@ -355,7 +354,7 @@ class Commissioning:
                 problems.append(str(exc))
             if not problems and math.isfinite(report.counts_per_mm):
                 ratio = report.counts_per_mm / report.expected_counts_per_mm
-                if abs(ratio - 1.0) > self.settings.scale_tolerance:
+                if abs(ratio - 1.0) > p.counts_per_mm_tolerance:
                     problems.append(
                         f"axis {axis}: {report.counts_per_mm:.1f} counts per mm measured, the "
                         f"robot file gives {report.expected_counts_per_mm:.1f} (encoder_lines or "
@@ -367,11 +366,14 @@ class Commissioning:
 def run_commissioning(backend, params: RobotParams, ruler: Ruler,  # noqa: ANN001
                       pci: PciDevice | None, pci_problem: str = "",
                       settings: JogSettings | None = None, backend_name: str = "",
-                      log: Callable[[str], None] = print) -> HardwareReport:
-    """Probe both cards on ``backend``, jog the three axes, and return the hardware report.
-    The backend's cards are started here (safe start) and left at 0x800."""
+                      log: Callable[[str], None] = print,
+                      robot_id: str = "") -> HardwareReport:
+    """Probe both cards on ``backend``, jog the three axes, and return the hardware report
+    of the robot ``robot_id`` (its serial or ID), its values checked against the robot
+    file's bands (:func:`~hw_bridge.hardware_file.value_problems`: an axis outside them
+    fails). The backend's cards are started here (safe start) and left at 0x800."""
     report = HardwareReport(params.file_hash(), time.strftime("%Y-%m-%dT%H:%M:%S"),
-                            backend_name, pcl_base=backend.encoders.base)
+                            backend_name, robot_id=robot_id, pcl_base=backend.encoders.base)
     if pci is not None:
         report.pci_bdf, report.pci_vendor, report.pci_device = pci.bdf, pci.vendor, pci.device
         report.pci_io_bar = [pci.bar2[0], pci.bar2[1]]
@@ -402,4 +404,11 @@ def run_commissioning(backend, params: RobotParams, ruler: Ruler,  # noqa: ANN00
             report.problems += axis_problems
     finally:
         backend.zero()
+    if not report.problems:
+        # what the jogs measured, against the robot file's bands (what deploy checks again)
+        for failed, problem in value_problems(report, params):
+            report.problems.append(problem)
+            for a in report.axes:
+                if failed is None or a.dac_channel == failed:
+                    a.passed = False
     return report

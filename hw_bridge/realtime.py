@@ -8,16 +8,28 @@ process settings a real-time loop asks the kernel for.
   rehearsals inject it so that no verdict depends on how fast the host is;
 * :func:`realtime_setup`: SCHED_FIFO, the loop pinned to one CPU (by default the highest the
   process may use), mlockall and a frozen garbage collector, each where allowed, reporting
-  what could not be done. ``prs3 deploy`` calls it for every paced run.
+  what could not be done. ``prs3 deploy`` calls it for every paced run;
+* :func:`check_host_timing`: paces a few seconds of periods as the loop will, without the
+  cards, and measures the missed deadlines and the sample-to-write latency
+  (:class:`TimingCheck`): ``prs3 deploy --realtime`` refuses to move on a host that cannot
+  hold the deadline (``prs3_cli.host_timing``).
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import os
+import threading
 import time
 from collections.abc import Callable
-from typing import Protocol
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from prs3_env.robot.params import RobotParams
 
 
 class Clock(Protocol):
@@ -135,3 +147,160 @@ def realtime_setup(priority: int = 80, cpu: int | None = None,
     gc.collect()
     gc.freeze()
     return missing
+
+
+@dataclass(frozen=True)
+class TimingCheck:
+    """What :func:`check_host_timing` measured over ``periods`` periods of ``period`` [s].
+
+    wake_late [s]: each wake-up's lateness against its deadline; latency [s]: from the sample
+    (the wake-up) to the write (after ``work``); write_late [s]: the write against the
+    deadline (what the loop's ``missed deadlines`` counts); missed: writes more than
+    ``late_share`` periods late; longest_late_run: the most such periods in a row.
+    """
+
+    period: float
+    late_share: float
+    wake_late: NDArray[np.float64]
+    latency: NDArray[np.float64]
+    write_late: NDArray[np.float64]
+
+    @property
+    def periods(self) -> int:
+        return len(self.write_late)
+
+    @property
+    def late(self) -> NDArray[np.bool_]:
+        return self.write_late > self.late_share * self.period
+
+    @property
+    def missed(self) -> int:
+        return int(np.sum(self.late))
+
+    @property
+    def missed_share(self) -> float:
+        return self.missed / max(self.periods, 1)
+
+    @property
+    def longest_late_run(self) -> int:
+        run = best = 0
+        for late in self.late:
+            run = run + 1 if late else 0
+            best = max(best, run)
+        return best
+
+    def as_dict(self) -> dict[str, float]:
+        """The figures (seconds, counts, shares)."""
+        def q(values: NDArray, p: float) -> float:
+            return float(np.percentile(values, p)) if len(values) else math.nan
+
+        return {"periods": self.periods, "period_s": self.period, "missed": self.missed,
+                "missed_share": self.missed_share, "longest_late_run": self.longest_late_run,
+                "wake_median_s": q(self.wake_late, 50), "wake_worst_s": q(self.wake_late, 100),
+                "latency_median_s": q(self.latency, 50), "latency_p99_s": q(self.latency, 99),
+                "latency_worst_s": q(self.latency, 100),
+                "write_median_s": q(self.write_late, 50), "write_p99_s": q(self.write_late, 99),
+                "write_worst_s": q(self.write_late, 100)}
+
+    def describe(self) -> str:
+        """One line of the figures, in ms."""
+        d = self.as_dict()
+        return (f"{self.periods} periods of {1e3 * self.period:g} ms: {self.missed} missed "
+                f"deadlines ({100 * self.missed_share:.1f} %, at most {self.longest_late_run} "
+                f"in a row; a write more than {1e3 * self.late_share * self.period:g} ms late), "
+                f"sample-to-write median {1e3 * d['latency_median_s']:.3f} ms, p99 "
+                f"{1e3 * d['latency_p99_s']:.2f} ms, worst {1e3 * d['latency_worst_s']:.1f} ms; "
+                f"wake-up worst {1e3 * d['wake_worst_s']:.1f} ms late")
+
+    def problem(self, max_missed_share: float, max_late_run: int) -> str:
+        """Why the deadline cannot be held ("" when it can): more than ``max_missed_share`` of
+        the writes late, or more than ``max_late_run`` late in a row (the loop stops a run on
+        that many late cycles in a row)."""
+        reasons = []
+        if self.missed_share > max_missed_share:
+            reasons.append(f"{100 * self.missed_share:.1f} % of the deadlines missed, more "
+                           f"than the {100 * max_missed_share:g} % allowed")
+        if self.longest_late_run > max_late_run:
+            reasons.append(f"{self.longest_late_run} late periods in a row, more than the "
+                           f"{max_late_run} a run survives")
+        return "; ".join(reasons)
+
+
+def check_host_timing(clock: Clock, period: float, periods: int,
+                      work: Callable[[], object] | None = None,
+                      late_share: float = 0.5) -> TimingCheck:
+    """Pace ``periods`` periods of ``period`` [s] on ``clock`` as the loop does (absolute
+    deadlines, :meth:`Clock.sleep_until`), running ``work`` (the cycle's computation; nothing
+    touches the cards) between each wake-up, which stands for the encoders' sample, and the
+    moment that stands for the DAC write. A stall past whole periods goes on from the next
+    period boundary, as the loop does. Measures what the loop would see; decides nothing."""
+    if periods < 1 or not period > 0.0:
+        raise ValueError(f"check_host_timing: need periods >= 1 and period > 0 s, got "
+                         f"{periods} periods of {period} s")
+    wake, latency, write = np.zeros(periods), np.zeros(periods), np.zeros(periods)
+    schedule = clock.now() + period
+    for k in range(periods):
+        deadline = schedule + k * period
+        wake[k] = clock.sleep_until(deadline)
+        sample = clock.now()
+        if work is not None:
+            work()
+        written = clock.now()
+        latency[k], write[k] = written - sample, written - deadline
+        if wake[k] >= period:
+            schedule += (wake[k] // period) * period
+    return TimingCheck(period, late_share, wake, latency, write)
+
+
+def cycle_work(params: RobotParams) -> Callable[[], object]:
+    """The bridge's arithmetic of one cycle, for :func:`check_host_timing` on the cards'
+    behalf: forward kinematics of a pose 50 mm above the stops, the dynamic model's gravity
+    there, and its volts (compiled and run once before it is timed)."""
+    from hw_bridge.motion import model_for, rest_positions
+    from prs3_env.robot import kinematics
+
+    model = model_for(params)
+    forward = kinematics.ForwardSolver(params)
+    q = np.asarray(rest_positions(params), dtype=float) + 0.05
+
+    def work() -> object:
+        return model.force_to_volts(model.gravity(q, forward.solve(q)))
+
+    work()
+    return work
+
+
+def check_in_realtime_thread(clock: Clock, period: float, periods: int,
+                             work: Callable[[], object] | None = None, priority: int = 80,
+                             cpu: int | None = None, system: RealtimeSystem | None = None,
+                             late_share: float = 0.5) -> tuple[TimingCheck, list[str]]:
+    """:func:`check_host_timing` in a thread of its own scheduled as the loop will be
+    (SCHED_FIFO at ``priority``, pinned to ``cpu``: on Linux both settings are the calling
+    thread's, so the caller's own stay as they are); returns the check and what the kernel
+    refused."""
+    sysm = system or LinuxSystem()
+    out: dict[str, Any] = {}
+
+    def body() -> None:
+        missing = []
+        try:
+            sysm.set_fifo(priority)
+        except (PermissionError, OSError, AttributeError):
+            missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
+        target = default_loop_cpu(sysm) if cpu is None else cpu
+        try:
+            sysm.pin(target)
+        except (OSError, ValueError):
+            missing.append(f"CPU affinity to core {target}")
+        try:
+            out["check"] = check_host_timing(clock, period, periods, work, late_share)
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller
+            out["error"] = exc
+        out["missing"] = missing
+
+    thread = threading.Thread(target=body, name="prs3-timing-check", daemon=True)
+    thread.start()
+    thread.join()
+    if "error" in out:
+        raise out["error"]
+    return out["check"], out["missing"]

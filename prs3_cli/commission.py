@@ -10,14 +10,29 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+from collections.abc import Callable
 
 from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
+from prs3_env.robot.params import RobotParams
 
 BACKENDS = ("emulated", "devport", "comedi")
 
 
+#: the robot ID a commissioning on the emulator records unless --robot-id gives one
+EMULATED_ROBOT_ID = "emulator"
+
+
 def _int(text: str) -> int:
     return int(text, 0)
+
+
+def add_deploy_arguments(parser: argparse.ArgumentParser) -> None:
+    """``prs3 deploy``'s option naming the robot its hardware file must be of."""
+    parser.add_argument("--robot-id", default=None,
+                        help="the serial or ID of the robot in front of you (its label): the "
+                             "hardware file must have been commissioned on it (default: the "
+                             "robot file's robot_id; required on the real cards when that is "
+                             "empty)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +40,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                             "each axis, write the hardware file")
     com.add_argument("--out", required=True, help="the hardware file to write (TOML)")
     com.add_argument("--backend", choices=BACKENDS, default="emulated")
+    com.add_argument("--robot-id", default=None,
+                     help="the serial or ID of the robot (its label), written into the "
+                          "hardware file: deploy refuses the file on another robot (required "
+                          f"on the real cards; emulated: {EMULATED_ROBOT_ID!r})")
     com.add_argument("--robot", help="robot file (TOML)")
     com.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
     com.add_argument("--pcl-base", type=_int, default=0x300,
@@ -83,6 +102,12 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < args.max_volts <= 1.0:
         print("prs3 commission: --max-volts must lie in (0, 1] V", file=sys.stderr)
         return 2
+    robot_id = args.robot_id or params.robot_id or (
+        EMULATED_ROBOT_ID if args.backend == "emulated" else "")
+    if not robot_id.strip():
+        print("prs3 commission: name the robot the hardware file is for: --robot-id ID (the "
+              "serial or ID on its label), or robot_id in the robot file", file=sys.stderr)
+        return 2
     settings = JogSettings(max_volts=args.max_volts)
     sysfs = args.sysfs
     backend: CardBackend
@@ -140,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         ruler = NoRuler() if args.no_ruler else OperatorRuler()
     report = run_commissioning(backend, params, ruler, pci, pci_problem, settings,
-                               args.backend, log=lambda text: print(f"  {text}"))
+                               args.backend, log=lambda text: print(f"  {text}"),
+                               robot_id=robot_id)
     report.save(args.out)
     if pci is not None:
         print(f"PCI-1720 at {pci.bdf}, I/O BAR 0x{pci.bar2[0]:X}-0x{pci.bar2[1]:X}; range "
@@ -154,5 +180,24 @@ def run(args: argparse.Namespace) -> int:
               f": {'ok' if axis.passed else 'FAILED'}")
     for problem in report.problems:
         print(f"problem: {problem}")
-    print(f"hardware file: {args.out} ({'passed' if report.passed else 'FAILED'})")
+    print(f"hardware file of robot {robot_id!r}: {args.out} "
+          f"({'passed' if report.passed else 'FAILED'})")
     return 0 if report.passed else 4
+
+
+def planned_friction(args: argparse.Namespace, params: RobotParams, problem: str,
+                     say: Callable[..., None]) -> tuple[tuple[float, float, float], float]:
+    """``prs3 deploy``'s sensing-stop friction (``MotionConfig.friction_scale`` and
+    ``friction_tolerance``): each slider's as ``--hardware`` measured it when that file
+    passed its checks (``problem`` empty), else the robot file's within its band."""
+    from hw_bridge.hardware_file import HardwareReport, sensing_friction
+
+    if not args.hardware or problem:
+        if args.hardware:
+            say(f"prs3 deploy: --hardware {args.hardware} did not pass its checks: the sensing "
+                "stop plans on the robot file's friction", sys.stderr)
+        return sensing_friction(params, None)
+    scale, tolerance = sensing_friction(params, HardwareReport.load(args.hardware))
+    say("prs3 deploy: each slider's friction as commissioned: "
+        + ", ".join(f"{x:.2f}" for x in scale) + " times the robot file's")
+    return scale, tolerance

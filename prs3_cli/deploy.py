@@ -11,6 +11,7 @@ import functools
 import os
 import sys
 
+from prs3_cli import commission, host_timing
 from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
@@ -81,6 +82,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--isa-access", choices=("auto", "ioperm", "devport"), default="auto",
                      help="devport, comedi: the PCL-833's ports by ioperm or /dev/port (auto: "
                           "ioperm where granted)")
+    host_timing.add_arguments(dep)
+    commission.add_deploy_arguments(dep)
     dep.set_defaults(func=run)
 
 
@@ -127,7 +130,7 @@ def _confirm_dry_run(args: argparse.Namespace) -> bool:
 def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
     """Why the run may not start for want of a commissioned hardware file ("" if it may)."""
     from hw_bridge.commission import resource_problem
-    from hw_bridge.hardware_file import HardwareFileError, HardwareReport
+    from hw_bridge.hardware_file import HardwareFileError, load_checked
 
     real = args.backend != "emulated"
     if args.backend == "devport" and args.pci_resource and not args.dry_run and not args.force:
@@ -136,8 +139,8 @@ def _hardware_problem(args: argparse.Namespace, params: RobotParams) -> str:
             return problem + " (--force runs anyway)"
     if args.hardware:
         try:
-            report = HardwareReport.load(args.hardware)
-            report.check_for(params, args.pcl_base, args.pci_resource if real else None)
+            load_checked(args.hardware, params, args.pcl_base,
+                         args.pci_resource if real else None, args.robot_id, require_id=real)
         except HardwareFileError as exc:
             return f"--hardware {args.hardware}: {exc}" + (" (--force runs anyway)" if real
                                                            else "")
@@ -178,20 +181,8 @@ def run(args: argparse.Namespace) -> int:
     if problem and not (args.force and args.backend != "emulated"):
         _say(f"prs3 deploy: {problem}", sys.stderr)
         return 2
-    friction_scale, friction_tolerance = (1.0, 1.0, 1.0), MotionConfig.friction_tolerance
-    if args.hardware:
-        # commissioning measured each slider's friction: the sensing stop plans on it
-        from hw_bridge.hardware_file import HardwareFileError, HardwareReport
-        from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
-
-        try:
-            friction_scale = HardwareReport.load(args.hardware).friction_scales(params)
-            friction_tolerance = MEASURED_FRICTION_TOLERANCE
-            _say("prs3 deploy: each slider's friction as commissioned: " + ", ".join(
-                f"{x:.2f}" for x in friction_scale) + " times the robot file's")
-        except HardwareFileError as exc:
-            _say(f"prs3 deploy: --hardware {args.hardware}: {exc}; the sensing stop plans on "
-                 "the robot file's friction", sys.stderr)
+    # the sensing stop plans on each slider's friction as commissioned, when checked
+    friction_scale, friction_tolerance = commission.planned_friction(args, params, problem, _say)
     try:
         safety = SafetyConfig(max_volts=args.max_volts)
         motion = MotionConfig(lower_speed=args.lower_speed, rise_speed=args.rise_speed,
@@ -207,6 +198,10 @@ def run(args: argparse.Namespace) -> int:
     # another where there is one
     others = sorted(set(os.sched_getaffinity(0)) - {cpu})
     side_cpu = others[0] if others else cpu
+    if (args.realtime or args.backend != "emulated") and (
+            refused := host_timing.check(args, params, cpu, _say)):
+        _say(f"prs3 deploy: not started: {refused}", sys.stderr)
+        return 2
     if args.backend == "emulated":
         from hw_bridge.backends import EmulatedBackend
         from hw_bridge.card_server import EmulatorSpec, RemoteCards, start_card_server

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 
+import numpy as np
 import pytest
 
 from hw_bridge.realtime import ManualClock, default_loop_cpu, realtime_setup, sleep_then_spin
@@ -73,3 +74,96 @@ def test_sleep_then_spin_sleeps_to_the_spin_margin_then_polls_to_the_deadline():
     slept.clear()
     late = sleep_then_spin(1.0, now, spin=0.0015, sleep=sleep)
     assert slept == [] and late == pytest.approx(clock.now() - 1.0)
+
+
+class LateClock(ManualClock):
+    """A clock whose sleeps wake ``late`` seconds after the deadline on the periods named in
+    ``stalls`` (period index -> lateness [s]); ``work`` advances it by ``compute`` seconds."""
+
+    def __init__(self, stalls=None, compute=0.0):
+        super().__init__(100.0)
+        self.stalls = dict(stalls or {})
+        self.compute = compute
+        self.sleeps = 0
+
+    def sleep_until(self, deadline):
+        late = self.stalls.get(self.sleeps, 0.0)
+        self.sleeps += 1
+        self.t = max(self.t, deadline) + late
+        return self.t - deadline
+
+    def work(self):
+        self.advance(self.compute)
+
+
+def test_the_timing_check_measures_missed_deadlines_and_latency_on_an_injected_clock():
+    from hw_bridge.realtime import check_host_timing
+
+    # a host that computes a cycle in 1.2 ms and wakes 7 ms late on 3 of 300 periods
+    clock = LateClock({10: 0.007, 11: 0.007, 200: 0.007}, compute=0.0012)
+    result = check_host_timing(clock, 0.01, 300, clock.work)
+    assert result.periods == 300 and clock.sleeps == 300
+    assert result.missed == 3 and result.longest_late_run == 2
+    assert result.missed_share == pytest.approx(0.01)
+    assert np.allclose(result.latency, 0.0012)                     # sample to write
+    assert result.write_late[10] == pytest.approx(0.0082)          # 7 ms + the computation
+    assert np.median(result.write_late) == pytest.approx(0.0012)
+    # the verdict: a 1 % share passes a 2 % threshold, not a 0.5 % one; 2 in a row pass 3
+    assert result.problem(0.02, 3) == ""
+    assert "1.0 % of the deadlines missed, more than the 0.5 % allowed" in \
+        result.problem(0.005, 3)
+    assert "2 late periods in a row, more than the 1" in result.problem(0.02, 1)
+    # a stall of whole periods goes on from the next period boundary, as the loop does
+    stalled = LateClock({5: 0.035})
+    check_host_timing(stalled, 0.01, 20)
+    # the first deadline one period on, 19 more, and the 3 whole periods the stall took
+    assert stalled.t == pytest.approx(100.0 + 0.01 * (1 + 19 + 3))
+    with pytest.raises(ValueError, match="periods >= 1"):
+        check_host_timing(ManualClock(), 0.01, 0)
+
+
+def test_the_timing_check_runs_in_a_thread_scheduled_as_the_loop():
+    from hw_bridge.realtime import check_in_realtime_thread
+
+    system = FakeSystem(refuse={"fifo"}, cpus=(0, 1))
+    clock = LateClock(compute=0.004)
+    result, missing = check_in_realtime_thread(clock, 0.01, 50, clock.work, cpu=1,
+                                               system=system)
+    assert system.calls == [("fifo", 80), ("pin", 1)]
+    assert missing == ["SCHED_FIFO (needs root or CAP_SYS_NICE)"]
+    assert result.missed == 0 and np.allclose(result.latency, 0.004)
+
+
+def test_deploy_realtime_refuses_to_move_on_a_host_that_misses_its_deadlines(monkeypatch,
+                                                                             capsys):
+    """`prs3 deploy --realtime` checks the host's timing before any card opens: on a clock
+    that wakes 6 ms late on every fifth period it prints the figures and refuses (20 % of the
+    deadlines missed, more than the 2 % allowed); --realtime-max-missed 0.25 accepts it."""
+    import hw_bridge.realtime as realtime
+    from prs3_cli.main import main
+
+    clocks = []
+
+    def late_clock():
+        clocks.append(LateClock({k: 0.006 for k in range(0, 300, 5)}, compute=0.0005))
+        return clocks[-1]
+
+    monkeypatch.setattr(realtime, "MonotonicClock", late_clock)
+    monkeypatch.setattr(realtime, "cycle_work", lambda params: lambda: clocks[-1].work())
+    started = []
+    monkeypatch.setattr("hw_bridge.card_server.start_card_server",
+                        lambda *a, **k: started.append(a) or (_ for _ in ()).throw(
+                            RuntimeError("the cards were opened")))
+    args = ["deploy", "--policy", "pd_g", "--backend", "emulated", "--realtime", "--duration",
+            "1", "--reference", "hold"]
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    assert "300 periods of 10 ms: 60 missed deadlines (20.0 %" in captured.out
+    assert "sample-to-write median 0.500 ms" in captured.out
+    assert "not started: this host cannot hold the 10 ms deadline now: 20.0 % of the " \
+           "deadlines missed, more than the 2 % allowed" in captured.err
+    assert started == []                                   # refused before any card opened
+    with pytest.raises(RuntimeError, match="the cards were opened"):
+        main([*args, "--realtime-max-missed", "0.25"])
+    assert "--realtime-check must be" in (main([*args, "--realtime-check", "-1"]) == 2
+                                          and capsys.readouterr().err)

@@ -74,7 +74,8 @@ def test_default_spot_values() -> None:
 def test_every_physical_field_has_meta_with_known_source() -> None:
     optional = {f.name for f in as_built_fields()}
     names = [f.name for f in physical_fields() if f.name not in optional]
-    assert len(names) == 41 and len(optional) == 14
+    # 41 physical values and the 3 [tolerance] bands the bundled file gives
+    assert len(names) == 44 and len(optional) == 14
     missing = [n for n in names if n not in P.meta]
     assert missing == []
     bad = {n: P.meta[n].source for n in names if P.meta[n].source not in params.SOURCES}
@@ -131,6 +132,10 @@ def test_round_trip_through_file(tmp_path, changes) -> None:
         a, b = getattr(loaded, f.name), getattr(robot, f.name)
         assert a == b and type(a) is type(b), f.name
         if f.name not in robot.meta:  # a neutral [as_built] deviation: not written
+            assert f.name not in loaded.meta
+            continue
+        if "default" in f.metadata and a == f.metadata["default"]:
+            # a [tolerance] band at its default is not written back (nor hashed)
             assert f.name not in loaded.meta
             continue
         assert loaded.meta[f.name] == robot.meta[f.name], f.name

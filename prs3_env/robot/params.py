@@ -72,6 +72,15 @@ NO_OFFSET: tuple[float, float, float] = (0.0, 0.0, 0.0)
 NO_FACTOR: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
+def _tolerance(doc: str, default: float) -> Any:
+    """An optional ``[tolerance]`` field: how far commissioning may find the robot from what
+    this file says (a share, 0 <= value < 1). A file that leaves it out has ``default``, and
+    a value equal to ``default`` is not written back (the file's hash stays that of a file
+    without it)."""
+    return field(default=default, metadata={"section": "tolerance", "unit": "1",
+                                            "check": "share", "doc": doc, "default": default})
+
+
 def _deviation(unit: str, check: str, doc: str, neutral: Any) -> Any:
     """An optional ``[as_built]`` field: how the built robot differs from its drawing."""
     return field(default=neutral, metadata={"section": "as_built", "unit": unit,
@@ -206,7 +215,22 @@ class RobotParams:
         "m", "finite3", "the built platform's centre of mass, from platform_com (platform frame)",
         NO_OFFSET)
 
+    # --- tolerance (optional: the bands commissioning is checked against) ------------------
+    friction_tolerance: float = _tolerance(
+        "share by which each slider's friction, as commissioned (its jog at 5 mm/s), may "
+        "differ from this file's; beyond it `prs3 deploy` refuses the hardware file, and the "
+        "sensing stop plans across it when no hardware file gives the friction", 0.3)
+    gravity_tolerance: float = _tolerance(
+        "share by which each slider's gravity voltage, as commissioned, may differ from the "
+        "dynamic model's at the same pose (payload, drive gain)", 0.15)
+    counts_per_mm_tolerance: float = _tolerance(
+        "share by which the encoder counts per millimetre, measured against a ruler, may "
+        "differ from this file's (encoder_lines, screw_lead)", 0.02)
+
     name: str = field(default="unnamed 3-PRS", compare=False)
+    #: the serial or ID of the one robot this file describes ("": any robot of its drawing);
+    #: `prs3 deploy` checks a hardware file's ``robot_id`` against it
+    robot_id: str = field(default="", compare=False)
     meta: Mapping[str, ParamMeta] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -257,10 +281,14 @@ class RobotParams:
             f'schema = "{SCHEMA}"',
             f"name = {_toml_str(self.name)}",
         ]
+        if self.robot_id:
+            lines.append(f"robot_id = {_toml_str(self.robot_id)}")
         section = None
         for f in physical_fields():
             if "neutral" in f.metadata and getattr(self, f.name) == f.metadata["neutral"]:
                 continue  # a drawing's value of an optional [as_built] deviation
+            if "default" in f.metadata and getattr(self, f.name) == f.metadata["default"]:
+                continue  # an optional [tolerance] band at its default
             sec = f.metadata["section"]
             if sec != section:
                 lines += ["", f"[{sec}]"]
@@ -424,10 +452,14 @@ def _from_document(cls: type[RobotParams], doc: dict, origin: str) -> RobotParam
     if schema != SCHEMA:
         raise RobotParamsError("schema", f"{origin} has schema {schema!r}; expected {SCHEMA!r}")
     name = doc.get("name", Path(origin).stem)
+    robot_id = doc.get("robot_id", "")
+    if not isinstance(robot_id, str):
+        raise RobotParamsError("robot_id", f"must be a string (the robot's serial or ID), got "
+                                           f"{robot_id!r}")
     values: dict[str, Any] = {}
     meta: dict[str, ParamMeta] = {}
     for key, section in doc.items():
-        if key in ("schema", "name"):
+        if key in ("schema", "name", "robot_id"):
             continue
         if not isinstance(section, dict):
             raise RobotParamsError(key, f"unexpected top-level value in {origin}; "
@@ -443,11 +475,12 @@ def _from_document(cls: type[RobotParams], doc: dict, origin: str) -> RobotParam
                     fname, f"belongs in [{spec.metadata['section']}], found in [{key}]")
             values[fname], meta[fname] = _parse_entry(fname, entry, spec)
     for fname, spec in specs.items():
-        if fname not in values and "neutral" not in spec.metadata:
+        if fname not in values and "neutral" not in spec.metadata \
+                and "default" not in spec.metadata:
             raise RobotParamsError(
                 fname, f"missing from {origin} (expected in [{spec.metadata['section']}], "
                        f"unit {spec.metadata['unit']!r})")
-    return cls(**values, name=str(name), meta=meta)
+    return cls(**values, name=str(name), robot_id=robot_id, meta=meta)
 
 
 def _parse_entry(fname: str, entry: Any, spec: dataclasses.Field) -> tuple[Any, ParamMeta]:
@@ -522,6 +555,9 @@ def _validate(p: RobotParams) -> None:
             raise RobotParamsError(f.name, f"must not be negative, got {value!r} {unit}")
         if check == "fraction" and not 0.0 < value <= 1.0:
             raise RobotParamsError(f.name, f"must lie in (0, 1], got {value!r}")
+        if check == "share" and not 0.0 <= value < 1.0:
+            raise RobotParamsError(f.name, f"must lie in [0, 1) (a share of the value it "
+                                           f"bounds), got {value!r}")
     _validate_relations(p)
 
 

@@ -1,0 +1,160 @@
+"""The paced 10 ms loop's timing on this host, quiet and under the load the tests put on it.
+
+``python -m experiments.paced_timing --duration 120 --load none busy tests`` runs, for each
+load in turn, ``prs3 deploy --backend emulated --realtime --timing-only`` (the hold reference,
+Paden-Panja; ``--with-stops``: the safety rules as on the robot, which stop a run on late
+cycles) and reads every cycle's timing from its log. The loads:
+
+* ``none``: the host as it is (other users' work included: the load average is recorded);
+* ``busy``: one busy loop (``while True: pass``) pinned to each CPU but the loop's, where the
+  supervisor and the emulated cards run;
+* ``tests``: the bridge's own fast tests (``pytest -m "not slow"`` on ``tests/test_hw_*.py``)
+  run over and over, unpinned, as ``make test`` loads the host.
+
+Figures per run: the wake-up lateness and the DAC write's lateness against the cycle's deadline
+(median, p99, p99.9, worst, in ms), deadlines missed (a DAC write more than half a period late),
+how the run ended; and what :func:`hw_bridge.realtime.check_host_timing` (the check ``prs3
+deploy --realtime`` makes before moving) measured under the same load. Written as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LOADS = ("none", "busy", "tests")
+_BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
+
+
+def start_load(load: str, loop_cpu: int) -> list[subprocess.Popen]:
+    """Start the processes of ``load`` (:data:`LOADS`); the caller stops them (:func:`stop`)."""
+    if load == "none":
+        return []
+    if load == "busy":
+        others = sorted(set(os.sched_getaffinity(0)) - {loop_cpu}) or [loop_cpu]
+        return [subprocess.Popen([sys.executable, "-c", _BUSY, str(cpu)]) for cpu in others]
+    if load == "tests":
+        tests = sorted(str(p) for p in Path("tests").glob("test_hw_*.py"))
+        script = ("import subprocess, sys\nwhile True:\n    subprocess.call([sys.executable, "
+                  "'-m', 'pytest', '-q', '-x', '-p', 'no:cacheprovider', '-m', 'not slow', "
+                  f"*{tests!r}], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n")
+        return [subprocess.Popen([sys.executable, "-c", script], start_new_session=True)]
+    raise ValueError(f"load {load!r}: choose one of {LOADS}")
+
+
+def stop(processes: list[subprocess.Popen]) -> None:
+    """End the load's processes (and, for ``tests``, the pytest each started)."""
+    for proc in processes:
+        try:
+            os.killpg(proc.pid, 15) if os.getpgid(proc.pid) == proc.pid else proc.terminate()
+        except ProcessLookupError:
+            pass
+        proc.wait(30)
+
+
+def _stats_ms(values: np.ndarray) -> dict[str, float]:
+    v = 1e3 * values
+    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)),
+            "p99.9": float(np.percentile(v, 99.9)), "worst": float(v.max())}
+
+
+def read_log(path: str | Path, period: float) -> dict[str, Any]:
+    """Timing figures of a deploy log (its ``lateness_s`` and ``write_late_s`` columns)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    wake = np.array([float(r["lateness_s"]) for r in rows])
+    write = np.array([float(r["write_late_s"]) for r in rows])
+    return {"cycles": len(rows), "wake_ms": _stats_ms(wake), "write_ms": _stats_ms(write),
+            "missed": int(np.sum(write > 0.5 * period)),
+            "missed_share": float(np.mean(write > 0.5 * period))}
+
+
+def measure(load: str, duration: float, with_stops: bool, check_seconds: float,
+            cpu: int) -> dict[str, Any]:
+    """One paced deploy of ``duration`` [s] under ``load``, then the start-up check under it."""
+    from hw_bridge.realtime import MonotonicClock, check_in_realtime_thread, cycle_work
+    from prs3_env.robot.params import RobotParams
+
+    params = RobotParams.default()
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    load_procs = start_load(load, cpu)
+    try:
+        time.sleep(2.0)   # let the load start
+        before = os.getloadavg()[0]
+        with tempfile.TemporaryDirectory(prefix="prs3-timing-") as tmp:
+            log = Path(tmp) / "run.csv"
+            command = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy",
+                       "paden_panja", "--backend", "emulated", "--realtime", "--duration",
+                       str(duration), "--reference", "hold", "--log", str(log), "--cpu",
+                       str(cpu), "--realtime-check", "0"]
+            if not with_stops:
+                command += ["--timing-only", "--watchdog-timeout", "1"]
+            done = subprocess.run(command, env=env, capture_output=True, text=True,
+                                  timeout=duration + 600)
+            ended = next((line for line in done.stdout.splitlines() if " cycles (" in line),
+                         done.stderr.strip().splitlines()[-1:] or ["(no summary)"])
+            figures = read_log(log, params.control_period) if log.exists() else {}
+        after = os.getloadavg()[0]
+        # the start-up check, in a thread scheduled and pinned as the loop is (as deploy
+        # makes it, before its cards open)
+        check, missing = check_in_realtime_thread(
+            MonotonicClock(), params.control_period,
+            round(check_seconds / params.control_period), cycle_work(params), cpu=cpu)
+    finally:
+        stop(load_procs)
+    return {"load": load, "duration_s": duration, "with_stops": with_stops,
+            "loadavg": [before, after], "exit_code": done.returncode,
+            "ended": ended if isinstance(ended, str) else ended[0], **figures,
+            "check": check.as_dict(), "not_granted": missing}
+
+
+def format_result(r: dict[str, Any]) -> str:
+    if "write_ms" not in r:
+        return f"{r['load']}: no log ({r['ended']})"
+    w, k, c = r["wake_ms"], r["write_ms"], r["check"]
+    return (f"{r['load']:5s} load avg {r['loadavg'][0]:.1f}-{r['loadavg'][1]:.1f}: "
+            f"{r['cycles']} cycles; wake-up median {w['median']:.3f} p99 {w['p99']:.2f} "
+            f"p99.9 {w['p99.9']:.1f} worst {w['worst']:.0f} ms; DAC write median "
+            f"{k['median']:.2f} p99 {k['p99']:.2f} p99.9 {k['p99.9']:.1f} worst "
+            f"{k['worst']:.0f} ms; missed {r['missed']} ({100 * r['missed_share']:.2f} %); "
+            f"{r['ended']}\n      start-up check ({c['periods']} periods): missed "
+            f"{c['missed']} ({100 * c['missed_share']:.2f} %), sample-to-write median "
+            f"{1e3 * c['latency_median_s']:.3f} p99 {1e3 * c['latency_p99_s']:.2f} worst "
+            f"{1e3 * c['latency_worst_s']:.1f} ms")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=120.0, help="seconds per run")
+    parser.add_argument("--load", nargs="+", choices=LOADS, default=list(LOADS))
+    parser.add_argument("--with-stops", action="store_true",
+                        help="the safety rules as on the robot (late cycles stop the run)")
+    parser.add_argument("--check-seconds", type=float, default=3.0,
+                        help="length of the start-up timing check measured under each load")
+    parser.add_argument("--cpu", type=int, default=max(os.sched_getaffinity(0)),
+                        help="the loop's CPU (default: the highest)")
+    parser.add_argument("--out", default="results/paced_timing.json")
+    args = parser.parse_args(argv)
+    results = []
+    for load in args.load:
+        results.append(measure(load, args.duration, args.with_stops, args.check_seconds,
+                               args.cpu))
+        print(format_result(results[-1]), flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=1))
+    print(f"saved to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
