@@ -104,6 +104,12 @@ def measure(load: str, duration: float, with_stops: bool, check_seconds: float,
             ended = next((line for line in done.stdout.splitlines() if " cycles (" in line),
                          done.stderr.strip().splitlines()[-1:] or ["(no summary)"])
             figures = read_log(log, params.control_period) if log.exists() else {}
+            takeover = log.with_suffix(".supervisor.json")
+            if not isinstance(ended, str) and takeover.exists():
+                # the supervisor took over: why, from its report
+                ended = [f"the supervisor took over: {json.loads(takeover.read_text())['why']}"]
+            elif not isinstance(ended, str) and done.returncode < 0:
+                ended = [f"the deploy process ended on signal {-done.returncode}"]
         after = os.getloadavg()[0]
         # the start-up check, in a thread scheduled and pinned as the loop is (as deploy
         # makes it, before its cards open)

@@ -24,12 +24,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from prs3_env.robot.params import RobotParams
+
+if TYPE_CHECKING:
+    from prs3_env.policy import Policy
 
 
 class Clock(Protocol):
@@ -252,19 +255,43 @@ def check_host_timing(clock: Clock, period: float, periods: int,
     return TimingCheck(period, late_share, wake, latency, write)
 
 
-def cycle_work(params: RobotParams) -> Callable[[], object]:
-    """The bridge's arithmetic of one cycle, for :func:`check_host_timing` on the cards'
-    behalf: forward kinematics of a pose 50 mm above the stops, the dynamic model's gravity
-    there, and its volts (compiled and run once before it is timed)."""
-    from hw_bridge.motion import model_for, rest_positions
-    from prs3_env.robot import kinematics
+def cycle_work(params: RobotParams, policy: Policy | None = None,
+               periods: int = 100) -> Callable[[], object]:
+    """The computation of one of the loop's cycles, for :func:`check_host_timing` on the
+    cards' behalf (no card is touched): the observation of the home pose held (the
+    environments' pipeline: the velocity estimate, forward kinematics, the reference and its
+    preview), ``policy``'s action on it (when given: a policy of its own, not the run's), the
+    slider observer's update and the dynamic model's gravity and volts. Cycles through
+    ``periods`` reference rows; compiled and run once before it is timed."""
+    from hw_bridge.motion import model_for, rest_pose
+    from hw_bridge.observer import SliderObserver
+    from prs3_env.observation import ObservationBuilder, ObsLayout
+    from prs3_env.references import sample_reference
+    from prs3_env.references.presets import hold_home
 
     model = model_for(params)
-    forward = kinematics.ForwardSolver(params)
-    q = np.asarray(rest_positions(params), dtype=float) + 0.05
+    layout = policy.obs_layout if policy is not None else ObsLayout(params)
+    builder = ObservationBuilder(params, layout)
+    s = sample_reference(params, hold_home(params, duration=max(periods * params.control_period,
+                                                                1.0)),
+                         np.arange(periods + 1) * params.control_period)
+    builder.set_reference(s.q, s.qd, s.qdd, s.pose)
+    q = np.array(s.q[0], dtype=float)
+    builder.reset(q, rest_pose(params))
+    observer = SliderObserver(model)
+    observer.reset(q)
+    volts = np.zeros(3)
+    step = {"k": 0}
 
     def work() -> object:
-        return model.force_to_volts(model.gravity(q, forward.solve(q)))
+        k = step["k"] % periods
+        step["k"] += 1
+        obs = builder.observe(q, k, volts, first=k == 0)
+        if policy is not None:
+            policy.predict(obs, deterministic=True)
+        gravity = model.gravity(q, builder.pose)
+        observer.update(q, volts, gravity, volts, 0.005)
+        return model.force_to_volts(gravity)
 
     work()
     return work

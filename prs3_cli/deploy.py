@@ -198,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
     # another where there is one
     others = sorted(set(os.sched_getaffinity(0)) - {cpu})
     side_cpu = others[0] if others else cpu
-    if (args.realtime or args.backend != "emulated") and (
+    if (args.realtime or args.backend != "emulated") and not args.dry_run and (
             refused := host_timing.check(args, params, cpu, _say)):
         _say(f"prs3 deploy: not started: {refused}", sys.stderr)
         return 2

@@ -1,9 +1,11 @@
-"""``prs3 deploy --realtime``'s timing check before the platform moves.
+"""``prs3 deploy --realtime``'s timing check before the platform moves (every paced run but a
+dry run, which moves nothing and puts no deadline on the policy).
 
 For ``--realtime-check`` seconds (default 3; 0 skips it) the host paces the loop's periods in
 a thread scheduled as the loop will be (SCHED_FIFO, pinned to the loop's CPU), before any
-card is opened, running the bridge's own arithmetic of a cycle (forward kinematics, the
-model's gravity, the volts) between each wake-up and the moment that stands for the DAC write
+card is opened, running the computation of a cycle (the observation, the policy's action, the
+observer, the model's gravity and volts: :func:`hw_bridge.realtime.cycle_work`) between each
+wake-up and the moment that stands for the DAC write
 (:func:`hw_bridge.realtime.check_host_timing`). The figures are printed; the run is refused
 when more than ``--realtime-max-missed`` of the deadlines were missed, or more periods in a
 row than ``--max-late-cycles`` (which would stop the run anyway).
@@ -22,9 +24,10 @@ from prs3_env.robot.params import RobotParams
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The check's options of ``prs3 deploy``."""
     parser.add_argument("--realtime-check", type=float, default=3.0, metavar="SECONDS",
-                        help="paced runs: seconds of paced periods, before the cards are "
-                             "opened, that measure the host's missed deadlines and latency; "
-                             "the run is refused when the deadline cannot be held (0: skip)")
+                        help="paced runs but dry runs: seconds of paced periods, before the "
+                             "cards are opened, that measure the host's missed deadlines and "
+                             "latency; the run is refused when the deadline cannot be held "
+                             "(0: skip)")
     parser.add_argument("--realtime-max-missed", type=float, default=0.02, metavar="SHARE",
                         help="share of missed deadlines (writes more than half a period "
                              "late) over which the timing check refuses the run")
@@ -44,8 +47,12 @@ def check(args: argparse.Namespace, params: RobotParams, cpu: int,
     periods = round(seconds / params.control_period)
     if periods == 0:
         return ""
+    from agents.resolve import make_policy
+
+    # the policy's own computation counts too: a copy of it, never the run's
+    work = cycle_work(params, make_policy(args.policy, params))
     result, missing = check_in_realtime_thread(MonotonicClock(), params.control_period,
-                                               periods, cycle_work(params), cpu=cpu)
+                                               periods, work, cpu=cpu)
     say(f"prs3 deploy: host timing on CPU {cpu}" + (f" (without {', '.join(missing)})"
                                                   if missing else "")
         + f": {result.describe()}")

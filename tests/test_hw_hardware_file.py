@@ -5,6 +5,7 @@ the platform on any friction inside the band the check accepts (at its edges).""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -202,3 +203,57 @@ def test_the_sensing_stop_lands_on_any_friction_the_check_accepts(edge, planned)
     assert speed <= 0.03, (edge, planned, speed)
     assert height < 1e-4, (edge, planned, height)             # on the lower stops
     assert duration < 120.0
+
+
+def test_commissioning_the_real_cards_needs_the_robots_id(tmp_path, capsys):
+    code = main(["commission", "--backend", "devport", "--out", str(tmp_path / "hw.toml")])
+    assert code == 2 and "--robot-id ID" in capsys.readouterr().err
+    assert not (tmp_path / "hw.toml").exists()
+
+
+def commission_scaled(tmp_path, factor: float, *extra: str) -> tuple[int, RobotParams, Path]:
+    """`prs3 commission` on the emulated robot whose sliders have ``factor`` times the robot
+    file's friction (dry and viscous): (exit code, that robot, the hardware file)."""
+    robot = P.replace(dry_friction_factor=(factor,) * 3, viscous_friction_factor=(factor,) * 3)
+    robot.to_toml(tmp_path / "robot.toml")
+    out = tmp_path / "hw.toml"
+    code = main(["commission", "--out", str(out), "--emulated-robot",
+                 str(tmp_path / "robot.toml"), *extra])
+    return code, robot, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("factor", [0.75, 1.4])
+def test_robots_commissioned_near_the_bands_edges_pass_and_land_on_their_plan(tmp_path,
+                                                                             factor):
+    """The jogs themselves at the band's edges: a robot whose friction is 0.75 or 1.4 times
+    the robot file's passes (the jog reads friction above the robot file's low: 1.19-1.28 for
+    1.4; 0.73-0.75 for 0.75), and the sensing stop planned on its file lands it blind."""
+    code, robot, out = commission_scaled(tmp_path, factor, "--robot-id", "LAB-7")
+    assert code == 0
+    report = load_checked(out, P, 0x300, robot_id="LAB-7")
+    scales = np.array(report.friction_scales(P))
+    assert np.all((scales >= LOW) & (scales <= HIGH)), scales
+    assert np.all(np.abs(scales / factor - 1.0) < 0.2), scales    # what the jog reads
+    scale, tolerance = sensing_friction(P, report)
+    speed, height, _ = land_blind(robot, MotionConfig(friction_scale=scale,
+                                                      friction_tolerance=tolerance))
+    assert speed <= 0.03 and height < 1e-4, (speed, height)
+
+
+@pytest.mark.slow
+def test_commissioning_a_robot_whose_friction_is_outside_the_band_fails_naming_it(tmp_path,
+                                                                                  capsys):
+    """On the emulated robot whose sliders have 0.6 times the robot file's friction, the jogs
+    measure it and the commissioning fails on each slider's friction_volts; the file names the
+    robot it was made on, and deploy refuses it."""
+    code, _, out = commission_scaled(tmp_path, 0.6, "--robot-id", "LAB-7")
+    assert code == 4, capsys.readouterr().out
+    report = HardwareReport.load(out)
+    assert report.robot_id == "LAB-7" and not report.passed
+    scales = report.friction_scales(P)
+    assert all(s < LOW for s in scales), scales             # the jog reads 0.59-0.60
+    assert [p.split(" friction_volts")[0] for p in report.problems] == [
+        "axis 0", "axis 1", "axis 2"], report.problems
+    with pytest.raises(HardwareFileError, match="commissioning found problems"):
+        load_checked(out, P, 0x300, robot_id="LAB-7")

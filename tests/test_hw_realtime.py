@@ -113,6 +113,11 @@ def test_the_timing_check_measures_missed_deadlines_and_latency_on_an_injected_c
     assert "1.0 % of the deadlines missed, more than the 0.5 % allowed" in \
         result.problem(0.005, 3)
     assert "2 late periods in a row, more than the 1" in result.problem(0.02, 1)
+    # woken on time, but a 6 ms cycle: every write misses its deadline
+    slow = LateClock(compute=0.006)
+    result = check_host_timing(slow, 0.01, 10, slow.work)
+    assert result.wake_late.max() == 0.0 and result.missed == 10
+    assert result.longest_late_run == 10
     # a stall of whole periods goes on from the next period boundary, as the loop does
     stalled = LateClock({5: 0.035})
     check_host_timing(stalled, 0.01, 20)
@@ -149,7 +154,8 @@ def test_deploy_realtime_refuses_to_move_on_a_host_that_misses_its_deadlines(mon
         return clocks[-1]
 
     monkeypatch.setattr(realtime, "MonotonicClock", late_clock)
-    monkeypatch.setattr(realtime, "cycle_work", lambda params: lambda: clocks[-1].work())
+    monkeypatch.setattr(realtime, "cycle_work",
+                        lambda params, policy=None: lambda: clocks[-1].work())
     started = []
     monkeypatch.setattr("hw_bridge.card_server.start_card_server",
                         lambda *a, **k: started.append(a) or (_ for _ in ()).throw(
