@@ -14,6 +14,9 @@
    give its gravity voltage (half their sum) and friction voltage (half their difference), and
    the travel its counts per millimetre, against a ruler (the emulated plant, or the operator
    with a dial gauge).
+4. **The bands**: what the jogs measured, against the robot file's ``[tolerance]`` bands
+   (:func:`hw_bridge.hardware_file.value_problems`, which deploy applies again); the report
+   names the robot (``robot_id``, the serial or ID the operator gives).
 """
 
 from __future__ import annotations

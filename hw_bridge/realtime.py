@@ -215,11 +215,18 @@ class TimingCheck:
                 f"{1e3 * d['latency_p99_s']:.2f} ms, worst {1e3 * d['latency_worst_s']:.1f} ms; "
                 f"wake-up worst {1e3 * d['wake_worst_s']:.1f} ms late")
 
-    def problem(self, max_missed_share: float, max_late_run: int) -> str:
+    def problem(self, max_missed_share: float, max_late_run: int,
+                max_latency: float = math.inf) -> str:
         """Why the deadline cannot be held ("" when it can): more than ``max_missed_share`` of
-        the writes late, or more than ``max_late_run`` late in a row (the loop stops a run on
-        that many late cycles in a row)."""
+        the writes late, more than ``max_late_run`` late in a row (the loop stops a run on
+        that many late cycles in a row), or a 99th percentile of the sample-to-write latency
+        over ``max_latency`` [s] (what the work may take, leaving the rest of the deadline to
+        what the check does not time)."""
         reasons = []
+        p99 = float(np.percentile(self.latency, 99)) if self.periods else 0.0
+        if p99 > max_latency:
+            reasons.append(f"the cycle's computation took {1e3 * p99:.2f} ms (p99), more than "
+                           f"the {1e3 * max_latency:g} ms it may take")
         if self.missed_share > max_missed_share:
             reasons.append(f"{100 * self.missed_share:.1f} % of the deadlines missed, more "
                            f"than the {100 * max_missed_share:g} % allowed")
@@ -260,11 +267,13 @@ def cycle_work(params: RobotParams, policy: Policy | None = None,
     """The computation of one of the loop's cycles, for :func:`check_host_timing` on the
     cards' behalf (no card is touched): the observation of the home pose held (the
     environments' pipeline: the velocity estimate, forward kinematics, the reference and its
-    preview), ``policy``'s action on it (when given: a policy of its own, not the run's), the
-    slider observer's update and the dynamic model's gravity and volts. Cycles through
-    ``periods`` reference rows; compiled and run once before it is timed."""
-    from hw_bridge.motion import model_for, rest_pose
+    preview), ``policy``'s action on it (when given: a policy of its own, not the run's; else
+    the gravity hold), the safety layer's checks of the sensors and of the action, the slider
+    observer's update and the dynamic model's gravity and volts. Cycles through ``periods``
+    reference rows; compiled and run once before it is timed."""
+    from hw_bridge.motion import MotionConfig, brake_deceleration, model_for, rest_pose
     from hw_bridge.observer import SliderObserver
+    from hw_bridge.safety import SafetyConfig, SafetyLayer, floor_for
     from prs3_env.observation import ObservationBuilder, ObsLayout
     from prs3_env.references import sample_reference
     from prs3_env.references.presets import hold_home
@@ -280,17 +289,23 @@ def cycle_work(params: RobotParams, policy: Policy | None = None,
     builder.reset(q, rest_pose(params))
     observer = SliderObserver(model)
     observer.reset(q)
-    volts = np.zeros(3)
+    motion, safety = MotionConfig(), SafetyConfig()
+    guard = SafetyLayer(params, safety, model, brake_deceleration(model, motion),
+                        floor_for(params, safety, True, motion.max_overtravel))
+    hold = model.force_to_volts(model.gravity(q))
+    guard.start(q, hold, hold)
+    still, delay = np.zeros(3), 0.005
     step = {"k": 0}
 
     def work() -> object:
         k = step["k"] % periods
         step["k"] += 1
-        obs = builder.observe(q, k, volts, first=k == 0)
-        if policy is not None:
-            policy.predict(obs, deterministic=True)
-        gravity = model.gravity(q, builder.pose)
-        observer.update(q, volts, gravity, volts, 0.005)
+        obs = builder.observe(q, k, hold, first=k == 0)
+        action = hold if policy is None else policy.predict(obs, deterministic=True)[0]
+        pose = builder.pose
+        guard.check(q, still, pose, action, delay)    # the sensors' checks included
+        gravity = model.gravity(q, pose)
+        observer.update(q, hold, gravity, hold, delay)
         return model.force_to_volts(gravity)
 
     work()

@@ -113,6 +113,10 @@ def test_the_timing_check_measures_missed_deadlines_and_latency_on_an_injected_c
     assert "1.0 % of the deadlines missed, more than the 0.5 % allowed" in \
         result.problem(0.005, 3)
     assert "2 late periods in a row, more than the 1" in result.problem(0.02, 1)
+    # the computation's p99 against what it may take: 1.2 ms passes 3 ms, not 1 ms
+    assert result.problem(0.02, 3, 0.003) == ""
+    assert "the cycle's computation took 1.20 ms (p99), more than the 1 ms it may take" in \
+        result.problem(0.02, 3, 0.001)
     # woken on time, but a 6 ms cycle: every write misses its deadline
     slow = LateClock(compute=0.006)
     result = check_host_timing(slow, 0.01, 10, slow.work)
@@ -173,3 +177,31 @@ def test_deploy_realtime_refuses_to_move_on_a_host_that_misses_its_deadlines(mon
         main([*args, "--realtime-max-missed", "0.25"])
     assert "--realtime-check must be" in (main([*args, "--realtime-check", "-1"]) == 2
                                           and capsys.readouterr().err)
+
+
+def test_deploy_realtime_refuses_a_host_too_slow_for_the_cycles_computation(monkeypatch,
+                                                                            capsys):
+    """Woken on time, but the cycle's computation takes 3.5 ms, more than the 3 ms that leave
+    the card I/O, the policy's round trip and the log their 2 ms of the half period: refused
+    with the figure, no deadline missed in the check itself; a dry run is not checked."""
+    import hw_bridge.realtime as realtime
+    from prs3_cli.main import main
+
+    clock = LateClock(compute=0.0035)
+    monkeypatch.setattr(realtime, "MonotonicClock", lambda: clock)
+    monkeypatch.setattr(realtime, "cycle_work", lambda params, policy=None: clock.work)
+    monkeypatch.setattr("hw_bridge.card_server.start_card_server",
+                        lambda *a, **k: (_ for _ in ()).throw(RuntimeError("cards opened")))
+    args = ["deploy", "--policy", "pd_g", "--backend", "emulated", "--realtime", "--duration",
+            "1", "--reference", "hold"]
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    assert "0 missed deadlines" in captured.out and "median 3.500 ms" in captured.out
+    assert "the cycle's computation took 3.50 ms (p99), more than the 3 ms it may take" in \
+        captured.err
+    sleeps = clock.sleeps
+    with pytest.raises(RuntimeError, match="cards opened"):
+        main([*args, "--realtime-max-latency", "0.004"])
+    with pytest.raises(RuntimeError, match="cards opened"):
+        main([*args, "--dry-run", "--amplifiers-disabled"])
+    assert clock.sleeps == sleeps + 300            # the dry run: no check
