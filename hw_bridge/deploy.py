@@ -35,6 +35,7 @@ from hw_bridge.log_writer import FileFault
 from hw_bridge.loop import RunSummary
 from hw_bridge.motion import MotionConfig, model_for
 from hw_bridge.ownership import CardLock, CardsBusy, card_names
+from hw_bridge.realtime import MAX_LATENCY
 from hw_bridge.safety import SafetyConfig
 from prs3_env.references import Reference, sample_reference
 from prs3_env.robot.params import RobotParams
@@ -96,6 +97,10 @@ class DeploySettings:
     comedi_device: str = "/dev/comedi0"
     pcl_base: int = 0x300
     isa_access: str = "auto"
+    robot_id: str | None = None
+    realtime_check: float = 3.0
+    realtime_max_missed: float = 0.02
+    realtime_max_latency: float = MAX_LATENCY
     card_server: ServerAddress | None = None
     log_fault: FileFault | None = None
 
@@ -120,7 +125,7 @@ def _print(text: str, stream: Any = None) -> None:
 def _hardware_problem(s: DeploySettings) -> str:
     """Why the run may not start for want of a commissioned hardware file ("" if it may)."""
     from hw_bridge.commission import resource_problem
-    from hw_bridge.hardware_file import HardwareFileError, HardwareReport
+    from hw_bridge.hardware_file import HardwareFileError, load_checked
 
     if s.backend == "devport" and s.pci_resource and not s.dry_run and not s.force:
         problem = resource_problem(s.pci_resource)
@@ -128,8 +133,8 @@ def _hardware_problem(s: DeploySettings) -> str:
             return problem + " (--force runs anyway)"
     if s.hardware:
         try:
-            report = HardwareReport.load(s.hardware)
-            report.check_for(s.params, s.pcl_base, s.pci_resource if s.real else None)
+            load_checked(s.hardware, s.params, s.pcl_base, s.pci_resource if s.real else None,
+                         s.robot_id, require_id=s.real)
         except HardwareFileError as exc:
             return f"--hardware {s.hardware}: {exc}" + (" (--force runs anyway)" if s.real
                                                         else "")
@@ -160,20 +165,19 @@ def _configs(s: DeploySettings, say: Callable[[str], None],
     problem = _hardware_problem(s)
     if problem and not (s.force and s.real):
         raise DeployError(problem)
-    friction_scale, friction_tolerance = (1.0, 1.0, 1.0), MotionConfig.friction_tolerance
-    if s.hardware:
-        # commissioning measured each slider's friction: the sensing stop plans on it
-        from hw_bridge.hardware_file import HardwareFileError, HardwareReport
-        from hw_bridge.motion import MEASURED_FRICTION_TOLERANCE
+    # the sensing stop plans on each slider's friction as commissioned, when its file passed
+    from hw_bridge.hardware_file import HardwareReport, sensing_friction
 
-        try:
-            friction_scale = HardwareReport.load(s.hardware).friction_scales(params)
-            friction_tolerance = MEASURED_FRICTION_TOLERANCE
-            say("each slider's friction as commissioned: " + ", ".join(
-                f"{x:.2f}" for x in friction_scale) + " times the robot file's")
-        except HardwareFileError as exc:
-            warn(f"--hardware {s.hardware}: {exc}; the sensing stop plans on the robot file's "
-                 "friction")
+    if s.hardware and not problem:
+        friction_scale, friction_tolerance = sensing_friction(params,
+                                                              HardwareReport.load(s.hardware))
+        say("each slider's friction as commissioned: " + ", ".join(
+            f"{x:.2f}" for x in friction_scale) + " times the robot file's")
+    else:
+        if s.hardware:
+            warn(f"--hardware {s.hardware} did not pass its checks: the sensing stop plans on "
+                 "the robot file's friction")
+        friction_scale, friction_tolerance = sensing_friction(params, None)
     try:
         safety = SafetyConfig(max_volts=s.max_volts)
         motion = MotionConfig(lower_speed=s.lower_speed, rise_speed=s.rise_speed,
@@ -237,6 +241,44 @@ def cycles_bound(s: DeploySettings, motion: MotionConfig) -> int:
         params.stroke / motion.rise_speed + motion.hold_time + motion.liftoff_time + 1.0)
     landings = 0.0 if s.dry_run else 2.0 * landing_time_bound(params, motion)
     return int(math.ceil((rise + _run_duration(s) + landings) / params.control_period))
+
+
+def check_host_timing(s: DeploySettings, cpu: int, say: Callable[[str], None]) -> None:
+    """``--realtime``'s timing check before any card opens (paced runs but dry runs, which move
+    nothing and put no deadline on the policy): for ``realtime_check`` seconds the host paces
+    the loop's periods in a thread scheduled as the loop will be, running a cycle's
+    computation (:func:`hw_bridge.realtime.cycle_work`) between each wake-up and the moment
+    that stands for the DAC write; the figures are said, and :class:`DeployError` refuses the
+    run when more than ``realtime_max_missed`` of the deadlines were missed, more periods in a
+    row than ``max_late_cycles``, or the computation's p99 took longer than
+    ``realtime_max_latency`` [s]."""
+    from agents.resolve import make_policy
+    from hw_bridge.realtime import MonotonicClock, check_in_realtime_thread, cycle_work
+
+    seconds, share, latency = s.realtime_check, s.realtime_max_missed, s.realtime_max_latency
+    if not (math.isfinite(seconds) and seconds >= 0.0):
+        raise DeployError(f"--realtime-check must be a number of seconds >= 0, got {seconds}")
+    if not 0.0 <= share <= 1.0:
+        raise DeployError(f"--realtime-max-missed must be a share in [0, 1], got {share}")
+    if not latency > 0.0:
+        raise DeployError("--realtime-max-latency must be a positive number of seconds, got "
+                          f"{latency}")
+    periods = round(seconds / s.params.control_period)
+    if periods == 0:
+        return
+    # the policy's own computation counts too: a copy of it, never the run's
+    work = cycle_work(s.params, make_policy(s.policy, s.params))
+    result, missing = check_in_realtime_thread(MonotonicClock(), s.params.control_period,
+                                               periods, work, cpu=cpu)
+    say(f"host timing on CPU {cpu}" + (f" (without {', '.join(missing)})" if missing else "")
+        + f": {result.describe()}")
+    problem = result.problem(share, s.max_late_cycles, latency)
+    if problem:
+        raise DeployError(
+            f"not started: this host cannot hold the {1e3 * s.params.control_period:g} ms "
+            f"deadline now: {problem}. Stop what else runs on it (or give the loop a CPU of its "
+            "own, --cpu), use a PREEMPT_RT kernel, or set --realtime-max-missed and "
+            "--realtime-max-latency if you accept it (docs/hardware.md)")
 
 
 def _check_policy(s: DeploySettings) -> None:
@@ -458,6 +500,8 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
     # another where there is one
     others = sorted(set(os.sched_getaffinity(0)) - {cpu})
     side_cpu = others[0] if others else cpu
+    if (s.realtime or s.real) and not s.dry_run:
+        check_host_timing(s, cpu, say)
     procs = _Processes()
     summary: RunSummary | None = None
     try:

@@ -11,6 +11,7 @@ import dataclasses
 import sys
 from typing import TYPE_CHECKING
 
+from prs3_cli import commission, host_timing
 from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
@@ -89,6 +90,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep.add_argument("--isa-access", choices=("auto", "ioperm", "devport"), default="auto",
                      help="devport, comedi: the PCL-833's ports by ioperm or /dev/port (auto: "
                           "ioperm where granted)")
+    host_timing.add_arguments(dep)
+    commission.add_deploy_arguments(dep)
     dep.set_defaults(func=run)
 
 
