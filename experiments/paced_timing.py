@@ -13,8 +13,9 @@ cycles) and reads every cycle's timing from its log. The loads:
 
 Figures per run: the wake-up lateness and the DAC write's lateness against the cycle's deadline
 (median, p99, p99.9, worst, in ms), deadlines missed (a DAC write more than half a period late),
-how the run ended; and what :func:`hw_bridge.realtime.check_host_timing` (the check ``prs3
-deploy --realtime`` makes before moving) measured under the same load. Written as JSON.
+how the run ended; what :func:`hw_bridge.realtime.check_host_timing` (the check ``prs3
+deploy --realtime`` makes before moving) measured under the same load, and the emulated cards'
+round trips (:func:`card_round_trips`). Written as JSON.
 """
 
 from __future__ import annotations
@@ -79,6 +80,41 @@ def read_log(path: str | Path, period: float) -> dict[str, Any]:
             "missed_share": float(np.mean(write > 0.5 * period))}
 
 
+def card_round_trips(cpu: int, n: int = 300) -> dict[str, float]:
+    """Medians and 99th percentiles [s] of a counter read and of a DAC write (with its flush)
+    through the emulated cards' server, the server on the CPU the paced deploy gives it and
+    the platform resting at 0x800 (nothing moves: the plant is never advanced)."""
+    from hw_bridge.backends import EmulatedBackend
+    from hw_bridge.card_server import EmulatorSpec, RemoteCards, start_card_server
+    from hw_bridge.motion import rest_pose, rest_positions
+    from prs3_env.robot.params import RobotParams
+
+    params = RobotParams.default()
+    side = sorted(set(os.sched_getaffinity(0)) - {cpu}) or [cpu]
+    spec = EmulatorSpec(RobotParams.default_as_built().to_toml_string(),
+                        tuple(float(x) for x in rest_pose(params)), {})
+    server, address = start_card_server(spec, realtime=(70, side[0]))
+    cards = RemoteCards(address)
+    try:
+        backend = EmulatedBackend(params, cards, realtime=True)
+        backend.start(rest_positions(params))
+        reads, writes = [], []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            backend.read()
+            t1 = time.perf_counter()
+            backend.write(np.zeros(3))
+            cards.flush()
+            reads.append(t1 - t0)
+            writes.append(time.perf_counter() - t1)
+    finally:
+        cards.shutdown()
+        server.join(30)
+    return {"read_median_s": float(np.median(reads)), "read_p99_s": float(np.percentile(reads, 99)),
+            "write_median_s": float(np.median(writes)),
+            "write_p99_s": float(np.percentile(writes, 99))}
+
+
 def measure(load: str, duration: float, with_stops: bool, check_seconds: float,
             cpu: int) -> dict[str, Any]:
     """One paced deploy of ``duration`` [s] under ``load``, then the start-up check under it."""
@@ -116,12 +152,13 @@ def measure(load: str, duration: float, with_stops: bool, check_seconds: float,
         check, missing = check_in_realtime_thread(
             MonotonicClock(), params.control_period,
             round(check_seconds / params.control_period), cycle_work(params), cpu=cpu)
+        cards = card_round_trips(cpu)
     finally:
         stop(load_procs)
     return {"load": load, "duration_s": duration, "with_stops": with_stops,
             "loadavg": [before, after], "exit_code": done.returncode,
             "ended": ended if isinstance(ended, str) else ended[0], **figures,
-            "check": check.as_dict(), "not_granted": missing}
+            "check": check.as_dict(), "not_granted": missing, "cards": cards}
 
 
 def format_result(r: dict[str, Any]) -> str:
@@ -136,7 +173,10 @@ def format_result(r: dict[str, Any]) -> str:
             f"{r['ended']}\n      start-up check ({c['periods']} periods): missed "
             f"{c['missed']} ({100 * c['missed_share']:.2f} %), sample-to-write median "
             f"{1e3 * c['latency_median_s']:.3f} p99 {1e3 * c['latency_p99_s']:.2f} worst "
-            f"{1e3 * c['latency_worst_s']:.1f} ms")
+            f"{1e3 * c['latency_worst_s']:.1f} ms\n      emulated cards: counter read median "
+            f"{1e3 * r['cards']['read_median_s']:.2f} p99 {1e3 * r['cards']['read_p99_s']:.2f} "
+            f"ms, DAC write median {1e3 * r['cards']['write_median_s']:.2f} p99 "
+            f"{1e3 * r['cards']['write_p99_s']:.2f} ms")
 
 
 def main(argv: list[str] | None = None) -> int:
