@@ -91,8 +91,8 @@ def card_round_trips(cpu: int, n: int = 300) -> dict[str, float]:
 
     params = RobotParams.default()
     side = sorted(set(os.sched_getaffinity(0)) - {cpu}) or [cpu]
-    spec = EmulatorSpec(RobotParams.default_as_built().to_toml_string(),
-                        tuple(float(x) for x in rest_pose(params)), {})
+    z, roll, pitch = (float(x) for x in rest_pose(params))
+    spec = EmulatorSpec(RobotParams.default_as_built().to_toml_string(), (z, roll, pitch), {})
     server, address = start_card_server(spec, realtime=(70, side[0]))
     cards = RemoteCards(address)
     try:
