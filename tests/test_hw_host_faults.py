@@ -166,7 +166,7 @@ def test_commission_is_refused_while_a_run_holds_the_cards(tmp_path, capsys):
     held = CardLock(card_names(pci_resource=str(resource), pcl_base=0x300))
     try:
         assert main(["commission", "--out", str(tmp_path / "hw.toml"), "--backend", "devport",
-                     "--pci-resource", str(resource), "--yes"]) == 2
+                     "--pci-resource", str(resource), "--robot-id", "lab-1", "--yes"]) == 2
         err = capsys.readouterr().err
         assert f"held by PID {os.getpid()}" in err and len(err.strip().splitlines()) == 1
     finally:
