@@ -16,8 +16,21 @@ from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
 BACKENDS = ("emulated", "devport", "comedi")
 
 
+#: the robot ID a commissioning on the emulator records unless --robot-id gives one
+EMULATED_ROBOT_ID = "emulator"
+
+
 def _int(text: str) -> int:
     return int(text, 0)
+
+
+def add_deploy_arguments(parser: argparse.ArgumentParser) -> None:
+    """``prs3 deploy``'s option naming the robot its hardware file must be of."""
+    parser.add_argument("--robot-id", default=None,
+                        help="the serial or ID of the robot in front of you (its label): the "
+                             "hardware file must have been commissioned on it (default: the "
+                             "robot file's robot_id; required on the real cards when that is "
+                             "empty)")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +38,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                             "each axis, write the hardware file")
     com.add_argument("--out", required=True, help="the hardware file to write (TOML)")
     com.add_argument("--backend", choices=BACKENDS, default="emulated")
+    com.add_argument("--robot-id", default=None,
+                     help="the serial or ID of the robot (its label), written into the "
+                          "hardware file: deploy refuses the file on another robot (required "
+                          f"on the real cards; emulated: {EMULATED_ROBOT_ID!r})")
     com.add_argument("--robot", help="robot file (TOML)")
     com.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
     com.add_argument("--pcl-base", type=_int, default=0x300,
@@ -83,6 +100,12 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < args.max_volts <= 1.0:
         print("prs3 commission: --max-volts must lie in (0, 1] V", file=sys.stderr)
         return 2
+    robot_id = args.robot_id or params.robot_id or (
+        EMULATED_ROBOT_ID if args.backend == "emulated" else "")
+    if not robot_id.strip():
+        print("prs3 commission: name the robot the hardware file is for: --robot-id ID (the "
+              "serial or ID on its label), or robot_id in the robot file", file=sys.stderr)
+        return 2
     settings = JogSettings(max_volts=args.max_volts)
     sysfs = args.sysfs
     backend: CardBackend
@@ -118,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     if args.backend != "emulated":
         from hw_bridge.access import CardAccess
         from hw_bridge.comedi import ComediError
+        from hw_bridge.ownership import CardLock, CardsBusy, card_names
 
         resource = args.pci_resource or (pci.resource if pci is not None else None)
         if resource is None and args.backend == "devport":
@@ -130,9 +154,17 @@ def run(args: argparse.Namespace) -> int:
             if answer.strip().lower() != "yes":
                 print("prs3 commission: not started", file=sys.stderr)
                 return 1
-        access = CardAccess(True, pci_resource=resource if args.backend == "devport" else None,
-                            comedi_device=args.comedi_device if args.backend == "comedi"
-                            else None, pcl_base=args.pcl_base, isa_access=args.isa_access)
+        pci_file = resource if args.backend == "devport" else None
+        comedi = args.comedi_device if args.backend == "comedi" else None
+        try:
+            # one owner per card set: refused while a run (or another commissioning) holds them
+            owner = CardLock(card_names(pci_resource=pci_file, comedi_device=comedi,
+                                        pcl_base=args.pcl_base), role="prs3 commission")
+        except (CardsBusy, OSError) as exc:
+            print(f"prs3 commission: {exc}", file=sys.stderr)
+            return 2
+        access = CardAccess(True, pci_resource=pci_file, comedi_device=comedi,
+                            pcl_base=args.pcl_base, isa_access=args.isa_access, owner=owner)
         try:
             backend = access.open(params)
         except (PortOpenError, ComediError, ValueError) as exc:
@@ -140,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         ruler = NoRuler() if args.no_ruler else OperatorRuler()
     report = run_commissioning(backend, params, ruler, pci, pci_problem, settings,
-                               args.backend, log=lambda text: print(f"  {text}"))
+                               args.backend, log=lambda text: print(f"  {text}"),
+                               robot_id=robot_id)
     report.save(args.out)
     if pci is not None:
         print(f"PCI-1720 at {pci.bdf}, I/O BAR 0x{pci.bar2[0]:X}-0x{pci.bar2[1]:X}; range "
@@ -154,5 +187,6 @@ def run(args: argparse.Namespace) -> int:
               f": {'ok' if axis.passed else 'FAILED'}")
     for problem in report.problems:
         print(f"problem: {problem}")
-    print(f"hardware file: {args.out} ({'passed' if report.passed else 'FAILED'})")
+    print(f"hardware file of robot {robot_id!r}: {args.out} "
+          f"({'passed' if report.passed else 'FAILED'})")
     return 0 if report.passed else 4
