@@ -71,7 +71,8 @@ def low_tracking(params: RobotParams = P, duration: float = 1.0) -> MultiSine:
     """Heave 15 mm at 1 s (94 mm/s at most), roll and pitch 0.03 rad at 1.5 and 1.7 s, about
     the pose 30 mm of slider travel above the lower stops (a short rise and landing)."""
     centre = rest_pose(params) + np.array([0.03, 0.0, 0.0])
-    return MultiSine(center=tuple(float(x) for x in centre), amplitude=(0.015, 0.03, 0.03),
+    z, roll, pitch = (float(x) for x in centre)
+    return MultiSine(center=(z, roll, pitch), amplitude=(0.015, 0.03, 0.03),
                      period=(1.0, 1.5, 1.7), phase=(0.0, 0.0, 0.0), duration=duration)
 
 
@@ -165,7 +166,8 @@ def one_run(kill: Kill, dac_delay: float = DEFAULT_COMPUTE_DELAY,
     with tempfile.TemporaryDirectory(prefix="prs3-kill-") as folder:
         f = Path(folder)
         built = RobotParams.default_as_built()
-        spec = EmulatorSpec(built.to_toml_string(), tuple(float(x) for x in rest_pose(P)),
+        z, roll, pitch = (float(x) for x in rest_pose(P))
+        spec = EmulatorSpec(built.to_toml_string(), (z, roll, pitch),
                             {"dac_delay": dac_delay})
         server, address = start_card_server(spec, str(f / "journal.csv"), str(f / "state.json"))
         loop = mp.get_context("fork").Process(target=_loop, args=(address, kill, folder,

@@ -107,6 +107,14 @@ class CardBackend:
     def zero(self) -> None:
         self.dac.zero()
 
+    def now(self) -> float:
+        """The deadlines' time base [s] (each kind of cards has its own)."""
+        raise NotImplementedError
+
+    def wait_until(self, deadline: float) -> float:
+        """Wait for ``deadline`` [s] on :meth:`now`'s time base; returns the lateness [s]."""
+        raise NotImplementedError
+
     def close(self) -> None:
         for part in (self.dac, self.io):
             close = getattr(part, "close", None)
