@@ -134,22 +134,29 @@ def default_loop_cpu(system: RealtimeSystem | None = None) -> int:
     return max((system or LinuxSystem()).cpus())
 
 
+def schedule_thread(system: RealtimeSystem, priority: int, cpu: int | None) -> list[str]:
+    """The calling thread at SCHED_FIFO ``priority``, pinned to ``cpu`` (default:
+    :func:`default_loop_cpu`), each where allowed; returns what could not be done."""
+    missing = []
+    try:
+        system.set_fifo(priority)
+    except (PermissionError, OSError, AttributeError):
+        missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
+    target = default_loop_cpu(system) if cpu is None else cpu
+    try:
+        system.pin(target)
+    except (OSError, ValueError):
+        missing.append(f"CPU affinity to core {target}")
+    return missing
+
+
 def realtime_setup(priority: int = 80, cpu: int | None = None,
                    system: RealtimeSystem | None = None) -> list[str]:
     """SCHED_FIFO at ``priority``, pinned to ``cpu`` (default: :func:`default_loop_cpu`),
     mlockall and a frozen garbage collector, each where allowed; returns what could not be
     done (the loop runs anyway)."""
     sysm = system or LinuxSystem()
-    missing = []
-    try:
-        sysm.set_fifo(priority)
-    except (PermissionError, OSError, AttributeError):
-        missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
-    target = default_loop_cpu(sysm) if cpu is None else cpu
-    try:
-        sysm.pin(target)
-    except (OSError, ValueError):
-        missing.append(f"CPU affinity to core {target}")
+    missing = schedule_thread(sysm, priority, cpu)
     try:
         sysm.lock_memory()
     except (OSError, AttributeError):
@@ -331,16 +338,7 @@ def check_in_realtime_thread(clock: Clock, period: float, periods: int,
     out: dict[str, Any] = {}
 
     def body() -> None:
-        missing = []
-        try:
-            sysm.set_fifo(priority)
-        except (PermissionError, OSError, AttributeError):
-            missing.append("SCHED_FIFO (needs root or CAP_SYS_NICE)")
-        target = default_loop_cpu(sysm) if cpu is None else cpu
-        try:
-            sysm.pin(target)
-        except (OSError, ValueError):
-            missing.append(f"CPU affinity to core {target}")
+        missing = schedule_thread(sysm, priority, cpu)
         try:
             out["check"] = check_host_timing(clock, period, periods, work, late_share)
         except BaseException as exc:  # noqa: BLE001 - raised again in the caller
