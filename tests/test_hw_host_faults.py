@@ -321,8 +321,29 @@ def test_a_reference_out_of_the_workspace_is_refused_before_the_cards(tmp_path, 
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "--reference" in err and "leaves the workspace at t = " in err, err
-    assert time.monotonic() - start < 60.0             # no hang (a generous guard)
+    assert time.monotonic() - start < WAIT             # no hang (a guard, not the verdict)
     assert not (tmp_path / "journal.csv").exists() and not (tmp_path / "run.csv").exists()
+
+
+def _deploy_in_a_process(log: Path, journal: Path, state: Path,
+                         duration: float) -> subprocess.Popen:
+    """``prs3 deploy`` of Paden-Panja held at the reference's first pose, in a process of its
+    own, on emulated cards named by ``state``."""
+    cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
+           "--start", "pose", "--duration", str(duration), "--log", str(log),
+           "--journal", str(journal), "--emulator-state", str(state)]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _wait_for_rows(proc: subprocess.Popen, log: Path, rows: int) -> None:
+    """Until ``log`` holds ``rows`` cycles, the run still going (the wall clock only guards
+    against a hung machine)."""
+    start = time.monotonic()
+    while len(rows_of(log)) < rows:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - start < WAIT
+        time.sleep(0.02)
 
 
 @pytest.mark.slow
@@ -330,23 +351,15 @@ def test_a_second_deploy_on_cards_a_run_holds_is_refused_with_its_pid(tmp_path, 
     first = tmp_path / "first"
     first.mkdir()
     state = tmp_path / "state.json"
-    cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
-           "--start", "pose", "--duration", "6", "--log", str(first / "run.csv"),
-           "--journal", str(tmp_path / "journal.csv"), "--emulator-state", str(state)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = _deploy_in_a_process(first / "run.csv", tmp_path / "journal.csv", state, 6.0)
     try:
-        start = time.monotonic()
-        while len(rows_of(first / "run.csv")) < 100:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - start < WAIT
-            time.sleep(0.05)
+        _wait_for_rows(proc, first / "run.csv", 100)
         # the same card set (the emulator's state file), another log
         begun = time.monotonic()
         code = main(["deploy", "--policy", "paden_panja", "--start", "pose", "--duration", "6",
                      "--log", str(tmp_path / "second.csv"), "--emulator-state", str(state)])
         err = capsys.readouterr().err
-        assert time.monotonic() - begun < 60.0
+        assert time.monotonic() - begun < WAIT         # no hang (a guard, not the verdict)
         assert code == 2 and f"held by PID {proc.pid} (prs3 deploy)" in err, err
         assert len(err.strip().splitlines()) == 1
         # the first run went on undisturbed and landed
@@ -412,7 +425,9 @@ def test_cards_that_die_mid_run_end_deploy_within_seconds_with_nothing_left_runn
         deploy(_settings(tmp_path, card_server=address, emulator_state=None, duration=20.0),
                say=lambda text: None, warn=lambda text: None)
     ended = time.monotonic()
-    assert killed and ended - killed[0] < 30.0          # a generous guard on "seconds"
+    # no hang: deploy's own stop timeouts (card server 10 s, supervisor 10 + 5 s) end it;
+    # the wall clock only guards against a hung machine
+    assert killed and ended - killed[0] < WAIT
     assert caught.value.code == FAILED and "the run failed" in str(caught.value)
     assert "the supervisor could not land it" in str(caught.value)   # no cards to reach
     assert [p for p in mp.active_children() if p.pid != server.pid] == []
@@ -468,17 +483,10 @@ def test_the_supervisor_lands_on_a_full_disk(tmp_path):
 def test_the_supervisor_holds_the_cards_while_it_lands_after_a_sigkill(tmp_path):
     state = tmp_path / "state.json"
     names = card_names(emulator_state=str(state))
-    cmd = [sys.executable, "-m", "prs3_cli.main", "deploy", "--policy", "paden_panja",
-           "--start", "pose", "--duration", "8", "--log", str(tmp_path / "run.csv"),
-           "--journal", str(tmp_path / "journal.csv"), "--emulator-state", str(state)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = _deploy_in_a_process(tmp_path / "run.csv", tmp_path / "journal.csv", state, 8.0)
     try:
+        _wait_for_rows(proc, tmp_path / "run.csv", 200)
         start = time.monotonic()
-        while len(rows_of(tmp_path / "run.csv")) < 200:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - start < WAIT
-            time.sleep(0.02)
         with pytest.raises(CardsBusy, match=f"PID {proc.pid} \\(prs3 deploy\\)"):
             CardLock(names)
         os.kill(proc.pid, signal.SIGKILL)
