@@ -147,10 +147,11 @@ class BatchedVecEnv(VecEnv):
 
 
 def _single(info: dict[str, Any], i: int) -> dict[str, Any]:
-    """Environment i's entries of a vector info (those its mask marks)."""
-    return {k: v[i] for k, v in info.items()
+    """Environment i's entries of a vector info (those its mask marks; a nested dict such as
+    ``metrics`` by its own masks)."""
+    return {k: _single(v, i) if isinstance(v, dict) else v[i] for k, v in info.items()
             if not k.startswith("_") and k not in ("final_obs", "final_info")
-            and info.get("_" + k, np.ones(len(v), bool))[i]}
+            and (isinstance(v, dict) or info.get("_" + k, np.ones(len(v), bool))[i])}
 
 
 def make_batched_vec_env(env_id: str, n_envs: int, seed: int | None = None,

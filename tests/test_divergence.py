@@ -69,9 +69,10 @@ def test_the_nine_step_sequence_ends_in_a_physics_failure_with_sane_numbers(robo
     assert terminated and len(steps) == 7, [s[3]["failure"] for s in steps]
     assert info["failure"].startswith("physics: loop-closure gap"), info["failure"]
     assert info["constraint_violation"] > 1e-3  # the gap that diverged is reported
-    bound = env.unwrapped.reward_options
-    assert -bound.failure_cost(1000, 7) - bound.step_cost_bound <= reward < -1000
-    assert reward == info["reward_tracking"] + info["reward_effort"] + info["reward_failure"]
+    low, _ = env.unwrapped.reward_options.step_range()
+    assert low <= reward <= 0.0 and info["reward_healthy"] == 0.0  # the failing step
+    assert reward == (info["reward_healthy"] + info["reward_tracking"] + info["reward_effort"]
+                      + info["reward_failure"])
     for obs, _, _, info in steps:
         assert_physical(env, obs, info)
     # from the last valid state: the terminal observation's positions are the last valid ones
@@ -131,8 +132,9 @@ def test_a_state_beyond_each_limit_ends_the_episode_from_the_last_valid_state(ro
         info["failure"]
     assert_physical(env, obs, info)
     assert info["q"] == pytest.approx(before["q"])  # the last valid state's
+    assert info["reward_healthy"] == 0.0
     assert reward == pytest.approx(
-        info["reward_tracking"] + info["reward_effort"] - u.reward_options.failure_cost(1000, 3))
+        info["reward_tracking"] + info["reward_effort"] - u.reward_options.failure_cost)
     env.close()
 
 
@@ -157,13 +159,13 @@ def test_random_full_scale_commands_always_end_with_sane_numbers(robot):
     env = gym.make("PRS3-Track-v0", robot=violent(robot))
     rng = np.random.default_rng(7)
     kinds = set()
-    bound = env.unwrapped.reward_options
+    low, high = env.unwrapped.reward_options.step_range()
     for _ in range(80):
         commands = rng.choice([-10.0, -5.0, 0.0, 5.0, 10.0], size=(40, 3))
         steps = run(env, commands, at_home(robot))
         assert steps[-1][2], "every full-scale sequence crashes"
         for obs, reward, _, info in steps:
-            assert -bound.failure_cost(1000, 0) - bound.step_cost_bound <= reward <= 0.0
+            assert low <= reward <= high
             assert_physical(env, obs, info)
         kinds.add(steps[-1][3]["failure"].split(":")[0])
     assert "end_stop" in kinds

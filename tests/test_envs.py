@@ -128,8 +128,9 @@ def test_tracking_with_a_pd_policy_is_accurate_and_the_loops_stay_closed(robot):
     assert rms < 1e-3, f"RMS slider error {rms * 1e3:.3f} mm"
     assert max(gaps) < 10e-6
     assert pose_gap < 1e-5
-    assert reward == info["reward_tracking"] + info["reward_effort"] + info["reward_failure"]
-    assert info["reward_failure"] == 0.0
+    assert reward == (info["reward_healthy"] + info["reward_tracking"] + info["reward_effort"]
+                      + info["reward_failure"])
+    assert info["reward_failure"] == 0.0 and info["reward_healthy"] == 1.0
     env.close()
 
 
@@ -181,8 +182,9 @@ def test_falling_robot_terminates_at_an_end_stop(robot):
     assert info["failure"].startswith("end_stop")
     assert np.min(info["q"]) < robot.slider_min + 1e-3
     opt = env.unwrapped.reward_options
-    assert info["reward_failure"] == -opt.failure_cost(1000, steps)  # 10 s reference
-    assert reward == info["reward_tracking"] + info["reward_effort"] + info["reward_failure"]
+    assert info["reward_failure"] == -opt.failure_cost and info["reward_healthy"] == 0.0
+    assert reward == (info["reward_healthy"] + info["reward_tracking"] + info["reward_effort"]
+                      + info["reward_failure"])
     drop = robot.home_slider_position - (robot.slider_min + env.unwrapped.end_stop_margin)
     assert steps * 0.01 == pytest.approx(free_fall_time(robot, drop), rel=0.05)
     env.close()

@@ -177,7 +177,8 @@ def test_the_stable_baselines3_adapter_steps_ends_and_reports_like_a_vec_env():
     assert all(i["TimeLimit.truncated"] for i in infos)
     assert infos[0]["terminal_observation"].shape == (57,)
     assert infos[0]["episode"]["l"] == 10  # VecMonitor saw the whole episode
-    assert abs(infos[0]["episode"]["r"]) < 1.0  # the hold tracks a still reference
+    # the hold tracks a still reference: ten healthy rewards, nearly no cost
+    assert 9.9 < infos[0]["episode"]["r"] <= 10.0
     with pytest.raises(ValueError, match="SAME_STEP"):
         BatchedVecEnv(gym.make_vec("PRS3-Track-v0", num_envs=2,
                                    vectorization_mode="vector_entry_point").unwrapped)
@@ -206,6 +207,8 @@ def test_the_single_environment_reproduces_its_recorded_runs(case):
     recorded = np.load(REFERENCE)
     run = env_case(case)
     for key, values in run.items():
+        if key == "reward":  # recorded with the reward before issue 23 (test_reward.py pins it)
+            continue
         np.testing.assert_allclose(np.asarray(values, dtype=float),
                                    recorded[f"{case}/{key}"].astype(float),
                                    rtol=1e-12, atol=1e-9, err_msg=f"{case}: {key}")

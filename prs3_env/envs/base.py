@@ -26,12 +26,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import ArrayLike, NDArray
 
 from prs3_env.action import NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.batch import RESET_OPTIONS, EnvBatch, EnvSettings, ReferenceSource
-from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
+from prs3_env.envs.options import (
+    PhysicsLimits,
+    RandomizationOptions,
+    RewardOptions,
+    plain_spec,
+    sim_options_of,
+)
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference, ReferenceSamples
 from prs3_env.robot import sensors
@@ -89,6 +96,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # The same for every instance. "human" opens MuJoCo's viewer, which needs a display:
     # asking for it on a headless machine raises at construction, naming the problem.
     metadata: dict[str, Any] = {"render_modes": RENDER_MODES, "render_fps": 100}
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -99,8 +107,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         action_latency: int = 0,
         compute_delay: float = DEFAULT_COMPUTE_DELAY,
         render_mode: str | None = None,
-        sim_options: SimOptions | None = None,
-        reward: RewardOptions | None = None,
+        sim_options: SimOptions | Mapping[str, Any] | None = None,
+        reward: RewardOptions | Mapping[str, Any] | None = None,
         preview: tuple[int, ...] = DEFAULT_PREVIEW,
         velocity_cutoff_hz: float = 20.0,
         end_stop_margin: float = 1e-4,
@@ -109,11 +117,16 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         camera_name: str | None = "front",
         action_scale: str = "volts",
         reset_noise_scale: float | tuple[float, float] = 0.0,
-        physics_limits: PhysicsLimits | None = None,
+        physics_limits: PhysicsLimits | Mapping[str, float] | None = None,
         camera_id: int | None = None,
         default_camera_config: Mapping[str, Any] | None = None,
         max_geom: int = 1000,
         visual_options: Mapping[int, bool] | None = None,
+        healthy_reward: float | None = None,
+        tracking_weight: float | None = None,
+        tracking_scales: tuple[float, ...] | None = None,
+        effort_weight: float | None = None,
+        failure_cost: float | None = None,
     ) -> None:
         #: the robot the simulator builds (as built, when its file says how it differs from its
         #: drawing); ``params`` is its drawing: what a controller knows
@@ -140,13 +153,16 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise ValueError(f"end_stop_margin must be a non-negative distance [m], "
                              f"got {end_stop_margin}")
         self.randomization = RandomizationOptions.of(randomization)
-        self.reward_options = reward if reward is not None else RewardOptions()
-        if not isinstance(self.reward_options, RewardOptions):
-            raise TypeError(f"reward must be RewardOptions, got {type(reward).__name__}")
-        self.physics_limits = physics_limits if physics_limits is not None else PhysicsLimits()
-        if not isinstance(self.physics_limits, PhysicsLimits):
-            raise TypeError(f"physics_limits must be PhysicsLimits, got "
-                            f"{type(physics_limits).__name__}")
+        #: the reward (:class:`~prs3_env.envs.options.RewardOptions`), from ``reward=`` or the
+        #: plain keywords
+        self.reward_options = RewardOptions.of(
+            reward, healthy_reward=healthy_reward, tracking_weight=tracking_weight,
+            tracking_scales=tracking_scales, effort_weight=effort_weight,
+            failure_cost=failure_cost)
+        self.physics_limits = PhysicsLimits.of(physics_limits)
+        sim_options = sim_options_of(sim_options)
+        self.sim_options = sim_options
+        preview = tuple(preview)
         self.action_scale = check_action_scale(action_scale)
         self.reset_noise_scale = reset_noise_halfwidths(reset_noise_scale)
         self.sensor_noise = float(sensor_noise)
@@ -198,6 +214,18 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._renderer: Any = None
         self._started = False
         self._ended = ""
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The environment's :class:`~gymnasium.envs.registration.EnvSpec` (``gymnasium.make``
+        sets it); its ``kwargs`` hold the options as plain data (:func:`~prs3_env.envs.options.
+        plain_kwargs`), so ``gymnasium.make(env.spec)`` and ``EnvSpec.from_json(env.spec.
+        to_json())`` build the same environment."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = plain_spec(value)
 
     @property
     def model(self) -> Any:

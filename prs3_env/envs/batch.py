@@ -54,6 +54,9 @@ from prs3_env.sim.plant import Plant, PlantPerturbation
 
 ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
 RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
+#: The reward's terms in ``info``, in :data:`~prs3_env.envs.kernel.TERMS`' order: they sum to
+#: the reward exactly.
+REWARD_TERMS = ("reward_healthy", "reward_tracking", "reward_effort", "reward_failure")
 
 
 @dataclass(frozen=True)
@@ -148,10 +151,7 @@ class EnvBatch:
         c[kernel.END_STOP_LOW] = p.slider_min + self.end_stop_margin
         c[kernel.END_STOP_HIGH] = p.slider_max - self.end_stop_margin
         c[kernel.ROD_MIN], c[kernel.ROD_MAX] = p.rod_elevation_min, p.rod_elevation_max
-        c[kernel.TRACKING_SCALE] = opt.tracking_scale
-        c[kernel.TRACKING_WEIGHT] = opt.tracking_weight
-        c[kernel.EFFORT_WEIGHT] = opt.effort_weight
-        c[kernel.STEP_COST_BOUND] = opt.step_cost_bound
+        c[kernel.REWARD_AT:kernel.REWARD_AT + kernel.REWARD_CONSTANTS] = opt.constants
         c[kernel.NORMALIZED] = 1.0 if self.normalized_action is not None else 0.0
         limits = self.physics_limits
         c[kernel.MAX_GAP] = limits.max_gap
@@ -260,6 +260,8 @@ class EnvBatch:
         self.pending[i] = 0.0
         floats[kernel.LAST_APPLIED:kernel.LAST_APPLIED + 3] = 0.0
         floats[kernel.NOISE:kernel.NOISE + 3] = 0.0
+        floats[kernel.SQUARED_ERROR:kernel.SQUARED_ERROR + 3] = 0.0
+        floats[kernel.SATURATED] = 0.0
         # homing: the counters start at zero here, which the controller takes for the drawing's
         # slider positions of the initial pose (a robot as built is not exactly there)
         now = self._true_now(i)
@@ -279,11 +281,12 @@ class EnvBatch:
         row[kernel.DESIRED:kernel.DESIRED + 3] = 0.0
         row[kernel.APPLIED:kernel.APPLIED + 3] = 0.0
         row[kernel.GAP] = 0.0
-        row[kernel.REWARD] = row[kernel.TRACKING] = row[kernel.EFFORT] = 0.0
+        row[kernel.REWARD] = 0.0
+        row[kernel.TERMS:kernel.TERMS + 4] = 0.0
         row[kernel.TERMINATED] = row[kernel.TRUNCATED] = 0.0
-        row[kernel.FAILED] = 0.0
         info = self.info(i)
-        del info["reward_tracking"], info["reward_effort"], info["reward_failure"]
+        for name in REWARD_TERMS:
+            del info[name]
         info["perturbation"] = plant.perturbation
         return info
 
@@ -507,10 +510,25 @@ class EnvBatch:
             "current": true[TRUE_CURRENT:TRUE_CURRENT + 3],
             "constraint_violation": float(row[kernel.GAP]),
             "failure": self.failures[i],
-            "reward_tracking": float(row[kernel.TRACKING]),
-            "reward_effort": float(row[kernel.EFFORT]),
-            "reward_failure": float(row[kernel.FAILED]),
+            **{name: float(row[kernel.TERMS + j]) for j, name in enumerate(REWARD_TERMS)},
+            "metrics": self._metrics(self.floats[i:i + 1], np.array([k]), 0),
         }
+
+    @staticmethod
+    def _metrics(floats: NDArray[np.float64], k: NDArray[np.int64],
+                 row: int | slice) -> dict[str, Any]:
+        """``info["metrics"]``: the episode so far, over its ``k`` steps (the reset's state
+        not counted): the true sliders' RMS error against the reference [m] (3,), the share of
+        steps with a DAC-saturated component (``|V| >= dac_range - dac_lsb``, as
+        ``experiments/harness.py`` counts it), the steps."""
+        steps = np.maximum(k, 1)[:, None]
+        rms = np.sqrt(floats[:, kernel.SQUARED_ERROR:kernel.SQUARED_ERROR + 3] / steps)
+        saturation = floats[:, kernel.SATURATED] / steps[:, 0]
+        if isinstance(row, int):
+            return {"tracking_rms_m": rms[row], "saturation_fraction": float(saturation[row]),
+                    "steps": int(k[row])}
+        return {"tracking_rms_m": rms[row], "saturation_fraction": saturation[row],
+                "steps": k[row].copy()}
 
     def infos(self) -> dict[str, Any]:
         """Every environment's information after the last step, as arrays (first axis: the
@@ -531,9 +549,8 @@ class EnvBatch:
             "current": true[:, TRUE_CURRENT:TRUE_CURRENT + 3],
             "constraint_violation": out[:, kernel.GAP],
             "failure": np.array(self.failures, dtype=object),
-            "reward_tracking": out[:, kernel.TRACKING],
-            "reward_effort": out[:, kernel.EFFORT],
-            "reward_failure": out[:, kernel.FAILED],
+            **{name: out[:, kernel.TERMS + j] for j, name in enumerate(REWARD_TERMS)},
+            "metrics": self._metrics(self.floats, k, slice(None)),
         }
 
     def frame_skip(self, i: int) -> int:

@@ -16,8 +16,9 @@ step a batch in parallel and the single environment (a batch of one) runs the ve
 4. the observation (:func:`~prs3_env.observation.observe_into`: velocity estimate, forward
    kinematics, fields);
 5. the failure checks (end stops, rod angles), the reward and its terms
-   (:class:`~prs3_env.envs.options.RewardOptions`: bounded tracking and effort terms, the
-   failure penalty), the episode's end.
+   (:func:`reward_terms`, the one implementation of
+   :class:`~prs3_env.envs.options.RewardOptions`: a healthy reward less bounded tracking and
+   effort costs, a constant failure cost), the episode's metrics so far, the episode's end.
 
 :func:`physics_rows` does 1-2, :func:`measure_rows` 3-5 (the caller draws sensor noise between
 them, only for the environments whose physics held), :func:`step_rows` both at once. A failure
@@ -54,11 +55,18 @@ from prs3_env.sim.period import (
     read_true_state,
 )
 
-# Places in the shared constants (EnvBatch fills them).
+# Places in the reward's constants (RewardOptions.constants fills them): the healthy reward,
+# the weights, the failure cost, how many tracking scales, the scales [m].
+(HEALTHY_REWARD, TRACKING_WEIGHT, EFFORT_WEIGHT, FAILURE_COST, SCALE_COUNT, SCALES) = range(6)
+MAX_SCALES = 4
+REWARD_CONSTANTS = SCALES + MAX_SCALES
+# Places of the reward's terms (reward_terms fills them, signed: what each adds to the reward).
+TERM_HEALTHY, TERM_TRACKING, TERM_EFFORT, TERM_FAILURE = range(4)
+
+# Places in the shared constants (EnvBatch fills them); the reward's from REWARD_AT on.
 (ENCODER_RESOLUTION, DAC_LSB, DAC_ZERO_CODE, DAC_RANGE, END_STOP_LOW, END_STOP_HIGH, ROD_MIN,
- ROD_MAX, TRACKING_SCALE, TRACKING_WEIGHT, EFFORT_WEIGHT, STEP_COST_BOUND, MAX_GAP, MAX_SPEED,
- MAX_ACCELERATION, NORMALIZED) = range(16)
-STEP_CONSTANTS = 16
+ ROD_MAX, MAX_GAP, MAX_SPEED, MAX_ACCELERATION, NORMALIZED, REWARD_AT) = range(13)
+STEP_CONSTANTS = REWARD_AT + REWARD_CONSTANTS
 
 # Places in an environment's integer row.
 K = 0            # control periods done in the episode
@@ -76,17 +84,20 @@ HOMED = 0         # 3: true slider positions at homing [m] (the counters' zero)
 ORIGIN = 3        # 3: the drawing's slider positions of the homing pose [m]
 LAST_APPLIED = 6  # 3: what the DAC applied last period [V]
 NOISE = 9         # 3: this step's encoder noise [m], drawn by the caller
-STEP_FLOATS = 12
+SQUARED_ERROR = 12  # 3: the episode's sums of squared true slider errors q - q_ref [m^2]
+SATURATED = 15      # steps of the episode with a DAC-saturated component
+STEP_FLOATS = 16
 
 # Places in an environment's output row.
-REWARD, TRACKING, EFFORT, FAILED, GAP, TERMINATED, TRUNCATED = 0, 1, 2, 3, 4, 5, 6
-FAILURE_VALUE = 7  # the failure's number: the quantity beyond its limit, or the residual
-Q_MEASURED = 8     # 3: the encoders' positions [m]
-COUNTS = 11        # 3: the encoder counts since homing
-DESIRED = 14       # 3: the volts asked for [V]
-APPLIED = 17       # 3: the volts the DAC applied [V]
-ACTION = 20        # 3: the action given (volts, or the normalised action)
-OUT = 23
+REWARD, GAP, TERMINATED, TRUNCATED = 0, 1, 2, 3
+TERMS = 4          # 4: the reward's terms (healthy, tracking, effort, failure: TERM_...)
+FAILURE_VALUE = 8  # the failure's number: the quantity beyond its limit, or the residual
+Q_MEASURED = 9     # 3: the encoders' positions [m]
+COUNTS = 12        # 3: the encoder counts since homing
+DESIRED = 15       # 3: the volts asked for [V]
+APPLIED = 18       # 3: the volts the DAC applied [V]
+ACTION = 21        # 3: the action given (volts, or the normalised action)
+OUT = 24
 
 # Failures: the physics' (MuJoCo's warnings, a non-finite slider position, speed or
 # acceleration, the loop-closure gap, a speed, an acceleration beyond its limit), then the
@@ -95,6 +106,39 @@ OUT = 23
  ROD_ANGLE, ENCODER) = range(10)
 #: The last of the physics' failures: a step with one of these keeps the last valid state.
 LAST_PHYSICS = ACCELERATION_LIMIT
+
+
+@jit
+def reward_terms(rc, error, volts, dac_range, failed, terms):  # pragma: no cover
+    """The step's reward (:class:`~prs3_env.envs.options.RewardOptions`, constants ``rc`` at
+    the places above) for slider errors ``error`` (3,) [m], applied volts ``volts`` (3,) [V]
+    with the DAC's range ``dac_range`` [V], and whether the step ended in a failure: its four
+    signed terms into ``terms`` (TERM_...), their sum returned (in that order, so that the
+    terms add up to it exactly).
+
+    * healthy: ``healthy_reward`` on a step that does not fail, else 0;
+    * tracking: ``-tracking_weight * mean over sliders and scales s of x^2 / (1 + x^2)``,
+      ``x = error / s``;
+    * effort: ``-effort_weight * mean_i (volts_i / dac_range)^2``;
+    * failure: ``-failure_cost`` on a failing step, else 0.
+    """
+    count = int(rc[SCALE_COUNT])
+    kernel_sum = 0.0
+    for j in range(3):
+        for m in range(count):
+            x = error[j] / rc[SCALES + m]
+            x = x * x
+            kernel_sum += x / (1.0 + x)
+    square_sum = 0.0
+    for j in range(3):
+        u = volts[j] / dac_range
+        square_sum += u * u
+    terms[TERM_HEALTHY] = 0.0 if failed else rc[HEALTHY_REWARD]
+    terms[TERM_TRACKING] = -(rc[TRACKING_WEIGHT] * kernel_sum / (3.0 * count))
+    terms[TERM_EFFORT] = -(rc[EFFORT_WEIGHT] * square_sum / 3.0)
+    terms[TERM_FAILURE] = -rc[FAILURE_COST] if failed else 0.0
+    return ((terms[TERM_HEALTHY] + terms[TERM_TRACKING]) + terms[TERM_EFFORT]
+            + terms[TERM_FAILURE])
 
 
 
@@ -210,6 +254,16 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
     k = ints[i, K]
     failure = ints[i, FAILURE]
     q_meas = row[Q_MEASURED:Q_MEASURED + 3]
+    # the episode's metrics so far: the true sliders against the reference (info's q, q_ref),
+    # and whether the DAC saturated a component (as experiments/harness.py counts it)
+    saturated = False
+    for j in range(3):
+        e = true[i, TRUE_Q + j] - ref_raw[i, k, REF_Q + j]
+        floats[i, SQUARED_ERROR + j] += e * e
+        if abs(row[APPLIED + j]) >= consts[DAC_RANGE] - consts[DAC_LSB]:
+            saturated = True
+    if saturated:
+        floats[i, SATURATED] += 1.0
     if failure != NONE:  # diverged: the encoders' last positions stand
         for j in range(3):
             q_meas[j] = obs_state[i, VEL + VEL_Q + j]
@@ -246,25 +300,13 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
                 row[FAILURE_VALUE] = psi
                 break
     ints[i, FAILURE] = failure
-    # the reward (RewardOptions): bounded tracking and effort terms, the failure's penalty
-    scale = consts[TRACKING_SCALE]
-    kernel_sum = 0.0
+    # the reward (RewardOptions): healthy reward, tracking and effort costs, failure cost
+    error = np.empty(3)
     for j in range(3):
-        x = (q_meas[j] - ref_raw[i, k, REF_Q + j]) / scale
-        x = x * x
-        kernel_sum += x / (1.0 + x)
-    tracking = -(consts[TRACKING_WEIGHT] * kernel_sum / 3.0)
-    dac = consts[DAC_RANGE]
-    square_sum = 0.0
-    for j in range(3):
-        u = row[APPLIED + j] / dac
-        square_sum += u * u
-    effort = -(consts[EFFORT_WEIGHT] * square_sum / 3.0)
+        error[j] = q_meas[j] - ref_raw[i, k, REF_Q + j]
+    row[REWARD] = reward_terms(consts[REWARD_AT:REWARD_AT + REWARD_CONSTANTS], error,
+                               row[APPLIED:APPLIED + 3], consts[DAC_RANGE], failure != NONE,
+                               row[TERMS:TERMS + 4])
     episode = ints[i, ROWS] - 1
-    failed = -(consts[STEP_COST_BOUND] * (2 * episode - k)) if failure != NONE else 0.0
-    row[REWARD] = tracking + effort + failed
-    row[TRACKING] = tracking
-    row[EFFORT] = effort
-    row[FAILED] = failed
     row[TERMINATED] = 1.0 if failure != NONE else 0.0
     row[TRUNCATED] = 1.0 if failure == NONE and k >= episode else 0.0

@@ -1,6 +1,6 @@
 """Options of the prs3 environments, as frozen dataclasses (like :class:`~prs3_env.sim.SimOptions`).
 
-* :class:`RewardOptions`: the reward's bounded terms and the failure penalty they imply;
+* :class:`RewardOptions`: the reward (healthy reward, tracking and effort costs, failure cost);
 * :class:`PhysicsLimits`: where the simulation stops being trusted (loop-closure gap, slider
   speed and acceleration);
 * :class:`RandomizationOptions`: the relative ranges of the plant's domain randomisation, drawn
@@ -15,11 +15,14 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from prs3_env.envs import kernel
 from prs3_env.robot.params import RobotParams
+from prs3_env.sim.mjcf import SimOptions
 from prs3_env.sim.plant import PlantPerturbation
 
 
@@ -32,65 +35,170 @@ def _check_nonnegative(owner: object, name: str, value: float, positive: bool = 
                          f"got {value!r}")
 
 
+#: The keywords of every environment that set the reward (RewardOptions' fields).
+REWARD_KEYWORDS = ("healthy_reward", "tracking_weight", "tracking_scales", "effort_weight",
+                   "failure_cost")
+
+
+def _options_of(cls: type, name: str, value: Any) -> Any:
+    """``value`` as ``cls`` (a frozen dataclass): itself, None (the defaults), or built from
+    a mapping of its fields (unknown keys raise ``ValueError`` naming them)."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ValueError(f"{name} key(s) {unknown} unknown; use {names}")
+        return cls(**dict(value))
+    raise TypeError(f"{name} must be {cls.__name__} or a dict of its fields, got "
+                    f"{type(value).__name__}")
+
+
+def plain(options: Any) -> dict[str, Any]:
+    """A frozen options dataclass as plain data (tuples as lists): what ``env.spec.kwargs``
+    holds and JSON carries; ``of`` builds it back."""
+    return {f.name: (list(v) if isinstance(v := getattr(options, f.name), tuple) else v)
+            for f in dataclasses.fields(options)}
+
+
 @dataclass(frozen=True)
 class RewardOptions:
-    """The reward: a bounded cost per step, and a failure penalty that makes crashing never pay.
+    """The reward: a healthy reward per surviving step, less bounded costs (Gymnasium's MuJoCo
+    v5 form); Markov, and bounded by the discounted horizon.
 
-    Per step ``reward = -(tracking + effort)``, every term bounded:
+    Per step, from the encoders' slider errors ``e_i = q_i - q_ref_i`` [m] and the volts
+    ``V_i`` the DAC applied:
 
-    * ``tracking = tracking_weight * mean_i x_i^2 / (1 + x_i^2)``, ``x_i = e_i / tracking_scale``
-      with ``e_i = q_i - q_ref_i`` the slider error from the encoders [m]: quadratic, ``x^2``,
-      for small errors, half the weight at the scale, never above ``tracking_weight``, and
-      still sloped far out (at 5 scales its slope is 1.5 % of the largest, where a Gaussian
-      kernel ``1 - exp(-x^2)``'s is 1e-10: a learner that holds still while the reference
-      moves 25 mm away would feel no pull back);
-    * ``effort = effort_weight * mean_i (V_i / dac_range)^2`` with ``V_i`` the volts the DAC
-      applied: never above ``effort_weight``, since the DAC cannot leave its range.
+    * ``tracking = tracking_weight * mean over sliders i and scales s of x^2 / (1 + x^2)``,
+      ``x = e_i / s``: each kernel quadratic for small errors, half its bound at its scale,
+      never above 1, still sloped far out; the coarse scale (5 mm) pulls from far away, the
+      fine one (0.5 mm) keeps a slope down to the encoders' resolution;
+    * ``effort = effort_weight * mean_i (V_i / dac_range)^2``: at most ``effort_weight``;
+    * a step that does not end in a failure earns ``healthy_reward - tracking - effort``,
+      which is at least 0 (validated: ``healthy_reward >= tracking_weight +
+      effort_weight``); the failing step earns ``-(tracking + effort + failure_cost)``, no
+      healthy reward, and ends the episode.
 
-    So a step costs at most :attr:`step_cost_bound` ``= tracking_weight + effort_weight``. The
-    step that ends an episode of ``N`` steps by a failure after ``k`` steps also pays
-    :meth:`failure_cost` ``= step_cost_bound * (N + (N - k))``. The first part is a whole
-    episode at its worst, so any crash scores below any episode that survives (whose return is
-    at least ``-N * step_cost_bound``); the second is the rest of this episode at its worst, so
-    a crash one step later never scores lower: the earlier the crash, the lower the return.
+    So the reward depends on the step alone (no step index), lies in :meth:`step_range`, and a
+    return is at most :meth:`discounted_return_bound` ``= healthy_reward / (1 - gamma)``. A
+    crash at step k scores at most :meth:`crash_return_bound` ``(k) = (k - 1) *
+    healthy_reward - failure_cost``, and the same behaviour crashing one step later scores no
+    lower (the extra step earns at least 0). The computation is one compiled function,
+    :func:`prs3_env.envs.kernel.reward_terms`, which the environments' step and
+    :meth:`terms` both run.
 
-    tracking_scale [m]: the error at which the tracking kernel reaches half its bound;
-    tracking_weight, effort_weight: the bounds of the two terms (dimensionless).
+    healthy_reward: per surviving step; tracking_weight, effort_weight: the costs' bounds
+    (dimensionless); tracking_scales [m]: one to four kernel scales; failure_cost: paid once
+    on the failing step (>= 0).
     """
 
-    tracking_scale: float = 0.005
-    tracking_weight: float = 1.0
-    effort_weight: float = 0.01
+    healthy_reward: float = 1.0
+    tracking_weight: float = 0.9
+    tracking_scales: tuple[float, ...] = (0.005, 0.0005)
+    effort_weight: float = 0.1
+    failure_cost: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_nonnegative(self, "tracking_scale", self.tracking_scale, positive=True)
+        scales = self.tracking_scales
+        if isinstance(scales, int | float):
+            scales = (scales,)
+        if not (isinstance(scales, tuple | list) and 1 <= len(scales) <= kernel.MAX_SCALES):
+            raise ValueError(f"RewardOptions.tracking_scales must be 1 to {kernel.MAX_SCALES} "
+                             f"positive lengths [m], got {self.tracking_scales!r}")
+        for s in scales:
+            _check_nonnegative(self, "tracking_scales", s, positive=True)
+        object.__setattr__(self, "tracking_scales", tuple(float(s) for s in scales))
+        _check_nonnegative(self, "healthy_reward", self.healthy_reward)
         _check_nonnegative(self, "tracking_weight", self.tracking_weight, positive=True)
         _check_nonnegative(self, "effort_weight", self.effort_weight)
+        _check_nonnegative(self, "failure_cost", self.failure_cost)
+        if self.healthy_reward < self.tracking_weight + self.effort_weight:
+            raise ValueError(f"RewardOptions.healthy_reward ({self.healthy_reward}) must be at "
+                             f"least tracking_weight + effort_weight ({self.tracking_weight} + "
+                             f"{self.effort_weight}), so that a surviving step never earns less "
+                             "than 0 and an earlier crash never scores higher; raise it or "
+                             "lower the weights")
+
+    @classmethod
+    def of(cls, value: RewardOptions | Mapping[str, Any] | None = None,
+           **keywords: Any) -> RewardOptions:
+        """The options from an environment's ``reward=`` (RewardOptions, a dict of its fields
+        or None) and its plain keywords (``healthy_reward=``... : those not None). Giving
+        both forms, or an unknown key, raises ``ValueError`` naming it."""
+        given = {k: v for k, v in keywords.items() if v is not None}
+        unknown = sorted(set(given) - set(REWARD_KEYWORDS))
+        if unknown:
+            raise ValueError(f"unknown reward keyword(s) {unknown}; use {list(REWARD_KEYWORDS)}")
+        if given and value is not None:
+            raise ValueError(f"give the reward as reward= or as keywords {sorted(given)}, not "
+                             "both")
+        if given:
+            return cls(**given)
+        return _options_of(cls, "reward", value)
 
     @property
-    def step_cost_bound(self) -> float:
-        """The largest cost of one step, ``tracking_weight + effort_weight``."""
-        return self.tracking_weight + self.effort_weight
+    def constants(self) -> NDArray[np.float64]:
+        """The options at the places of :mod:`prs3_env.envs.kernel` (``REWARD_CONSTANTS``)."""
+        c = np.zeros(kernel.REWARD_CONSTANTS)
+        c[kernel.HEALTHY_REWARD] = self.healthy_reward
+        c[kernel.TRACKING_WEIGHT] = self.tracking_weight
+        c[kernel.EFFORT_WEIGHT] = self.effort_weight
+        c[kernel.FAILURE_COST] = self.failure_cost
+        c[kernel.SCALE_COUNT] = len(self.tracking_scales)
+        c[kernel.SCALES:kernel.SCALES + len(self.tracking_scales)] = self.tracking_scales
+        return c
 
-    def tracking_cost(self, error: NDArray[np.float64]) -> float:
-        """The tracking term for slider errors ``error`` [m], shape (3,); in
-        ``[0, tracking_weight]``."""
-        x = [(e / self.tracking_scale) ** 2 for e in error.tolist()]
-        return self.tracking_weight * sum(v / (1.0 + v) for v in x) / len(x)
+    def terms(self, error: ArrayLike, volts: ArrayLike, dac_range: float,
+              failed: bool = False) -> dict[str, float]:
+        """The step's reward and its terms as ``info`` holds them (``reward``,
+        ``reward_healthy``, ``reward_tracking``, ``reward_effort``, ``reward_failure``) for
+        slider errors [m] (3,), applied volts [V] (3,) and the DAC's range [V]."""
+        out = np.zeros(4)
+        reward = kernel.reward_terms(self.constants, np.asarray(error, dtype=float),
+                                     np.asarray(volts, dtype=float), float(dac_range),
+                                     bool(failed), out)
+        return {"reward": float(reward), "reward_healthy": float(out[kernel.TERM_HEALTHY]),
+                "reward_tracking": float(out[kernel.TERM_TRACKING]),
+                "reward_effort": float(out[kernel.TERM_EFFORT]),
+                "reward_failure": float(out[kernel.TERM_FAILURE])}
 
-    def effort_cost(self, volts: NDArray[np.float64], dac_range: float) -> float:
-        """The effort term for applied volts [V], shape (3,), with the DAC's range [V]; in
+    def tracking_cost(self, error: ArrayLike) -> float:
+        """The tracking cost of slider errors ``error`` [m] (3,); in ``[0, tracking_weight]``."""
+        return -self.terms(error, np.zeros(3), 1.0)["reward_tracking"]
+
+    def effort_cost(self, volts: ArrayLike, dac_range: float) -> float:
+        """The effort cost of applied volts [V] (3,) with the DAC's range [V]; in
         ``[0, effort_weight]``."""
-        u = [v / dac_range for v in volts.tolist()]
-        return self.effort_weight * sum(v * v for v in u) / len(u)
+        return -self.terms(np.zeros(3), volts, dac_range)["reward_effort"]
 
-    def failure_cost(self, episode_steps: int, steps_done: int) -> float:
-        """The penalty of a failure at step ``steps_done`` of an episode of ``episode_steps``
-        steps: ``step_cost_bound * (episode_steps + episode_steps - steps_done)``."""
-        if not 0 <= steps_done <= episode_steps:
-            raise ValueError(f"steps_done must lie in [0, episode_steps = {episode_steps}], "
-                             f"got {steps_done}")
-        return self.step_cost_bound * (2 * episode_steps - steps_done)
+    def step_range(self) -> tuple[float, float]:
+        """The smallest and largest reward of one step: ``-(tracking_weight + effort_weight +
+        failure_cost)`` (a failing step at the worst costs) and ``healthy_reward``."""
+        return (-(self.tracking_weight + self.effort_weight + self.failure_cost),
+                self.healthy_reward)
+
+    def discounted_return_bound(self, gamma: float = 0.99) -> float:
+        """The largest discounted return, ``healthy_reward / (1 - gamma)`` (100 at 0.99)."""
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma must lie in [0, 1), got {gamma!r}")
+        return self.healthy_reward / (1.0 - gamma)
+
+    def crash_return_bound(self, steps: int) -> float:
+        """The largest return of an episode that fails at its step ``steps`` (>= 1):
+        ``(steps - 1) * healthy_reward - failure_cost``."""
+        if int(steps) != steps or steps < 1:
+            raise ValueError(f"steps must be a whole number >= 1, got {steps!r}")
+        return (steps - 1) * self.healthy_reward - self.failure_cost
+
+    def crash_horizon(self, worst_return: float) -> int:
+        """k*: the last step at which a crash scores below ``worst_return`` whatever came
+        before, the largest k with ``crash_return_bound(k) < worst_return``."""
+        if self.healthy_reward == 0.0:
+            raise ValueError("with healthy_reward 0 no step count bounds a crash's return")
+        return int(math.ceil((worst_return + self.failure_cost) / self.healthy_reward))
 
 
 @dataclass(frozen=True)
@@ -123,6 +231,12 @@ class PhysicsLimits:
         _check_nonnegative(self, "max_gap", self.max_gap, positive=True)
         _check_nonnegative(self, "speed_factor", self.speed_factor, positive=True)
         _check_nonnegative(self, "acceleration_factor", self.acceleration_factor, positive=True)
+
+    @classmethod
+    def of(cls, value: PhysicsLimits | Mapping[str, float] | None) -> PhysicsLimits:
+        """The limits themselves, the defaults (None), or built from a dict of the fields
+        (unknown keys raise ``ValueError`` naming them)."""
+        return _options_of(cls, "physics_limits", value)
 
     def max_speed(self, params: RobotParams) -> float:
         """The slider speed limit [m/s] of a robot."""
@@ -180,3 +294,34 @@ class RandomizationOptions:
             mass_scale=float(rng.uniform(1 - self.mass, 1 + self.mass)),
             friction_scale=float(rng.uniform(1 - self.friction, 1 + self.friction)),
             gain_scale=float(rng.uniform(1 - self.gain, 1 + self.gain)))
+
+
+def sim_options_of(value: SimOptions | Mapping[str, Any] | None) -> SimOptions | None:
+    """``sim_options``: :class:`~prs3_env.sim.SimOptions`, None (the defaults) or a dict of
+    its fields (lists as tuples; unknown keys raise ``ValueError`` naming them)."""
+    if isinstance(value, Mapping):
+        value = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+    return None if value is None else _options_of(SimOptions, "sim_options", value)
+
+
+#: The options keywords of the environments and how each is built from its plain form.
+OPTION_KEYWORDS = {"reward": RewardOptions, "randomization": RandomizationOptions,
+                   "physics_limits": PhysicsLimits, "sim_options": SimOptions}
+
+
+def plain_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """An environment's keywords with its options objects as plain data (dicts, lists), as
+    ``env.spec.kwargs`` keeps them: ``EnvSpec.to_json`` and ``gymnasium.make(env.spec)``
+    then give the same environment."""
+    out = dict(kwargs)
+    for name, cls in OPTION_KEYWORDS.items():
+        if isinstance(out.get(name), cls):
+            out[name] = plain(out[name])
+    if isinstance(out.get("preview"), tuple):
+        out["preview"] = list(out["preview"])
+    return out
+
+
+def plain_spec(spec: Any) -> Any:
+    """A :class:`~gymnasium.envs.registration.EnvSpec` (or None) with :func:`plain_kwargs`."""
+    return None if spec is None else dataclasses.replace(spec, kwargs=plain_kwargs(spec.kwargs))

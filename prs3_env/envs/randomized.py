@@ -32,10 +32,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import ArrayLike, NDArray
 
 from prs3_env.envs.base import PRS3BaseEnv
 from prs3_env.envs.conditions import Condition, Distribution, draw_conditions
+from prs3_env.envs.options import plain_spec
 from prs3_env.envs.point_to_point_v0 import PRS3PointToPointEnv
 from prs3_env.envs.track_v0 import PRS3TrackEnv
 
@@ -49,6 +51,7 @@ class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     from a plant and loop distribution (see the module docstring for the arguments)."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 100}
+    _spec: EnvSpec | None = None
 
     def __init__(self, task: str = "tracking", conditions: int = 64, set_name: str = "train",
                  distribution: Distribution | None = None, **env_kwargs: Any) -> None:
@@ -73,6 +76,17 @@ class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.dt = first.dt
         self.condition: Condition = self.pool[0]
         self._active: PRS3BaseEnv = first
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The :class:`~gymnasium.envs.registration.EnvSpec` ``gymnasium.make`` set, its
+        options as plain data (:func:`~prs3_env.envs.options.plain_kwargs`): ``make(env.spec)``
+        and its JSON round trip build the same environment."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = plain_spec(value)
 
     def environment(self, index: int) -> PRS3BaseEnv:
         """The environment of pool condition ``index`` (built on first use)."""

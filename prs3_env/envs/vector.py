@@ -42,7 +42,12 @@ from prs3_env.action import NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
 from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
-from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
+from prs3_env.envs.options import (
+    PhysicsLimits,
+    RandomizationOptions,
+    RewardOptions,
+    sim_options_of,
+)
 from prs3_env.envs.point_to_point_v0 import (
     SET_POINT_TRANSITION,
     check_set_point_transition,
@@ -105,14 +110,19 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                  randomization: Any = None,
                  action_latency: int | Sequence[int] = 0,
                  compute_delay: float | Sequence[float] = DEFAULT_COMPUTE_DELAY,
-                 sim_options: SimOptions | None = None, reward: RewardOptions | None = None,
+                 sim_options: SimOptions | Mapping[str, Any] | None = None,
+                 reward: RewardOptions | Mapping[str, Any] | None = None,
                  preview: tuple[int, ...] = DEFAULT_PREVIEW, velocity_cutoff_hz: float = 20.0,
                  end_stop_margin: float = 1e-4, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  threads: int | None = None, render_mode: str | None = None,
                  action_scale: str = "volts",
                  reset_noise_scale: float | tuple[float, float] = 0.0,
-                 physics_limits: PhysicsLimits | None = None) -> None:
+                 physics_limits: PhysicsLimits | Mapping[str, float] | None = None,
+                 healthy_reward: float | None = None, tracking_weight: float | None = None,
+                 tracking_scales: tuple[float, ...] | None = None,
+                 effort_weight: float | None = None,
+                 failure_cost: float | None = None) -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if render_mode is not None:
@@ -142,11 +152,14 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                         per_env("action_latency", action_latency, n, _scalar),
                         per_env("compute_delay", compute_delay, n, _scalar), strict=True)]
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
-        if physics_limits is not None and not isinstance(physics_limits, PhysicsLimits):
-            raise TypeError(f"physics_limits must be PhysicsLimits, got "
-                            f"{type(physics_limits).__name__}")
-        if reward is not None and not isinstance(reward, RewardOptions):
-            raise TypeError(f"reward must be RewardOptions, got {type(reward).__name__}")
+        physics_limits = PhysicsLimits.of(physics_limits)
+        reward = RewardOptions.of(reward, healthy_reward=healthy_reward,
+                                  tracking_weight=tracking_weight,
+                                  tracking_scales=tracking_scales, effort_weight=effort_weight,
+                                  failure_cost=failure_cost)
+        sim_options = sim_options_of(sim_options)
+        preview = tuple(preview)
+        self.reward_options = reward
         self.action_scale = check_action_scale(action_scale)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self.batch = EnvBatch(self.robot, settings, self._default_reference, self._rng,
@@ -322,7 +335,8 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
 
 def _row_of(info: dict[str, Any], i: int) -> dict[str, Any]:
     """Environment i's entries of a vector info."""
-    return {key: value[i] for key, value in info.items() if not key.startswith("_")}
+    return {key: _row_of(value, i) if isinstance(value, dict) else value[i]
+            for key, value in info.items() if not key.startswith("_")}
 
 
 def _gather(infos: Sequence[dict[str, Any] | None], n: int) -> dict[str, Any]:
@@ -332,6 +346,8 @@ def _gather(infos: Sequence[dict[str, Any] | None], n: int) -> dict[str, Any]:
         if single is None:
             continue
         for key, value in single.items():
+            if isinstance(value, dict):  # a nested dict (metrics): its own arrays and masks
+                continue
             if key not in out:
                 if isinstance(value, np.ndarray):
                     out[key] = np.zeros((n, *value.shape), dtype=value.dtype)
@@ -342,6 +358,13 @@ def _gather(infos: Sequence[dict[str, Any] | None], n: int) -> dict[str, Any]:
                 out["_" + key] = np.zeros(n, dtype=bool)
             out[key][i] = value
             out["_" + key][i] = True
+    nested = {key for single in infos if single is not None
+              for key, value in single.items() if isinstance(value, dict)}
+    for key in sorted(nested):
+        present = [single is not None and key in single for single in infos]
+        out[key] = _gather([single[key] if has else None
+                            for single, has in zip(infos, present, strict=True)], n)
+        out["_" + key] = np.array(present)
     return out
 
 
@@ -353,6 +376,12 @@ def _merge_resets(info: dict[str, Any], masks: dict[str, NDArray[np.bool_]],
         if single is None:
             continue
         for key, value in single.items():
+            if isinstance(value, dict) and isinstance(info.get(key), dict):
+                for sub, v in value.items():  # a nested dict (metrics): its arrays by name
+                    info[key][sub][i] = v
+                masks[key] = masks[key].copy()
+                masks[key][i] = True
+                continue
             if key not in info:
                 info[key] = (np.zeros((n, *value.shape), dtype=value.dtype)
                              if isinstance(value, np.ndarray)
