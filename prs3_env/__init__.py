@@ -13,7 +13,9 @@ Layers, each importing only those before it (``docs/architecture.md``):
   ``PRS3-PointToPoint-v0`` (volts), and ``PRS3-TrackNormalized-v0`` and
   ``PRS3-PointToPointNormalized-v0`` (the same with actions in [-1, 1] about the gravity hold),
   and ``PRS3-TrackRandomized-v0`` and ``PRS3-PointToPointRandomized-v0`` (each episode on
-  another plant and loop of the robustness protocol's training distribution);
+  another plant and loop of the robustness protocol's training distribution), with their
+  ``...RandomizedNormalized-v0`` variants ("Normalized" in an id names the action interface
+  alone);
 * :mod:`prs3_env.identification`: identification of the dynamic model from run logs.
 
 Importing this package imports neither MuJoCo nor Gymnasium. The environments are registered
@@ -40,8 +42,9 @@ _TRACK = "prs3_env.envs.track_v0:PRS3TrackEnv"
 _POINT_TO_POINT = "prs3_env.envs.point_to_point_v0:PRS3PointToPointEnv"
 _RANDOMIZED = "prs3_env.envs.randomized:PRS3RandomizedEnv"
 
-#: Gymnasium id -> (entry point of the environment class, its default arguments). The
-#: "Normalized" ids take actions in [-1, 1] about the gravity hold (``prs3_env.action``).
+#: Gymnasium id -> (entry point of the environment class, its default arguments). "Normalized"
+#: in an id names the action interface alone: actions in [-1, 1] about the gravity hold
+#: (``prs3_env.action``) instead of volts; observations and rewards are the same.
 ENVIRONMENTS: dict[str, tuple[str, dict[str, str]]] = {
     "PRS3-Track-v0": (_TRACK, {}),
     "PRS3-PointToPoint-v0": (_POINT_TO_POINT, {}),
@@ -49,6 +52,10 @@ ENVIRONMENTS: dict[str, tuple[str, dict[str, str]]] = {
     "PRS3-PointToPointNormalized-v0": (_POINT_TO_POINT, {"action_scale": "normalized"}),
     "PRS3-TrackRandomized-v0": (_RANDOMIZED, {"task": "tracking"}),
     "PRS3-PointToPointRandomized-v0": (_RANDOMIZED, {"task": "point_to_point"}),
+    "PRS3-TrackRandomizedNormalized-v0": (_RANDOMIZED, {"task": "tracking",
+                                                        "action_scale": "normalized"}),
+    "PRS3-PointToPointRandomizedNormalized-v0": (_RANDOMIZED, {"task": "point_to_point",
+                                                               "action_scale": "normalized"}),
 }
 #: Gymnasium id -> entry point of its batched vector environment: what
 #: ``gymnasium.make_vec(id, num_envs)`` builds by default (``vectorization_mode=
@@ -58,6 +65,10 @@ VECTOR_ENTRY_POINTS = {
     "PRS3-PointToPoint-v0": "prs3_env.envs.vector:PRS3PointToPointVectorEnv",
     "PRS3-TrackNormalized-v0": "prs3_env.envs.vector:PRS3TrackVectorEnv",
     "PRS3-PointToPointNormalized-v0": "prs3_env.envs.vector:PRS3PointToPointVectorEnv",
+    "PRS3-TrackRandomized-v0": "prs3_env.envs.vector:PRS3RandomizedVectorEnv",
+    "PRS3-PointToPointRandomized-v0": "prs3_env.envs.vector:PRS3RandomizedVectorEnv",
+    "PRS3-TrackRandomizedNormalized-v0": "prs3_env.envs.vector:PRS3RandomizedVectorEnv",
+    "PRS3-PointToPointRandomizedNormalized-v0": "prs3_env.envs.vector:PRS3RandomizedVectorEnv",
 }
 
 

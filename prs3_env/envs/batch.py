@@ -126,6 +126,7 @@ class EnvBatch:
         self.normalized_action = (NormalizedAction(self.params, self.layout, NORMALIZED_SPAN)
                                   if self.action_scale == "normalized" else None)
         self._geometry = trajectory_geometry(self.params, kinematics.DEFAULT_MIN_CONDITIONING)
+        self.sim_options = sim_options
         self.plants = [Plant(robot, sim_options) for _ in range(self.n)]
         self.builders = [ObservationBuilder(self.params, self.layout, velocity_cutoff_hz)
                          for _ in range(self.n)]
@@ -188,6 +189,21 @@ class EnvBatch:
             (np.zeros(MAP_CONSTANTS), np.zeros(8), np.zeros((3, 2)), np.zeros((3, 3)),
              np.zeros((3, 3, 3)), np.zeros((3, 3)), np.zeros((3, 4)), np.zeros(3),
              np.zeros((3, 3))))
+
+    def set_plant(self, i: int, plant: Plant, setting: EnvSettings) -> None:
+        """Environment i runs on ``plant`` (another robot as built of the same drawing, or
+        the same robot) with ``setting`` from its next :meth:`reset` on."""
+        if setting.action_latency > self.pending.shape[1]:
+            raise ValueError(f"environment {i}'s action latency {setting.action_latency} does "
+                             "not fit the batch's action queue")
+        self.plants[i] = plant
+        self.settings[i] = setting
+        plant.bind_state(self.pstate[i])
+        self.addr[i] = plant.addresses
+        self.drive[i] = plant.drive.packed
+        self.schedule[i] = plant.schedule(setting.compute_delay)
+        self.ints[i, kernel.LATENCY] = setting.action_latency
+        self._noisy = [j for j, s in enumerate(self.settings) if s.sensor_noise]
 
     def _grow_reference(self, rows: int) -> None:
         """Room for ``rows`` reference rows in every environment's tables."""

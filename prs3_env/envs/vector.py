@@ -33,6 +33,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -41,11 +42,13 @@ from numpy.typing import ArrayLike, NDArray
 from prs3_env.action import NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
-from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
+from prs3_env.envs.batch import EnvBatch, EnvSettings, ReferenceSource, check_settings
+from prs3_env.envs.conditions import Condition, Distribution, draw_conditions
 from prs3_env.envs.options import (
     PhysicsLimits,
     RandomizationOptions,
     RewardOptions,
+    plain_spec,
     sim_options_of,
 )
 from prs3_env.envs.point_to_point_v0 import (
@@ -53,11 +56,13 @@ from prs3_env.envs.point_to_point_v0 import (
     check_set_point_transition,
     random_set_points,
 )
+from prs3_env.envs.randomized import CONDITION_ARGUMENTS, TASKS
 from prs3_env.envs.track_v0 import random_training_reference
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim.mjcf import SimOptions
+from prs3_env.sim.plant import Plant
 
 PER_ENV_RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
 
@@ -103,6 +108,19 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": [],
                                 "render_fps": 100}
+    #: a reset's options that take one value per environment (and ``initial_pose``)
+    reset_options: tuple[str, ...] = PER_ENV_RESET_OPTIONS
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The :class:`~gymnasium.envs.registration.EnvSpec` ``gymnasium.make_vec`` set, its
+        options as plain data (:func:`~prs3_env.envs.options.plain_kwargs`)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = plain_spec(value)
 
     def __init__(self, num_envs: int = 1, robot: RobotParams | str | Path | None = None,
                  reference: ReferenceSource | Sequence[ReferenceSource | None] | None = None,
@@ -236,11 +254,15 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
         for i in np.flatnonzero(mask).tolist():
             if seeds[i] is not None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
-            infos[i] = self.batch.reset(i, per_option[i])
+            infos[i] = self._reset_row(i, per_option[i])
             self._elapsed[i] = 0
             self._ended[i] = False
             self._started[i] = True
         return self.batch.obs.copy(), _gather(infos, n)
+
+    def _reset_row(self, i: int, options: dict[str, Any]) -> dict[str, Any]:
+        """Start environment i's episode (its generator already seeded); its info."""
+        return self.batch.reset(i, options)
 
     def _per_env_options(self, options: dict[str, Any]) -> list[dict[str, Any]]:
         n = self.num_envs
@@ -253,12 +275,12 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                 if values is None:
                     raise ValueError(f"options['initial_pose'] must have shape (3,) or ({n}, "
                                      f"3), got {arr.shape}")
-            elif name in PER_ENV_RESET_OPTIONS:
+            elif name in self.reset_options:
                 values = per_env(f"options[{name!r}]", value, n,
                                  lambda v: not isinstance(v, list | tuple))
             else:
                 raise ValueError(f"unknown reset options [{name!r}]; accepted: "
-                                 f"{', '.join((*PER_ENV_RESET_OPTIONS, 'reset_mask'))}")
+                                 f"{', '.join((*self.reset_options, 'reset_mask'))}")
             for i in range(n):
                 out[i][name] = values[i]
         return out
@@ -301,7 +323,7 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                 masks["final_obs"] = masks["final_info"] = ended
                 resetting = ended
             if resetting.any():
-                resets = [batch.reset(i) if resetting[i] else None for i in range(n)]
+                resets = [self._reset_row(i, {}) if resetting[i] else None for i in range(n)]
                 self._elapsed[resetting] = 0
                 if mode == AutoresetMode.NEXT_STEP:
                     rewards[resetting] = 0.0
@@ -414,3 +436,80 @@ class PRS3PointToPointVectorEnv(PRS3VectorEnv):
 
     def default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
         return random_set_points(params, rng, self.set_point_transition)
+
+
+class PRS3RandomizedVectorEnv(PRS3VectorEnv):
+    """N environments of a ``...Randomized...-v0`` id, batched: as
+    :class:`~prs3_env.envs.randomized.PRS3RandomizedEnv`, each episode of each sub-environment
+    runs on a condition of the pool (a robot as built, payload, friction, gain, computation
+    delay, encoder noise) drawn by its generator, or the reset option ``"condition"`` (an index
+    into the pool, one or a list of N); ``info["condition"]`` describes it at reset.
+
+    A robot as built is a MuJoCo model of its own: the plants are built on first use and kept,
+    one per condition and sub-environment that needed it at once.
+
+    Args:
+        num_envs: N.
+        task: ``"tracking"`` or ``"point_to_point"``.
+        conditions, set_name, distribution: the pool (as for the single environment).
+        set_point_transition: as for ``PRS3-PointToPoint-v0``.
+        other keywords: as for :class:`PRS3VectorEnv`; ``robot``, ``compute_delay``,
+            ``sensor_noise`` and ``randomization`` are the conditions' and are refused.
+    """
+
+    reset_options = (*PER_ENV_RESET_OPTIONS, "condition")
+
+    def __init__(self, num_envs: int = 1, task: str = "tracking", conditions: int = 64,
+                 set_name: str = "train", distribution: Distribution | None = None,
+                 set_point_transition: float = SET_POINT_TRANSITION, **kwargs: Any) -> None:
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+        taken = sorted(set(kwargs) & set(CONDITION_ARGUMENTS))
+        if taken:
+            raise ValueError(f"{taken} are the conditions' own (each episode draws them); pass "
+                             "a Distribution instead")
+        if conditions < 1:
+            raise ValueError(f"conditions must be at least 1, got {conditions}")
+        self.task = task
+        self.set_point_transition = check_set_point_transition(set_point_transition)
+        self.pool: list[Condition] = draw_conditions(set_name, conditions, distribution)
+        first = self.pool[0]
+        super().__init__(num_envs, robot=first.robot(), compute_delay=first.compute_delay_s,
+                         sensor_noise=first.sensor_noise_counts, **kwargs)
+        #: the pool index of each sub-environment's condition
+        self.condition_index = [0] * self.num_envs
+        self._spare: dict[int, list[Plant]] = {}
+
+    def default_reference(self, params: RobotParams, rng: np.random.Generator) -> Reference:
+        if self.task == "tracking":
+            return random_training_reference(params, rng)
+        return random_set_points(params, rng, self.set_point_transition)
+
+    def _reset_row(self, i: int, options: dict[str, Any]) -> dict[str, Any]:
+        options = dict(options)
+        index = options.pop("condition", None)
+        if index is None:
+            index = int(self._rng(i).integers(len(self.pool)))
+        elif not (isinstance(index, int | np.integer) and 0 <= index < len(self.pool)):
+            raise ValueError(f"condition must index the pool of {len(self.pool)}, got {index!r}")
+        condition = self.pool[int(index)]
+        self._use(i, int(index))
+        options.setdefault("perturbation", condition.perturbation())
+        info = self.batch.reset(i, options)
+        info["condition"] = condition.describe()
+        return info
+
+    def _use(self, i: int, index: int) -> None:
+        """Sub-environment i on pool condition ``index`` (its plant built on first use)."""
+        if self.condition_index[i] == index:
+            return
+        batch = self.batch
+        self._spare.setdefault(self.condition_index[i], []).append(batch.plants[i])
+        spare = self._spare.get(index)
+        condition = self.pool[index]
+        plant = spare.pop() if spare else Plant(condition.robot(), batch.sim_options)
+        old = batch.settings[i]
+        batch.set_plant(i, plant, EnvSettings(old.reference, condition.sensor_noise_counts,
+                                              old.randomization, old.action_latency,
+                                              condition.compute_delay_s))
+        self.condition_index[i] = index
