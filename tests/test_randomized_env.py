@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import prs3_env  # noqa: F401  (registers the environments)
+import prs3_env
 from prs3_env.envs.conditions import draw_conditions
 from prs3_env.robot.params import RobotParams
 
@@ -77,14 +77,15 @@ def test_condition_arguments_are_refused():
 
 
 def test_training_picks_the_vectorization_each_environment_supports() -> None:
-    """The randomized ids have no batched vector environment (each condition is a MuJoCo model
-    of its own): ``auto`` trains them one environment per process, and asking for ``batched``
-    is refused by name instead of failing inside Gymnasium."""
+    """Every prs3 id, the randomized ones too (issue 23), has a batched vector environment:
+    ``auto`` picks it; an id without one trains one environment per process, and asking it
+    for ``batched`` is refused by name instead of failing inside Gymnasium."""
     from agents.training import resolve_vectorization
 
-    assert resolve_vectorization("PRS3-Track-v0", "auto") == "batched"
-    assert resolve_vectorization("PRS3-TrackRandomized-v0", "auto") == "subprocess"
-    with pytest.raises(ValueError, match="PRS3-TrackRandomized-v0 has no batched"):
-        resolve_vectorization("PRS3-TrackRandomized-v0", "batched")
+    for env_id in prs3_env.ENVIRONMENTS:
+        assert resolve_vectorization(env_id, "auto") == "batched", env_id
+    assert resolve_vectorization("Pendulum-v1", "auto") == "subprocess"
+    with pytest.raises(ValueError, match="Pendulum-v1 has no batched"):
+        resolve_vectorization("Pendulum-v1", "batched")
     with pytest.raises(ValueError, match="vectorization must be one of"):
         resolve_vectorization("PRS3-Track-v0", "threads")
