@@ -161,3 +161,36 @@ def test_metrics_are_the_episode_so_far_alike_single_and_batched(robot):
     assert 0 < m["saturation_fraction"] < 0.1 and np.all(m["tracking_rms_m"] > 1e-3)
     env.close()
     venv.close()
+
+
+def test_the_physics_limits_quoted_by_help_are_the_bundled_robots():
+    """Every number ``help(env)`` quotes for the physics limits (PhysicsLimits' and the
+    tracking environment's docstrings) is what the code computes for the bundled robot."""
+    import re
+
+    from prs3_env.envs.track_v0 import PRS3TrackEnv
+
+    env = gym.make("PRS3-Track-v0")
+    p, limits = env.unwrapped.params, env.unwrapped.physics_limits
+    peak = p.peak_force / p.reflected_inertia
+    drive_speed = np.sqrt(2 * p.peak_force * p.stroke / p.reflected_inertia)
+    doc = " ".join(PhysicsLimits.__doc__.split())
+    m = re.search(r"robot file: ([\d.]+) N, ([\d.]+) m, ([\d.]+) kg, so ([\d.]+) m/s; times "
+                  r"([\d.]+): ([\d.]+) m/s", doc)
+    assert m, doc
+    quoted = [float(v) for v in m.groups()]
+    assert quoted == [round(p.peak_force), p.stroke, round(p.reflected_inertia, 1),
+                      round(drive_speed, 1), limits.speed_factor,
+                      round(limits.max_speed(p), 1)]
+    m = re.search(r"\(([\d.]+) N / ([\d.]+) kg = ([\d.]+) m/s\^2; times ([\d.]+): ([\d.]+) m/s\^2",
+                  doc)
+    assert m, doc
+    assert [float(v) for v in m.groups()] == [round(p.peak_force), round(p.reflected_inertia, 1),
+                                              round(peak), limits.acceleration_factor,
+                                              round(limits.max_acceleration(p))]
+    doc = " ".join(PRS3TrackEnv.__doc__.split())
+    m = re.search(r"faster than ([\d.]+) m/s or accelerating beyond ([\d.]+) m/s\^2", doc)
+    assert m, doc
+    assert [float(v) for v in m.groups()] == [round(limits.max_speed(p), 1),
+                                              round(limits.max_acceleration(p))]
+    env.close()

@@ -212,11 +212,11 @@ class PhysicsLimits:
       (``docs/simulation.md``); 1 mm means the constraint solver has lost the closed chain.
     * speed_factor: the slider speed limit as a multiple of the speed a drive at its peak force
       gives the rotor inertia alone over the whole stroke, ``sqrt(2 F_peak stroke / m_rotor)``
-      (robot file: 3234 N, 0.25 m, 39.5 kg, so 6.4 m/s; times 1.5: 9.6 m/s). Full-scale
+      (robot file: 4185 N, 0.25 m, 39.5 kg, so 7.3 m/s; times 1.5: 10.9 m/s). Full-scale
       volts from home reach 3.6 m/s at the end stop; the motor's rating (2000 rpm, 0.33 m/s)
       is the drive's business, not a sign of divergence.
     * acceleration_factor: the slider acceleration limit as a multiple of what the drive's peak
-      force gives the rotor inertia alone (3234 N / 39.5 kg = 82 m/s^2; times 5: 409 m/s^2).
+      force gives the rotor inertia alone (4185 N / 39.5 kg = 106 m/s^2; times 5: 530 m/s^2).
       Constant full-scale volts give about 75 m/s^2, impacts on the end stops up to 100.
 
     Any non-finite slider position, speed or acceleration, and any MuJoCo warning, is a

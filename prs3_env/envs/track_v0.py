@@ -113,7 +113,7 @@ class PRS3TrackEnv(PRS3BaseEnv):
     (``"rod_angle: ..."``), forward kinematics of the encoder positions failing
     (``"kinematics: ..."``), a diverged simulation (``"physics: ..."``): a MuJoCo warning, a
     non-finite slider position, speed or acceleration, a loop-closure gap over 1 mm, a slider
-    faster than 9.6 m/s or accelerating beyond 410 m/s^2
+    faster than 10.9 m/s or accelerating beyond 530 m/s^2
     (:class:`~prs3_env.envs.options.PhysicsLimits`, from the robot file). A diverged step
     reports the last valid state: its reward, observation and ``info`` (``q``, ``pose``,
     ``current``) come from the state before it, so no number is huge or non-finite. Truncated
