@@ -52,8 +52,8 @@ class PRS3PointToPointEnv(PRS3BaseEnv):
     The home pose for 2 s, then four set points drawn uniformly within +-40 mm of heave and
     +-0.12 rad of roll and pitch about home, each reached by a 1 s minimum-jerk move and held
     for 1 s: 10 s, 1000 steps. Steps would cost even the best controllers several millimetres
-    for a few hundred milliseconds after each switch (Paden-Panja: -52 per episode against -6
-    with the moves). Pass ``reference=PointToPoint(...)`` (or
+    for a few hundred milliseconds after each switch (Paden-Panja, seed 0: a return of 664 and
+    3-9 mm RMS per slider, against 746 and 0.6-0.8 mm with the moves). Pass ``reference=PointToPoint(...)`` (or
     ``reset(options={"reference": ...})``) for your own sequence.
 
     ## Arguments
@@ -63,11 +63,16 @@ class PRS3PointToPointEnv(PRS3BaseEnv):
     | --- | --- | --- |
     | `set_point_transition` | 1.0 | duration [s] of the minimum-jerk move to each default set point, in [0, 2); 0: steps |
 
-    ``PRS3-PointToPointNormalized-v0`` is this environment with ``action_scale="normalized"``.
+    ``PRS3-PointToPointNormalized-v0`` is this environment with ``action_scale="normalized"``
+    ("Normalized" in an id names the action interface alone). On its default references the
+    nine baselines return 572-983 (seeds 0, 1; PD+G0 the worst), so no crash before step
+    k* = 572 beats any of them (see the tracking environment's Rewards).
 
     ## Version history
     * v0: first release; default set points reached by minimum-jerk moves (steps with
       ``set_point_transition=0``) before any published result.
+    * v0 (issue 23, before any published result): the reward in Gymnasium's healthy-reward
+      form, as for ``PRS3-Track-v0``.
     """
 
     def __init__(self, *args: Any, set_point_transition: float = SET_POINT_TRANSITION,

@@ -21,6 +21,13 @@ other keywords     passed to every environment (``action_scale``, ``reference``,
                    conditions' and are refused
 =================  ==========================================================================
 
+Registered as ``PRS3-TrackRandomized-v0`` and ``PRS3-PointToPointRandomized-v0`` (volts) and
+``PRS3-TrackRandomizedNormalized-v0`` and ``PRS3-PointToPointRandomizedNormalized-v0``
+(``action_scale="normalized"``: "Normalized" in an id names the action interface alone);
+``gymnasium.make_vec`` of each builds the batched
+:class:`~prs3_env.envs.vector.PRS3RandomizedVectorEnv`. Options may be plain data (``reward``
+as a dict or as its keywords, ``physics_limits``...): ``env.spec`` keeps them so.
+
 ``info["condition"]`` names the episode's condition at reset; ``reset(options=...)`` accepts the
 inner environments' options, and ``"condition"`` (an index into the pool) to choose one.
 """

@@ -40,7 +40,8 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | --- | --- | --- | --- |
     | 0, 1, 2 | amplifier command of slider 0, 1, 2 | V | DAC-quantised (12 bit, 4.88 mV), saturated at the DAC range like the card (+9.995 V / -10 V), held for 10 ms; the amplifier gives gain x V amperes, saturating at its peak current |
 
-    With ``action_scale="normalized"`` (registered as ``PRS3-TrackNormalized-v0``) the action
+    With ``action_scale="normalized"`` (registered as ``PRS3-TrackNormalized-v0``: "Normalized"
+    in an id names the action interface alone) the action
     is ``Box(-1, 1, (3,), float32)``: ``volts = G(q, pose) / force_per_volt + 1.5 V x a``, the
     deviation from the voltage that holds the robot still at the state of the last observation
     (gravity from the robot file's own dynamic model, about 0.1 V at home), in units of
@@ -79,26 +80,28 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | 54-56 | `last_action` | V | (x - offset) / 10 | voltages the DAC applied last period |
 
     ## Rewards
-    ``reward = reward_tracking + reward_effort + reward_failure``, each term in ``info``, their
-    sum exactly the reward (:class:`~prs3_env.envs.options.RewardOptions`):
+    Gymnasium's MuJoCo v5 form (:class:`~prs3_env.envs.options.RewardOptions`): ``reward =
+    reward_healthy + reward_tracking + reward_effort + reward_failure``, each term in
+    ``info``, their sum exactly the reward:
 
     | term | value | range |
     | --- | --- | --- |
-    | `reward_tracking` | ``-tracking_weight * mean_i x_i^2 / (1 + x_i^2)``, ``x = (q - q_ref) / tracking_scale`` from the encoders | [-1, 0] |
-    | `reward_effort` | ``-effort_weight * mean_i (V_i / 10 V)^2``, V the applied volts | [-0.01, 0] |
-    | `reward_failure` | ``-(tracking_weight + effort_weight) * (N + (N - k))`` at a failure after k of the reference's N steps, else 0 | [-2020, -1010] for N = 1000 |
+    | `reward_healthy` | ``healthy_reward`` (1) on a step that does not end in a failure, else 0 | [0, 1] |
+    | `reward_tracking` | ``-tracking_weight * mean over sliders i and scales s of x^2 / (1 + x^2)``, ``x = (q_i - q_ref_i) / s`` from the encoders, ``tracking_scales`` = (5 mm, 0.5 mm) | [-0.9, 0] |
+    | `reward_effort` | ``-effort_weight * mean_i (V_i / 10 V)^2``, V the applied volts | [-0.1, 0] |
+    | `reward_failure` | ``-failure_cost`` (0) on the failing step, else 0 | [-failure_cost, 0] |
 
-    ``tracking_scale`` = 5 mm (the kernel is ``(e / 5 mm)^2`` for small errors: 0.01 per step
-    at 0.5 mm, 0.5 at 5 mm, 0.96 at 25 mm, and still sloped there, so a learner holding still
-    while the reference moves away feels the pull back), ``tracking_weight`` = 1,
-    ``effort_weight`` = 0.01. Every step
-    costs at most 1.01, so the failure penalty is a whole episode at its worst (any crash
-    scores below any episode that survives, however badly) plus the rest of this one at its
-    worst (for the same behaviour up to step k, crashing at k scores below crashing later or
-    surviving). On this task's default references the nine baselines score -5 to -12 (the
-    tracking laws, 0.35-0.55 mm RMS) and -240 to -415 (the point-to-point laws, 3.4-5.9 mm);
-    a crash scores below -1010. The paper's metrics
-    (Tables 5-6) are not the reward: the harness computes them (``experiments/harness.py``).
+    The coarse kernel pulls from far away (0.96 of its bound at 25 mm, still sloped), the fine
+    one keeps a slope down to the encoders' resolution (0.04 at 0.1 mm). A surviving step
+    earns at least 0 (``healthy_reward >= tracking_weight + effort_weight`` is enforced), so
+    the reward is Markov (no step index), lies in ``step_range()`` and a discounted return is
+    at most ``healthy_reward / (1 - gamma)`` (100 at 0.99); the same behaviour crashing later
+    never scores lower, and a crash at step k scores at most ``(k - 1) * healthy_reward -
+    failure_cost``. On this task's default references the nine baselines score 726-872 (the
+    tracking laws, 0.36-1.0 mm RMS per slider) and 326-436 (the point-to-point laws,
+    4.8-9.7 mm), so no crash before step k* = 326 beats any of them (k* = 572 on
+    ``PRS3-PointToPoint-v0``); ``failure_cost`` moves k* out. The paper's metrics (Tables 5-6)
+    are not the reward: the harness computes them (``experiments/harness.py``).
 
     ## Starting state
     Assembled exactly at the reference's initial pose (or ``options["initial_pose"]``), at
@@ -125,8 +128,11 @@ class PRS3TrackEnv(PRS3BaseEnv):
     ``q_measured``, ``q_ref``, ``pose`` (true task pose of the simulated platform),
     ``pose_ref``, ``voltage_desired``, ``voltage_applied``, ``current`` [A],
     ``constraint_violation`` (worst loop-closure gap over the control step [m]),
-    ``reward_tracking``, ``reward_effort``, ``reward_failure``, ``failure`` ("" when none); at
-    reset also ``perturbation`` (the drawn :class:`~prs3_env.sim.PlantPerturbation`).
+    ``reward_healthy``, ``reward_tracking``, ``reward_effort``, ``reward_failure``,
+    ``metrics`` (the episode so far: ``tracking_rms_m``, the true sliders' RMS error against
+    ``q_ref`` per slider [m]; ``saturation_fraction``, the share of steps with a component at
+    the DAC's end codes; ``steps``), ``failure`` ("" when none); at reset also
+    ``perturbation`` (the drawn :class:`~prs3_env.sim.PlantPerturbation`).
 
     ## Arguments
     ``gymnasium.make("PRS3-Track-v0", **kwargs)``:
@@ -139,8 +145,12 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `randomization` | none | `RandomizationOptions(mass=0.2, friction=0.3, gain=0.1)` (or the same as a dict): relative ranges drawn uniformly at each reset |
     | `action_latency` | 0 | control periods between an action and its application |
     | `render_mode` | None | `"rgb_array"`, `"depth_array"`, `"rgbd_tuple"` (headless with `MUJOCO_GL=egl`), `"human"` (MuJoCo's viewer; raises without a display) |
-    | `sim_options` | RK4, 5 ms (2 physics steps per control step, `env.unwrapped.frame_skip`) | `SimOptions`: integrator, physics step, constraint softness, friction model |
-    | `reward` | `RewardOptions()`: 0.005 m, 1, 0.01 | `RewardOptions(tracking_scale, tracking_weight, effort_weight)`; the failure penalty follows from them |
+    | `sim_options` | RK4, 5 ms (2 physics steps per control step, `env.unwrapped.frame_skip`) | `SimOptions` (or a dict of its fields): integrator, physics step, constraint softness, friction model |
+    | `reward` | `RewardOptions()` | `RewardOptions` or a dict of its fields; or give them as the keywords below, not both |
+    | `healthy_reward` | 1.0 | reward of a step that does not fail |
+    | `tracking_weight`, `tracking_scales` | 0.9, (0.005, 0.0005) m | bound of the tracking cost; one to four kernel scales [m] |
+    | `effort_weight` | 0.1 | bound of the effort cost |
+    | `failure_cost` | 0.0 | paid once on the failing step |
     | `preview` | (1, 2, 5, 10) | preview times in control periods |
     | `velocity_cutoff_hz` | 20 | cut-off of the velocity estimator [Hz]: it lags 9 ms at 20 Hz (`docs/simulation.md`); `math.inf`: the plain backward difference (5 ms) |
     | `end_stop_margin` | 1e-4 m | distance to an end stop that ends the episode |
@@ -148,7 +158,7 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `camera_name`, `camera_id` | "front", None | a camera of the model (give one of them); both None: the free camera of `default_camera_config` |
     | `action_scale` | "volts" | "volts" (`Box(-10, 10)`) or "normalized" (`Box(-1, 1)` about the gravity hold, 1.5 V per unit) |
     | `reset_noise_scale` | 0 | half-widths of uniform start noise on the slider positions [m] and velocities [m/s]; one number for both |
-    | `physics_limits` | `PhysicsLimits()`: 1 mm, 1.5, 5 | loop-closure gap [m], speed and acceleration factors of the divergence checks |
+    | `physics_limits` | `PhysicsLimits()`: 1 mm, 1.5, 5 | loop-closure gap [m], speed and acceleration factors of the divergence checks (or a dict of them) |
     | `default_camera_config` | the front camera's view | MuJoCo free-camera settings (`lookat`, `distance`, `azimuth`, `elevation`), as in Gymnasium's MuJoCo environments |
     | `max_geom`, `visual_options` | 1000, {} | passed to Gymnasium's `MujocoRenderer` |
 
@@ -160,6 +170,11 @@ class PRS3TrackEnv(PRS3BaseEnv):
     * v0: first release; reward bounded with a failure penalty from the episode's worst cost,
       divergence checks, `action_scale`, `reset_noise_scale`, depth rendering and copies added
       before any published result.
+    * v0 (issue 23, before any published result): the reward in Gymnasium's healthy-reward
+      form (healthy reward, two tracking kernels, constant failure cost) instead of the
+      step-index-dependent failure penalty; its fields as keywords; options as plain data in
+      ``env.spec``; ``info["reward_healthy"]`` and ``info["metrics"]``; normalised variants
+      and batched vector environments of the randomized ids.
     """
 
     def default_reference(self, rng: np.random.Generator) -> Reference:
