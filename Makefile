@@ -19,6 +19,12 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev,cluster]"
+	@echo "compiling the kit's kernels once (cached beside their modules, 1-2 min)"
+	MUJOCO_GL=egl $(BIN)/python -c "import gymnasium as gym, prs3_env; \
+	  [gym.make(i).reset(seed=0) for i in ('PRS3-Track-v0', 'PRS3-TrackNormalized-v0')]; \
+	  e = gym.make('PRS3-TrackNormalized-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
+	  e = gym.make('PRS3-Track-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
+	  v = gym.make_vec('PRS3-Track-v0', 2); v.reset(seed=0); v.step(v.action_space.sample())"
 	@touch $(STAMP)
 
 # Installs the Mesa libraries with apt-get only when one is missing.

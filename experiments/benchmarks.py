@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -151,6 +152,39 @@ def import_benchmark(repeats: int = 3) -> dict[str, dict]:
         out[module] = {"seconds": statistics.median(times), "loads_mujoco": flags[0] == "True",
                        "loads_gymnasium": flags[1] == "True"}
     return out
+
+
+FIRST_MAKE_STAGES = ("import gymnasium, prs3_env", "import prs3_env.envs (numba, kernels' "
+                     "modules)", "gym.make (the cached kernels' first load, MuJoCo model)",
+                     "reset and one step")
+
+
+def first_make_benchmark(env_id: str = "PRS3-Track-v0", repeats: int = 3) -> dict[str, Any]:
+    """The first ``gymnasium.make(env_id)`` of a fresh process [s] (median over ``repeats``
+    fresh interpreters, after one that warms the kernel cache), split into
+    :data:`FIRST_MAKE_STAGES`."""
+    code = ("import time; t0 = time.perf_counter(); import gymnasium as gym, prs3_env; "
+            "t1 = time.perf_counter(); import prs3_env.envs.base; t2 = time.perf_counter(); "
+            f"e = gym.make({env_id!r}); t3 = time.perf_counter(); e.reset(seed=0); "
+            "e.step(e.action_space.sample() * 0); t4 = time.perf_counter(); "
+            "print(t1 - t0, t2 - t1, t3 - t2, t4 - t3)")
+    runs = []
+    for i in range(repeats + 1):
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        if i:  # the first fills the kernel cache if it was empty
+            runs.append([float(v) for v in res.stdout.split()])
+    stages = {name: statistics.median(r[j] for r in runs)
+              for j, name in enumerate(FIRST_MAKE_STAGES)}
+    return {"env_id": env_id, "repeats": repeats, "stages_s": stages,
+            "first_make_s": statistics.median(sum(r[:3]) for r in runs)}
+
+
+def format_first_make(report: dict[str, Any]) -> str:
+    lines = [f"first gym.make({report['env_id']!r}) of a fresh process, seconds (median of "
+             f"{report['repeats']}): {report['first_make_s']:.2f}"]
+    lines += [f"  {name:62s} {value:6.2f}" for name, value in report["stages_s"].items()]
+    return "\n".join(lines)
 
 
 def _median_time(fn: Callable[[], object], samples: int) -> float:

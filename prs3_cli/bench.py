@@ -18,13 +18,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bench.add_argument("--threads", type=int, default=None,
                        help="threads of the vector environment and of the rollout bound "
                             "(default: the cores)")
+    bench.add_argument("--first-make", action="store_true",
+                       help="only the first gym.make of fresh processes, by stage")
     bench.add_argument("--out", default="results/bench.json", help="JSON output file")
     bench.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from experiments.benchmarks import format_report, run_benchmarks, save_report
+    from experiments.benchmarks import (
+        first_make_benchmark,
+        format_first_make,
+        format_report,
+        run_benchmarks,
+        save_report,
+    )
 
+    if args.first_make:
+        first = first_make_benchmark(repeats=args.repeats)
+        print(format_first_make(first))
+        print(f"saved to {save_report(first, args.out)}")
+        return 0
     report = run_benchmarks(load_robot(args.robot), n=args.poses, repeats=args.repeats,
                             env_steps=args.env_steps, threads=args.threads)
     print(format_report(report))
