@@ -383,10 +383,9 @@ def _gather(infos: Sequence[dict[str, Any] | None], n: int) -> dict[str, Any]:
     nested = {key for single in infos if single is not None
               for key, value in single.items() if isinstance(value, dict)}
     for key in sorted(nested):
-        present = [single is not None and key in single for single in infos]
-        out[key] = _gather([single[key] if has else None
-                            for single, has in zip(infos, present, strict=True)], n)
-        out["_" + key] = np.array(present)
+        inner = [single.get(key) if single is not None else None for single in infos]
+        out[key] = _gather(inner, n)
+        out["_" + key] = np.array([value is not None for value in inner])
     return out
 
 
