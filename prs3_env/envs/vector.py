@@ -1,7 +1,8 @@
 """The batched vector environments: N plants stepped in MuJoCo's C code on worker threads.
 
 ``gym.make_vec("PRS3-Track-v0", num_envs=N, vectorization_mode="vector_entry_point")`` (and
-``"PRS3-PointToPoint-v0"``) gives a :class:`PRS3VectorEnv`: Gymnasium's
+every other id of ``prs3_env.VECTOR_ENTRY_POINTS``; the randomized ids give
+:class:`PRS3RandomizedVectorEnv`) gives a :class:`PRS3VectorEnv`: Gymnasium's
 :class:`~gymnasium.vector.VectorEnv` over one :class:`~prs3_env.envs.batch.EnvBatch`, so every
 sub-environment runs the single environment's own compiled step, rows split over threads that
 hold no GIL, and observations and rewards equal those of N single environments (seeded
