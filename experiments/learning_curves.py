@@ -1,24 +1,41 @@
-"""Learnable from scratch, measured: stable-baselines3 PPO and SAC with their default
-hyperparameters on the normalised tracking task, several seeds, learning curves.
+"""A benchmark of standard RL algorithms learning the robot from scratch: stable-baselines3's
+PPO, SAC and TD3 at their default hyperparameters, several seeds each, learning curves and
+rliable-style aggregates, with holding still and Paden-Panja measured beside them.
 
-    python -m experiments.learning_curves [--algos ppo sac] [--seeds 0 1 2]
-        [--ppo-steps 200000] [--sac-steps 100000] [--eval-every 10000] [--eval-episodes 3]
-        [--workers 2] [--out docs/results]
+    python -m experiments.learning_curves [--tasks tracking point_to_point]
+        [--algos ppo sac td3] [--seeds 0 1 2] [--ppo-steps 200000] [--sac-steps 100000]
+        [--td3-steps 100000] [--eval-every 10000] [--eval-episodes 3] [--final-episodes 10]
+        [--episode-steps N] [--workers 2] [--out docs/results]
 
-Each run is what an RL researcher would try first: ``PPO("MlpPolicy", env)`` or
-``SAC("MlpPolicy", env)`` on ``gym.make("PRS3-TrackNormalized-v0")`` (one environment, no
-observation or reward normalisation, no tuning). Every ``eval_every`` steps the deterministic
-policy runs on held-out references (the task's random references, drawn with seeds no training
-episode uses): the return, the RMS slider error (true positions against the reference, over every
-step of every episode, as the paper's Tables 5-6) and the failures. At the end a final
-evaluation on ``final_episodes`` references gives the figures of the goal: PPO under 1 mm RMS
-with no failure within 200k steps, SAC within 100k.
+Each run is what an RL researcher would try first: ``PPO("MlpPolicy", env)`` (or SAC, TD3) on
+``Monitor(gym.make(id))`` with whatever defaults the id has (no observation or reward
+normalisation, no tuning; ``device="cpu"``, one torch thread per run). The runs (by default:
+PPO, SAC and TD3 on ``PRS3-TrackNormalized-v0``, PPO on ``PRS3-PointToPointNormalized-v0``;
+``--algos`` runs the algorithms it names on every task of ``--tasks``) go in ``--workers``
+parallel processes, one core each.
 
-Writes ``learning_curves.json`` (every curve, the final figures, the settings, the machine and
-the wall times), ``learning_curves.png`` (return and RMS error against steps, one thin line per
-seed and the median) and ``learning_curves.md`` (the table) into ``--out``. A benchmark, not a
-test: it takes hours of CPU at the default budgets (speed drifts with the machine; the figures
-that matter are per step, not per second).
+Every ``eval_every`` training steps the deterministic policy runs on ``eval_episodes``
+held-out references (the task's own random references, drawn with seeds from
+:data:`EVAL_SEED_BASE` on, which no training episode uses), and after training on
+``final_episodes`` of them. Per episode: the RMS slider error [m] of the true slider positions
+(``info["q"]``) against the reference (``info["q_ref"]``) over the episode's steps, its return,
+length [steps] and failure. The same held-out references (the same seeds give the volts id and
+the normalised id the same references) are run by two reference lines: ``a = 0`` (the
+normalised action's gravity hold: holding still) and Paden-Panja on the volts id.
+
+Figures (:func:`summarize`, a function of the JSON document alone, so that a test re-renders
+the page from it): per run the final RMS error (over every step of the final episodes), its
+failures, the steps to reach the goal (the first periodic evaluation under 1 mm RMS with no
+failure), wall time and steps per second; per algorithm and task the interquartile mean (IQM,
+rliable's aggregate) of the per-episode final RMS errors pooled over seeds and episodes (a
+failed episode counts as an infinite error), its 95 % interval by a two-level bootstrap
+(:func:`iqm_interval`), the median, and the seeds that reach the goal (under 1 mm, no
+failure). The goal is met when at least two thirds of the seeds (2 of 3) reach it.
+
+Writes ``learning_curves.json`` (every evaluation's episodes, the summaries, the settings, the
+machine, wall times, the command), ``learning_curves.md`` (the tables) and
+``learning_curves.png`` (RMS error against steps, one panel per task) into ``--out``. A
+benchmark, not a test: hours of CPU at the default budgets.
 """
 
 from __future__ import annotations
@@ -30,238 +47,600 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import scipy.stats as st
 
 import prs3_env  # noqa: F401  (registers the environments)
+from experiments.comparison_report import seed_of
 
-ENV_ID = "PRS3-TrackNormalized-v0"
+#: The JSON document's format (the benchmark of issue 23; the earlier file had none).
+FORMAT = 2
 EVAL_SEED_BASE = 3_000_000     # held-out references: far from training and other evaluations
-BUDGETS = {"ppo": 200_000, "sac": 100_000}
-GOAL_RMS = 1e-3                # m
+GOAL_RMS = 1e-3                # m: the goal, under 1 mm RMS slider error with no failure
+GOAL_SEED_FRACTION = 2 / 3     # the goal is met when this share of the seeds reach it
+ALGOS = ("ppo", "sac", "td3")
+BUDGETS = {"ppo": 200_000, "sac": 100_000, "td3": 100_000}   # training steps
+#: The runs by default: every algorithm on tracking, PPO on point to point.
+DEFAULT_PLAN = {"tracking": ("ppo", "sac", "td3"), "point_to_point": ("ppo",)}
+BOOTSTRAP_RESAMPLES = 9999
+LEVEL = 0.95
+IQM_CUT = 0.25                 # the interquartile mean trims a quarter from each end
+ZERO_ACTION, PADEN_PANJA = "zero_action", "paden_panja"
+REFERENCE_LABELS = {ZERO_ACTION: "a = 0 (holding still)", PADEN_PANJA: "Paden-Panja"}
+INTERVAL_METHOD = ("two-level percentile bootstrap: runs with replacement, then each drawn "
+                   "run's episodes with replacement")
+
+
+@dataclass(frozen=True)
+class TaskIds:
+    """A task's Gymnasium ids: the normalised action the learners use, and volts."""
+
+    normalized: str
+    volts: str
+
+
+TASKS = {"tracking": TaskIds("PRS3-TrackNormalized-v0", "PRS3-Track-v0"),
+         "point_to_point": TaskIds("PRS3-PointToPointNormalized-v0", "PRS3-PointToPoint-v0")}
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training run: algorithm, seed, steps, evaluation settings, environment."""
+    """One training run: task, algorithm, seed, training steps, evaluation settings;
+    ``episode_steps`` truncates every episode (None: the id's own limit, 1000 steps)."""
 
+    task: str
     algo: str
     seed: int
     timesteps: int
     eval_every: int
     eval_episodes: int
     final_episodes: int
-    env_id: str = ENV_ID
-    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    episode_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {sorted(TASKS)}, got {self.task!r}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        for name in ("timesteps", "eval_every", "eval_episodes", "final_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+    @property
+    def env_id(self) -> str:
+        return TASKS[self.task].normalized
 
 
 @dataclass(frozen=True)
-class Evaluation:
-    """Deterministic episodes on held-out references after ``timesteps`` training steps:
-    mean return, RMS slider error [m] over all their steps, failures, mean length [steps]."""
+class ReferenceSpec:
+    """A reference line: ``policy`` (:data:`ZERO_ACTION` or :data:`PADEN_PANJA`) on a task's
+    first ``episodes`` held-out references."""
 
-    timesteps: int
-    mean_return: float
-    rms_error_m: float
-    failures: int
+    task: str
+    policy: str
     episodes: int
-    mean_length: float
+    episode_steps: int | None = None
+
+    @property
+    def env_id(self) -> str:
+        return TASKS[self.task].volts if self.policy == PADEN_PANJA else \
+            TASKS[self.task].normalized
 
 
-def evaluate_model(model: Any, env: gym.Env, episodes: int, timesteps: int) -> Evaluation:
-    """Run ``episodes`` deterministic episodes of an SB3 model on held-out references."""
-    returns, lengths, squared, count, failures = [], [], 0.0, 0, 0
+@dataclass(frozen=True)
+class Episode:
+    """One deterministic evaluation episode: its held-out reference's seed, the RMS slider
+    error [m] of the true positions over its steps, its return, length [steps] and failure
+    (``""`` if it survived)."""
+
+    seed: int
+    rms_error_m: float
+    episode_return: float
+    length: int
+    failure: str = ""
+
+
+def make_env(env_id: str, episode_steps: int | None) -> gym.Env:
+    """``gym.make(env_id)`` with the id's defaults (and ``max_episode_steps`` if given)."""
+    return gym.make(env_id) if episode_steps is None else \
+        gym.make(env_id, max_episode_steps=episode_steps)
+
+
+def evaluate(policy: Any, env: gym.Env, episodes: int) -> list[Episode]:
+    """``episodes`` deterministic episodes of ``policy`` (anything with ``predict(obs,
+    deterministic=True)``, and ``reset()`` if it keeps a state) on the held-out references
+    (seeds ``EVAL_SEED_BASE + i``)."""
+    out = []
     for i in range(episodes):
-        obs, _ = env.reset(seed=EVAL_SEED_BASE + i)
-        total, steps = 0.0, 0
+        seed = EVAL_SEED_BASE + i
+        obs, _ = env.reset(seed=seed)
+        if hasattr(policy, "reset"):
+            policy.reset()
+        total, steps, squared = 0.0, 0, 0.0
         while True:
-            action, _ = model.predict(obs, deterministic=True)
+            action, _ = policy.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             steps += 1
             error = info["q"] - info["q_ref"]
-            squared += float(np.dot(error, error))
-            count += 3
+            squared += float(error @ error)
             if terminated or truncated:
-                failures += int(bool(terminated))
                 break
-        returns.append(total)
-        lengths.append(steps)
-    return Evaluation(timesteps, float(np.mean(returns)), math.sqrt(squared / count), failures,
-                      episodes, float(np.mean(lengths)))
+        out.append(Episode(seed, math.sqrt(squared / (3 * steps)), total, steps,
+                           info["failure"] if terminated else ""))
+    return out
+
+
+class HoldStill:
+    """The policy ``a = 0`` of a normalised id: the gravity hold, holding the robot still."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return self.action, None
+
+
+def _record(timesteps: int, episodes: list[Episode], wall: float) -> dict[str, Any]:
+    return {"timesteps": timesteps, "wall_time_s": wall, "episodes": [asdict(e) for e in episodes]}
+
+
+def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
+    """A reference line's episodes on the held-out references."""
+    import baselines
+
+    env = make_env(spec.env_id, spec.episode_steps)
+    if spec.policy == PADEN_PANJA:
+        policy: Any = baselines.make(PADEN_PANJA, params=env.unwrapped.params,
+                                     layout=env.unwrapped.obs_layout)
+    elif spec.policy == ZERO_ACTION:
+        policy = HoldStill(env)
+    else:
+        raise ValueError(f"reference policy must be {ZERO_ACTION!r} or {PADEN_PANJA!r}, "
+                         f"got {spec.policy!r}")
+    start = time.perf_counter()
+    episodes = evaluate(policy, env, spec.episodes)
+    env.close()
+    return {"spec": asdict(spec), "env_id": spec.env_id,
+            "final": _record(0, episodes, time.perf_counter() - start)}
 
 
 def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
-    """One run with stable-baselines3's defaults; its curve, final evaluation and wall time."""
+    """One run with stable-baselines3's defaults: its curve, final evaluation, wall times."""
+    from agents.training import set_torch_threads
+
+    set_torch_threads(1)  # before torch loads: one core per run, subnormals flushed
     import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
 
-    from agents.training import set_torch_threads
-
-    set_torch_threads(1)  # one core per run (runs go in parallel processes); subnormals flushed
-    classes = {"ppo": sb3.PPO, "sac": sb3.SAC}
-    env = Monitor(gym.make(spec.env_id, **spec.env_kwargs))
-    eval_env = gym.make(spec.env_id, **spec.env_kwargs)
+    classes = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
+    env = Monitor(make_env(spec.env_id, spec.episode_steps))
+    eval_env = make_env(spec.env_id, spec.episode_steps)
     model = classes[spec.algo]("MlpPolicy", env, seed=spec.seed, device="cpu", verbose=0)
-    curve: list[Evaluation] = [evaluate_model(model, eval_env, spec.eval_episodes, 0)]
     failed: list[str] = []
+    curve: list[dict[str, Any]] = []
+    eval_time = [0.0]
+
+    def evaluate_now(timesteps: int, episodes: int) -> dict[str, Any]:
+        start = time.perf_counter()
+        result = evaluate(model, eval_env, episodes)
+        wall = time.perf_counter() - start
+        eval_time[0] += wall
+        return _record(timesteps, result, wall)
 
     class Every(BaseCallback):
-        """Evaluates every ``eval_every`` steps; counts the training episodes that failed."""
+        """Evaluates every ``eval_every`` steps up to the budget (PPO's last rollout may run
+        past it); counts the training episodes that failed."""
 
         def _on_step(self) -> bool:
             for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
                 if done and info.get("failure"):
                     failed.append(info["failure"].split(":")[0])
-            if self.num_timesteps % spec.eval_every == 0:
-                curve.append(evaluate_model(self.model, eval_env, spec.eval_episodes,
-                                            self.num_timesteps))
+            n = self.num_timesteps
+            if n % spec.eval_every == 0 and n <= spec.timesteps:
+                curve.append(evaluate_now(n, spec.eval_episodes))
             return True
 
+    curve.append(evaluate_now(0, spec.eval_episodes))
+    eval_time[0] = 0.0  # the evaluation before training is not part of its wall time
     start = time.perf_counter()
     model.learn(total_timesteps=spec.timesteps, callback=Every())
     wall = time.perf_counter() - start
-    final = evaluate_model(model, eval_env, spec.final_episodes, int(model.num_timesteps))
+    final = evaluate_now(int(model.num_timesteps), spec.final_episodes)
+    eval_time[0] -= final["wall_time_s"]
     episodes = env.get_episode_rewards()
     env.close()
     eval_env.close()
-    return {"spec": asdict(spec), "curve": [asdict(e) for e in curve], "final": asdict(final),
-            "training_episodes": len(episodes), "training_failures": len(failed),
+    train_time = wall - eval_time[0]
+    return {"spec": asdict(spec), "env_id": spec.env_id, "trained_steps": int(model.num_timesteps),
+            "curve": curve, "final": final, "training_episodes": len(episodes),
+            "training_failures": len(failed),
             "training_failure_kinds": {k: failed.count(k) for k in sorted(set(failed))},
-            "wall_time_s": wall, "steps_per_s": spec.timesteps / wall}
+            "wall_time_s": wall, "eval_time_s": eval_time[0],
+            "steps_per_s": model.num_timesteps / train_time}
 
 
-def run_all(specs: list[RunSpec], workers: int = 1) -> list[dict[str, Any]]:
-    """Every run, in ``workers`` processes (one core each)."""
+Job = RunSpec | ReferenceSpec
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    return train_and_evaluate(job) if isinstance(job, RunSpec) else reference_line(job)
+
+
+def _cost(job: Job) -> float:
+    """A rough relative CPU cost, to start the longest jobs first."""
+    if isinstance(job, ReferenceSpec):
+        return 0.0
+    return job.timesteps * (1.0 if job.algo == "ppo" else 8.0)
+
+
+def run_all(jobs: Sequence[Job], workers: int = 1,
+            progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """Every job, in ``workers`` processes (one core each; the longest first); results in the
+    jobs' order."""
+    def name(job: Job) -> str:
+        return (f"{job.task} {job.algo} seed {job.seed}" if isinstance(job, RunSpec)
+                else f"{job.task} {job.policy}")
+
+    report = progress or (lambda text: None)
     if workers <= 1:
-        return [train_and_evaluate(s) for s in specs]
+        results = []
+        for job in jobs:
+            results.append(run_job(job))
+            report(f"done: {name(job)}")
+        return results
+    order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i]))
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(train_and_evaluate, specs))
+        futures: dict[int, Future] = {i: pool.submit(run_job, jobs[i]) for i in order}
+        for i, future in futures.items():
+            future.add_done_callback(lambda f, i=i: report(f"done: {name(jobs[i])}"))
+        return [futures[i].result() for i in range(len(jobs))]
 
 
-def summary(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per algorithm: final RMS error per seed [m], failures, and whether the goal is met."""
-    out: dict[str, dict[str, Any]] = {}
-    for run in runs:
-        algo = run["spec"]["algo"]
-        entry = out.setdefault(algo, {"seeds": [], "final_rms_error_m": [], "final_failures": [],
-                                      "timesteps": run["spec"]["timesteps"],
-                                      "wall_time_s": []})
-        entry["seeds"].append(run["spec"]["seed"])
-        entry["final_rms_error_m"].append(run["final"]["rms_error_m"])
-        entry["final_failures"].append(run["final"]["failures"])
-        entry["wall_time_s"].append(run["wall_time_s"])
-    for entry in out.values():
-        entry["goal_met"] = bool(max(entry["final_rms_error_m"]) < GOAL_RMS
-                                 and sum(entry["final_failures"]) == 0)
+# --- statistics ----------------------------------------------------------------------------
+def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray | float:
+    """The interquartile mean: the mean of the middle half (``scipy.stats.trim_mean`` cutting
+    ``int(0.25 n)`` values from each end); an infinite value in the middle half makes it
+    infinite."""
+    return st.trim_mean(np.asarray(values, dtype=float), IQM_CUT, axis=axis)
+
+
+def iqm_interval(runs: Sequence[Sequence[float]], seed: int,
+                 resamples: int = BOOTSTRAP_RESAMPLES, level: float = LEVEL
+                 ) -> tuple[float, float]:
+    """Percentile interval at ``level`` of the IQM of the pooled episodes of ``runs`` (one
+    sequence of per-episode values per run, the same number each) by a two-level bootstrap:
+    each resample draws the runs with replacement, then within each drawn run its episodes
+    with replacement (rliable's stratified bootstrap, a run's episodes its stratum)."""
+    x = np.asarray(runs, dtype=float)
+    if x.ndim != 2 or x.size == 0:
+        raise ValueError("runs must be a non-empty list of runs with the same number of "
+                         f"episodes each, got shape {x.shape}")
+    if np.isnan(x).any():
+        raise ValueError("runs: NaN among the episodes (a failed episode is +inf, not NaN)")
+    n_runs, n_episodes = x.shape
+    rng = np.random.default_rng(seed)
+    run = rng.integers(n_runs, size=(resamples, n_runs, 1))
+    episode = rng.integers(n_episodes, size=(resamples, n_runs, n_episodes))
+    stats = iqm(x[run, episode].reshape(resamples, -1), axis=1)
+    tail = (1.0 - level) / 2
+    low, high = st.quantile(stats, [tail, 1.0 - tail])  # keeps infinities (numpy gives NaN)
+    return float(low), float(high)
+
+
+def _num(v: float) -> float | str:
+    """A float for JSON; infinity as ``"inf"``."""
+    return "inf" if v == math.inf else float(v)
+
+
+def pooled_rms(episodes: Sequence[dict[str, Any]]) -> float:
+    """RMS slider error [m] over every step of the episodes."""
+    steps = sum(e["length"] for e in episodes)
+    return math.sqrt(sum(e["rms_error_m"] ** 2 * e["length"] for e in episodes) / steps)
+
+
+def episode_errors(episodes: Sequence[dict[str, Any]]) -> list[float]:
+    """Per-episode RMS errors [m], a failed episode infinite."""
+    return [math.inf if e["failure"] else e["rms_error_m"] for e in episodes]
+
+
+def evaluation_figures(record: dict[str, Any]) -> dict[str, Any]:
+    """An evaluation's pooled RMS error [m], failures, episodes and mean return."""
+    eps = record["episodes"]
+    return {"timesteps": record["timesteps"], "rms_error_m": pooled_rms(eps),
+            "failures": sum(bool(e["failure"]) for e in eps), "episodes": len(eps),
+            "mean_return": float(np.mean([e["episode_return"] for e in eps]))}
+
+
+def reaches_goal(figures: dict[str, Any]) -> bool:
+    return bool(figures["rms_error_m"] < GOAL_RMS and figures["failures"] == 0)
+
+
+def steps_to_goal(curve: Sequence[dict[str, Any]]) -> int | None:
+    """Training steps of the first evaluation (figures of :func:`evaluation_figures`) under
+    the goal's RMS error with no failure; None if none is."""
+    return next((c["timesteps"] for c in curve if reaches_goal(c)), None)
+
+
+def aggregate(runs: Sequence[Sequence[dict[str, Any]]], labels: Sequence[str]
+              ) -> dict[str, Any]:
+    """IQM of the per-episode errors pooled over the runs (one list of final episodes per
+    run), its interval, the median, the failures."""
+    errors = [episode_errors(r) for r in runs]
+    if len({len(e) for e in errors}) != 1:
+        raise ValueError(f"{'/'.join(labels)}: runs with different numbers of final episodes "
+                         f"({[len(e) for e in errors]}); run them with one --final-episodes")
+    pooled = np.concatenate(errors)
+    low, high = iqm_interval(errors, seed_of(*labels))
+    return {"statistic": "IQM of the per-episode final RMS slider error, pooled over runs x "
+                         "episodes (a failed episode infinite)",
+            "n_runs": len(errors), "n_episodes": int(pooled.size),
+            "iqm_rms_m": _num(float(iqm(pooled))),
+            "iqm_interval_m": {"low": _num(low), "high": _num(high), "level": LEVEL,
+                               "method": INTERVAL_METHOD, "resamples": BOOTSTRAP_RESAMPLES},
+            "median_rms_m": _num(float(np.median(pooled))),
+            "pooled_rms_m": pooled_rms([e for r in runs for e in r]),
+            "failures": int(np.sum(~np.isfinite(pooled)))}
+
+
+def summarize(doc: dict[str, Any]) -> dict[str, Any]:
+    """Every figure of the page, from the document's runs and reference lines alone: per task,
+    per run, per algorithm (with its median curve and min-max band over seeds) and per
+    reference line."""
+    out: dict[str, Any] = {}
+    for task in doc["tasks"]:
+        runs = [r for r in doc["runs"] if r["spec"]["task"] == task]
+        per_run = []
+        for r in runs:
+            curve = [evaluation_figures(c) for c in r["curve"]]
+            final = evaluation_figures(r["final"])
+            per_run.append({
+                "algo": r["spec"]["algo"], "seed": r["spec"]["seed"],
+                "timesteps": r["spec"]["timesteps"], "trained_steps": r["trained_steps"],
+                "final": final, "reaches_goal": reaches_goal(final),
+                "steps_to_goal": steps_to_goal(curve), "curve": curve,
+                "wall_time_s": r["wall_time_s"], "steps_per_s": r["steps_per_s"],
+                "training_episodes": r["training_episodes"],
+                "training_failures": r["training_failures"]})
+        algos: dict[str, Any] = {}
+        for algo in dict.fromkeys(p["algo"] for p in per_run):
+            mine = [p for p in per_run if p["algo"] == algo]
+            finals = [r["final"]["episodes"] for r in runs if r["spec"]["algo"] == algo]
+            entry = aggregate(finals, (task, algo))
+            n = min(len(p["curve"]) for p in mine)
+            rms = np.array([[c["rms_error_m"] for c in p["curve"][:n]] for p in mine])
+            reached = sum(p["reaches_goal"] for p in mine)
+            entry.update({
+                "seeds": [p["seed"] for p in mine], "timesteps": mine[0]["timesteps"],
+                "seeds_reaching_goal": reached,
+                "goal_met": bool(reached >= math.ceil(GOAL_SEED_FRACTION * len(mine) - 1e-9)),
+                "steps_to_goal": [p["steps_to_goal"] for p in mine],
+                "curve": {"timesteps": [c["timesteps"] for c in mine[0]["curve"][:n]],
+                          "median_m": np.median(rms, axis=0).tolist(),
+                          "min_m": rms.min(axis=0).tolist(), "max_m": rms.max(axis=0).tolist()},
+                "wall_time_s": [p["wall_time_s"] for p in mine],
+                "steps_per_s": [p["steps_per_s"] for p in mine]})
+            algos[algo] = entry
+        lines = {}
+        for ref in doc["references"]:
+            if ref["spec"]["task"] == task:
+                policy = ref["spec"]["policy"]
+                lines[policy] = {**aggregate([ref["final"]["episodes"]], (task, policy)),
+                                 "env_id": ref["env_id"]}
+        out[task] = {"runs": per_run, "algorithms": algos, "references": lines}
     return out
 
 
-def markdown(runs: list[dict[str, Any]], command: str) -> str:
-    """The table of final figures, per run."""
-    lines = ["| algorithm | seed | steps | final RMS slider error [mm] | failures / episodes | "
-             "training episodes (failed) | wall time [min] |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for run in runs:
-        s, f = run["spec"], run["final"]
-        lines.append(f"| {s['algo'].upper()} | {s['seed']} | {s['timesteps']} | "
-                     f"{1e3 * f['rms_error_m']:.3f} | {f['failures']} / {f['episodes']} | "
-                     f"{run['training_episodes']} ({run['training_failures']}) | "
-                     f"{run['wall_time_s'] / 60:.1f} |")
-    return (f"Command: `{command}`; stable-baselines3's default hyperparameters on "
-            f"`{ENV_ID}`; held-out references.\n\n" + "\n".join(lines) + "\n")
+# --- the page --------------------------------------------------------------------------------
+def _mm(v: float | str | None, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    value = math.inf if v == "inf" else float(v)
+    return "fail" if not math.isfinite(value) else f"{1e3 * value:.{digits}f}"
 
 
-def plot(runs: list[dict[str, Any]], path: Path) -> Path:
-    """Cost (minus the return) and RMS slider error against training steps, log scales: one
-    thin line per seed, the median thick; the goal (1 mm) dashed."""
+def _interval(entry: dict[str, Any]) -> str:
+    ci = entry["iqm_interval_m"]
+    return f"{_mm(entry['iqm_rms_m'])} [{_mm(ci['low'])}, {_mm(ci['high'])}]"
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """The page: per task, a table per run, the aggregate per algorithm and the reference
+    lines; every number from :func:`summarize` of the document."""
+    summary = summarize(doc)
+    s = doc["settings"]
+    parts = [
+        "# Learning curves: stable-baselines3's defaults, from scratch\n",
+        f"Command: `{doc['command']}` ({doc['machine']['cpus']} CPUs, {s['workers']} "
+        f"workers, {doc['wall_time_s'] / 60:.1f} min). `\"MlpPolicy\"`, default "
+        "hyperparameters, `Monitor` only, `device=\"cpu\"`, one torch thread per run. "
+        f"Evaluation: deterministic policy on held-out references (seeds {EVAL_SEED_BASE} "
+        f"on), {s['eval_episodes']} every {s['eval_every']} steps, "
+        f"{s['final_episodes']} at the end; RMS slider error of the true positions over "
+        "each episode's steps. Goal: under 1 mm with no failure; met when at least 2 of 3 "
+        "seeds reach it in the final evaluation. Figure: "
+        "[learning_curves.png](learning_curves.png).\n"]
+    for task, entry in summary.items():
+        ids = TASKS[task]
+        parts.append(f"## {task} (`{ids.normalized}`)\n")
+        parts.append("| algorithm | seed | steps | final RMS [mm] | failures / episodes | "
+                     "steps to 1 mm | training episodes (failed) | wall time [min] | "
+                     "steps/s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        for p in entry["runs"]:
+            f = p["final"]
+            parts.append(f"| {p['algo'].upper()} | {p['seed']} | {p['trained_steps']} | "
+                         f"{_mm(f['rms_error_m'])} | {f['failures']} / {f['episodes']} | "
+                         f"{p['steps_to_goal'] if p['steps_to_goal'] is not None else 'never'}"
+                         f" | {p['training_episodes']} ({p['training_failures']}) | "
+                         f"{p['wall_time_s'] / 60:.1f} | {p['steps_per_s']:.0f} |")
+        parts.append("")
+        parts.append("| policy | steps | n (runs x episodes) | IQM final RMS [mm] [95 % interval] "
+                     "| median [mm] | failures | seeds reaching the goal | goal met |\n"
+                     "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+        for algo, a in entry["algorithms"].items():
+            parts.append(f"| {algo.upper()} | {a['timesteps']} | {a['n_runs']} x "
+                         f"{a['n_episodes'] // a['n_runs']} | {_interval(a)} | "
+                         f"{_mm(a['median_rms_m'])} | {a['failures']} | "
+                         f"{a['seeds_reaching_goal']} / {a['n_runs']} | "
+                         f"{'yes' if a['goal_met'] else 'no'} |")
+        for policy, r in entry["references"].items():
+            parts.append(f"| {REFERENCE_LABELS[policy]} (`{r['env_id']}`) | - | 1 x "
+                         f"{r['n_episodes']} | {_interval(r)} | {_mm(r['median_rms_m'])} | "
+                         f"{r['failures']} | - | - |")
+        parts.append("")
+    parts.append(f"IQM: the mean of the middle half of the per-episode final RMS errors pooled "
+                 f"over seeds and episodes (a failed episode counts as infinite; "
+                 f"`scipy.stats.trim_mean(x, 0.25)`). Interval: {LEVEL:.0%} {INTERVAL_METHOD}, "
+                 f"{BOOTSTRAP_RESAMPLES} resamples. Steps to 1 mm: the first periodic "
+                 "evaluation under 1 mm RMS with no failure.\n")
+    return "\n".join(parts)
+
+
+def plot(doc: dict[str, Any], path: Path) -> Path:
+    """RMS slider error against training steps, log y, one panel per task: per algorithm the
+    median over seeds, a min-max band and thin per-seed lines (a cross: an evaluation with a
+    failure); the goal dashed; a = 0 and Paden-Panja as horizontal lines."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_ret, ax_rms) = plt.subplots(1, 2, figsize=(11, 4))
-    colours = {"ppo": "tab:blue", "sac": "tab:orange"}
-    for algo in sorted({r["spec"]["algo"] for r in runs}):
-        curves = [r["curve"] for r in runs if r["spec"]["algo"] == algo]
-        for i, curve in enumerate(curves):
-            steps = [c["timesteps"] for c in curve]
-            ax_ret.plot(steps, [-c["mean_return"] for c in curve], color=colours.get(algo),
-                        lw=0.8, alpha=0.5)
-            ax_rms.plot(steps, [1e3 * c["rms_error_m"] for c in curve], color=colours.get(algo),
-                        lw=0.8, alpha=0.5, label=algo.upper() if i == 0 else None)
-        n = min(len(c) for c in curves)
-        steps = [c["timesteps"] for c in curves[0][:n]]
-        ax_ret.plot(steps, np.median([[-c["mean_return"] for c in cu[:n]] for cu in curves],
-                                     axis=0), color=colours.get(algo), lw=2)
-        ax_rms.plot(steps, np.median([[1e3 * c["rms_error_m"] for c in cu[:n]]
-                                      for cu in curves], axis=0), color=colours.get(algo), lw=2)
-    ax_ret.set_xlabel("training steps")
-    ax_ret.set_ylabel("evaluation cost, -return (a crash: over 1010)")
-    ax_ret.set_yscale("log")
-    ax_rms.axhline(1e3 * GOAL_RMS, color="k", ls="--", lw=0.8)
-    ax_rms.set_xlabel("training steps")
-    ax_rms.set_ylabel("RMS slider error [mm]")
-    ax_rms.set_yscale("log")
-    ax_rms.legend()
-    for ax in (ax_ret, ax_rms):
-        ax.grid(True, alpha=0.3)
-    fig.suptitle(f"stable-baselines3 defaults on {ENV_ID} (held-out references)")
+    summary = summarize(doc)
+    colours = {"ppo": "tab:blue", "sac": "tab:orange", "td3": "tab:green"}
+    styles = {ZERO_ACTION: ("0.45", ":"), PADEN_PANJA: ("k", "-.")}
+    fig, axes = plt.subplots(1, len(summary), figsize=(6.2 * len(summary), 4.4), squeeze=False)
+    for ax, (task, entry) in zip(axes[0], summary.items(), strict=True):
+        for algo, a in entry["algorithms"].items():
+            colour = colours[algo]
+            for p in (p for p in entry["runs"] if p["algo"] == algo):
+                steps = [c["timesteps"] for c in p["curve"]]
+                ax.plot(steps, [1e3 * c["rms_error_m"] for c in p["curve"]], color=colour,
+                        lw=0.6, alpha=0.45)
+                bad = [c for c in p["curve"] if c["failures"]]
+                ax.plot([c["timesteps"] for c in bad], [1e3 * c["rms_error_m"] for c in bad],
+                        "x", color=colour, ms=4, alpha=0.7)
+            c = a["curve"]
+            ax.fill_between(c["timesteps"], 1e3 * np.array(c["min_m"]),
+                            1e3 * np.array(c["max_m"]), color=colour, alpha=0.15, lw=0)
+            ax.plot(c["timesteps"], 1e3 * np.array(c["median_m"]), color=colour, lw=2,
+                    label=f"{algo.upper()} (median of {a['n_runs']}; IQM final "
+                          f"{_mm(a['iqm_rms_m'], 2)} mm)")
+        for policy, r in entry["references"].items():
+            colour, ls = styles[policy]
+            ax.axhline(1e3 * r["pooled_rms_m"], color=colour, ls=ls, lw=1.2,
+                       label=f"{REFERENCE_LABELS[policy]}: {_mm(r['pooled_rms_m'], 2)} mm")
+        ax.axhline(1e3 * GOAL_RMS, color="tab:red", ls="--", lw=1, label="goal, 1 mm")
+        ax.set_yscale("log")
+        ax.set_xlabel("training steps")
+        ax.set_ylabel("RMS slider error on held-out references [mm]")
+        ax.set_title(f"{task} ({TASKS[task].normalized})")
+        ax.grid(True, which="both", alpha=0.25)
+        ax.legend(fontsize=7)
+    fig.suptitle("stable-baselines3 defaults from scratch (lines: seeds; band: min-max; "
+                 "x: evaluation with a failure)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def save(runs: list[dict[str, Any]], out: str | Path, command: str) -> dict[str, Path]:
-    """Write the JSON, the figure and the table; returns their paths."""
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("stable-baselines3", "torch", "gymnasium", "numpy", "scipy", "mujoco"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def document(results: Sequence[dict[str, Any]], tasks: Sequence[str], command: str,
+             settings: dict[str, Any], wall_time_s: float) -> dict[str, Any]:
+    """The JSON document of a benchmark: runs, reference lines, settings, machine, summary."""
+    doc = {"format": FORMAT, "command": command, "settings": settings, "tasks": list(tasks),
+           "task_ids": {t: asdict(TASKS[t]) for t in tasks},
+           "eval_seed_base": EVAL_SEED_BASE, "goal_rms_m": GOAL_RMS,
+           "machine": {"machine": platform.machine(), "cpus": os.cpu_count(),
+                       "versions": _versions()},
+           "wall_time_s": wall_time_s,
+           "runs": [r for r in results if "curve" in r],
+           "references": [r for r in results if "curve" not in r]}
+    doc["summary"] = summarize(doc)
+    return doc
+
+
+def save(doc: dict[str, Any], out: str | Path) -> dict[str, Path]:
+    """Write the JSON, the page and the figure into ``out``; returns their paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    report = {"command": command, "env_id": ENV_ID, "runs": runs, "summary": summary(runs),
-              "machine": {"python": platform.python_version(), "machine": platform.machine(),
-                          "cpus": os.cpu_count()}}
-    paths = {"json": out / "learning_curves.json", "png": out / "learning_curves.png",
-             "md": out / "learning_curves.md"}
-    paths["json"].write_text(json.dumps(report, indent=1) + "\n")
-    plot(runs, paths["png"])
-    paths["md"].write_text(markdown(runs, command))
+    paths = {"json": out / "learning_curves.json", "md": out / "learning_curves.md",
+             "png": out / "learning_curves.png"}
+    paths["json"].write_text(json.dumps(doc, indent=1) + "\n")
+    paths["md"].write_text(markdown(doc))
+    plot(doc, paths["png"])
     return paths
+
+
+def plan(tasks: Sequence[str], algos: Sequence[str] | None, seeds: Sequence[int],
+         steps: dict[str, int], eval_every: int, eval_episodes: int, final_episodes: int,
+         episode_steps: int | None = None) -> list[Job]:
+    """The runs (``algos`` on every task; None: :data:`DEFAULT_PLAN`) and the reference lines
+    (a = 0 and Paden-Panja per task, on the final evaluation's references)."""
+    jobs: list[Job] = []
+    for task in tasks:
+        for algo in (algos if algos is not None else DEFAULT_PLAN[task]):
+            jobs += [RunSpec(task, algo, seed, steps[algo], eval_every, eval_episodes,
+                             final_episodes, episode_steps) for seed in seeds]
+        jobs += [ReferenceSpec(task, policy, final_episodes, episode_steps)
+                 for policy in (ZERO_ACTION, PADEN_PANJA)]
+    return jobs
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", nargs="+", choices=sorted(BUDGETS), default=["ppo", "sac"])
+    parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
+    parser.add_argument("--algos", nargs="+", choices=ALGOS, default=None,
+                        help="run these on every task (default: PPO, SAC and TD3 on tracking, "
+                             "PPO on point to point)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--sac-seeds", nargs="+", type=int, default=None,
-                        help="SAC's seeds, if not --seeds (SAC's updates cost 5-10x PPO's)")
-    parser.add_argument("--ppo-steps", type=int, default=BUDGETS["ppo"])
-    parser.add_argument("--sac-steps", type=int, default=BUDGETS["sac"])
-    parser.add_argument("--eval-every", type=int, default=10_000)
+    for algo in ALGOS:
+        parser.add_argument(f"--{algo}-steps", type=int, default=BUDGETS[algo],
+                            help=f"{algo.upper()}'s training steps (default {BUDGETS[algo]})")
+    parser.add_argument("--eval-every", type=int, default=10_000, help="training steps")
     parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--final-episodes", type=int, default=10)
-    parser.add_argument("--workers", type=int, default=1, help="runs in parallel processes")
+    parser.add_argument("--episode-steps", type=int, default=None,
+                        help="truncate every episode at this many steps (smoke runs; default: "
+                             "the id's 1000)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="runs in parallel processes, one core each")
     parser.add_argument("--out", default="docs/results")
     args = parser.parse_args(argv)
-    steps = {"ppo": args.ppo_steps, "sac": args.sac_steps}
-    specs = [RunSpec(a, s, steps[a], args.eval_every, args.eval_episodes, args.final_episodes)
-             for a in args.algos
-             for s in (args.sac_seeds if a == "sac" and args.sac_seeds else args.seeds)]
-    command = "python -m experiments.learning_curves " + " ".join(
-        sys.argv[1:] if argv is None else argv)
-    runs = run_all(specs, args.workers)
-    paths = save(runs, args.out, command.strip())
+    if args.episode_steps is not None and args.episode_steps < 1:
+        parser.error(f"--episode-steps must be at least 1, got {args.episode_steps}")
+    steps = {a: getattr(args, f"{a}_steps") for a in ALGOS}
+    try:
+        jobs = plan(args.tasks, args.algos, args.seeds, steps, args.eval_every,
+                    args.eval_episodes, args.final_episodes, args.episode_steps)
+    except ValueError as error:
+        parser.error(str(error))
+    command = ("python -m experiments.learning_curves "
+               + " ".join(sys.argv[1:] if argv is None else argv)).strip()
+    start = time.perf_counter()
+    results = run_all(jobs, args.workers, lambda text: print(text, flush=True))
+    settings = {k: v for k, v in vars(args).items() if k != "out"}
+    doc = document(results, args.tasks, command, settings, time.perf_counter() - start)
+    paths = save(doc, args.out)
     print(paths["md"].read_text())
-    for algo, entry in summary(runs).items():
-        rms = ", ".join(f"{1e3 * r:.3f}" for r in entry["final_rms_error_m"])
-        print(f"{algo}: final RMS [mm] {rms}; failures {sum(entry['final_failures'])}; "
-              f"goal (< 1 mm, no failure, {entry['timesteps']} steps) "
-              f"{'met' if entry['goal_met'] else 'not met'}")
     print(f"saved {', '.join(str(p) for p in paths.values())}")
     return 0
 
