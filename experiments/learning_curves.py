@@ -49,7 +49,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -321,6 +321,9 @@ def iqm_interval(runs: Sequence[Sequence[float]], seed: int,
     sequence of per-episode values per run, the same number each) by a two-level bootstrap:
     each resample draws the runs with replacement, then within each drawn run its episodes
     with replacement (rliable's stratified bootstrap, a run's episodes its stratum)."""
+    if len({len(r) for r in runs}) > 1:
+        raise ValueError("runs must have the same number of episodes each, got "
+                         f"{[len(r) for r in runs]}")
     x = np.asarray(runs, dtype=float)
     if x.ndim != 2 or x.size == 0:
         raise ValueError("runs must be a non-empty list of runs with the same number of "
@@ -532,12 +535,14 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
             ax.fill_between(c["timesteps"], 1e3 * np.array(c["min_m"]),
                             1e3 * np.array(c["max_m"]), color=colour, alpha=0.15, lw=0)
             ax.plot(c["timesteps"], 1e3 * np.array(c["median_m"]), color=colour, lw=2,
-                    label=f"{algo.upper()} (median of {a['n_runs']}; IQM final "
-                          f"{_mm(a['iqm_rms_m'], 2)} mm)")
+                    label=f"{algo.upper()} (median of {a['n_runs']} seeds; final IQM "
+                          + (f"{_mm(a['iqm_rms_m'], 2)} mm)" if a["iqm_rms_m"] != "inf"
+                             else "infinite: failures)"))
         for policy, r in entry["references"].items():
             colour, ls = styles[policy]
             ax.axhline(1e3 * r["pooled_rms_m"], color=colour, ls=ls, lw=1.2,
-                       label=f"{REFERENCE_LABELS[policy]}: {_mm(r['pooled_rms_m'], 2)} mm")
+                       label=f"{REFERENCE_LABELS[policy]}: {_mm(r['pooled_rms_m'], 2)} mm, "
+                             f"final RMS" + (f" ({r['failures']} failed)" if r["failures"] else ""))
         ax.axhline(1e3 * GOAL_RMS, color="tab:red", ls="--", lw=1, label="goal, 1 mm")
         ax.set_yscale("log")
         ax.set_xlabel("training steps")
