@@ -52,7 +52,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -60,6 +60,7 @@ import scipy.stats as st
 
 import prs3_env  # noqa: F401  (registers the environments)
 from experiments.comparison_report import seed_of
+from prs3_env.envs.base import PRS3BaseEnv
 
 #: The JSON document's format (the benchmark of issue 23; the earlier file had none).
 FORMAT = 2
@@ -182,8 +183,8 @@ def evaluate(policy: Any, env: gym.Env, episodes: int) -> list[Episode]:
 class HoldStill:
     """The policy ``a = 0`` of a normalised id: the gravity hold, holding the robot still."""
 
-    def __init__(self, env: gym.Env) -> None:
-        self.action = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    def __init__(self) -> None:
+        self.action = np.zeros(3, dtype=np.float32)  # one per slider
 
     def predict(self, obs: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
         return self.action, None
@@ -198,11 +199,11 @@ def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
     import baselines
 
     env = make_env(spec.env_id, spec.episode_steps)
+    base = cast(PRS3BaseEnv, env.unwrapped)  # every task's id is a prs3 environment
     if spec.policy == PADEN_PANJA:
-        policy: Any = baselines.make(PADEN_PANJA, params=env.unwrapped.params,
-                                     layout=env.unwrapped.obs_layout)
+        policy: Any = baselines.make(PADEN_PANJA, params=base.params, layout=base.obs_layout)
     elif spec.policy == ZERO_ACTION:
-        policy = HoldStill(env)
+        policy = HoldStill()
     else:
         raise ValueError(f"reference policy must be {ZERO_ACTION!r} or {PADEN_PANJA!r}, "
                          f"got {spec.policy!r}")
@@ -302,7 +303,10 @@ def run_all(jobs: Sequence[Job], workers: int = 1,
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures: dict[int, Future] = {i: pool.submit(run_job, jobs[i]) for i in order}
         for i, future in futures.items():
-            future.add_done_callback(lambda f, i=i: report(f"done: {name(jobs[i])}"))
+            def done(_: Future, job: Job = jobs[i]) -> None:
+                report(f"done: {name(job)}")
+
+            future.add_done_callback(done)
         return [futures[i].result() for i in range(len(jobs))]
 
 

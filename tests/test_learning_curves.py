@@ -161,7 +161,7 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
 
     reference = HeaveSine(0.01, 1.0, 2.0, ROBOT.home_pose)
     env = gym.make(lc.TASKS["tracking"].normalized, reference=reference)
-    [episode] = lc.evaluate(lc.HoldStill(env), env, episodes=1)
+    [episode] = lc.evaluate(lc.HoldStill(), env, episodes=1)
     assert episode.failure == "" and episode.length == 200
     assert episode.seed == lc.EVAL_SEED_BASE
     assert episode.rms_error_m == pytest.approx(0.01 / math.sqrt(2), rel=0.03)
