@@ -505,8 +505,8 @@ def markdown(doc: dict[str, Any]) -> str:
                          f"{r['failures']} | - | - |")
         parts.append("")
     parts.append(f"IQM: the mean of the middle half of the per-episode final RMS errors pooled "
-                 f"over seeds and episodes (a failed episode counts as infinite; "
-                 f"`scipy.stats.trim_mean(x, 0.25)`). Interval: {LEVEL:.0%} {INTERVAL_METHOD}, "
+                 f"over seeds and episodes (a failed episode counts as infinite, `fail` an "
+                 f"infinite value; `scipy.stats.trim_mean(x, 0.25)`). Interval: {LEVEL:.0%} {INTERVAL_METHOD}, "
                  f"{BOOTSTRAP_RESAMPLES} resamples. Steps to 1 mm: the first periodic "
                  "evaluation under 1 mm RMS with no failure.\n")
     return "\n".join(parts)
