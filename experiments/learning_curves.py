@@ -190,6 +190,35 @@ class HoldStill:
         return self.action, None
 
 
+class DeterministicActor:
+    """A stable-baselines3 model's action as ``model.predict(obs, deterministic=True)`` gives
+    it, without that call's per-step overhead (every module switched to evaluation mode, the
+    generic observation path): the policy is switched once, and back by :meth:`close`. The
+    action is the policy's own ``_predict``, clipped to the box (PPO) or unscaled from the
+    squashed [-1, 1] (SAC, TD3) as ``predict`` does; a test checks they agree."""
+
+    def __init__(self, model: Any) -> None:
+        import torch
+
+        self._torch = torch
+        self.policy = model.policy
+        self._was_training = bool(self.policy.training)
+        self.policy.set_training_mode(False)
+        self.low, self.high = self.policy.action_space.low, self.policy.action_space.high
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        torch = self._torch
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
+            action = self.policy._predict(x, deterministic=True).numpy().reshape(-1)
+        if self.policy.squash_output:
+            return self.policy.unscale_action(action), None
+        return np.clip(action, self.low, self.high), None
+
+    def close(self) -> None:
+        self.policy.set_training_mode(self._was_training)
+
+
 def _record(timesteps: int, episodes: list[Episode], wall: float) -> dict[str, Any]:
     return {"timesteps": timesteps, "wall_time_s": wall, "episodes": [asdict(e) for e in episodes]}
 
@@ -233,7 +262,9 @@ def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
 
     def evaluate_now(timesteps: int, episodes: int) -> dict[str, Any]:
         start = time.perf_counter()
-        result = evaluate(model, eval_env, episodes)
+        actor = DeterministicActor(model)
+        result = evaluate(actor, eval_env, episodes)
+        actor.close()
         wall = time.perf_counter() - start
         eval_time[0] += wall
         return _record(timesteps, result, wall)
@@ -506,9 +537,11 @@ def markdown(doc: dict[str, Any]) -> str:
         parts.append("")
     parts.append(f"IQM: the mean of the middle half of the per-episode final RMS errors pooled "
                  f"over seeds and episodes (a failed episode counts as infinite, `fail` an "
-                 f"infinite value; `scipy.stats.trim_mean(x, 0.25)`). Interval: {LEVEL:.0%} {INTERVAL_METHOD}, "
-                 f"{BOOTSTRAP_RESAMPLES} resamples. Steps to 1 mm: the first periodic "
-                 "evaluation under 1 mm RMS with no failure.\n")
+                 f"infinite value; `scipy.stats.trim_mean(x, 0.25)`). Interval: {LEVEL:.0%} "
+                 f"{INTERVAL_METHOD}, {BOOTSTRAP_RESAMPLES} resamples. Steps to 1 mm: the "
+                 "first periodic evaluation under 1 mm RMS with no failure. Wall time: "
+                 "training with its periodic evaluations; steps/s: training steps per second "
+                 "of training alone (evaluations excluded).\n")
     return "\n".join(parts)
 
 

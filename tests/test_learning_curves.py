@@ -168,6 +168,34 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
     env.close()
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", lc.ALGOS)
+def test_the_evaluation_acts_as_the_models_own_deterministic_predict(algo):
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+    import torch
+
+    env = gym.make(lc.TASKS["tracking"].normalized)
+    model = getattr(sb3, algo.upper())("MlpPolicy", env, seed=3, device="cpu",
+                                       buffer_size=1000) if algo != "ppo" else \
+        sb3.PPO("MlpPolicy", env, seed=3, device="cpu")
+    if algo == "ppo":  # PPO's mean action past the box, so that predict's clipping acts
+        with torch.no_grad():
+            model.policy.action_net.weight.mul_(300.0)
+    actor = lc.DeterministicActor(model)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=lc.EVAL_SEED_BASE)
+    for scale in (0.0, 1.0, 30.0):
+        x = (obs + scale * rng.normal(size=obs.shape)).astype(np.float32)
+        action = actor.predict(x)[0]
+        np.testing.assert_array_equal(action, model.predict(x, deterministic=True)[0])
+        assert np.all(np.abs(action) <= 1.0)
+    if algo == "ppo":
+        assert np.abs(action).max() == 1.0  # clipped
+    actor.close()
+    env.close()
+
+
 def test_the_volts_and_normalised_ids_draw_the_same_held_out_references():
     import gymnasium as gym
 
