@@ -504,8 +504,8 @@ def markdown(doc: dict[str, Any]) -> str:
         f"Evaluation: deterministic policy on held-out references (seeds {EVAL_SEED_BASE} "
         f"on), {s['eval_episodes']} every {s['eval_every']} steps, "
         f"{s['final_episodes']} at the end; RMS slider error of the true positions over "
-        "each episode's steps. Goal: under 1 mm with no failure; met when at least 2 of 3 "
-        "seeds reach it in the final evaluation. Figure: "
+        "each episode's steps. Goal: under 1 mm with no failure; met when at least two "
+        "thirds of the seeds (2 of 3) reach it in the final evaluation. Figure: "
         "[learning_curves.png](learning_curves.png).\n"]
     for task, entry in summary.items():
         ids = TASKS[task]
