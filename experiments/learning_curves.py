@@ -130,6 +130,13 @@ class ReferenceSpec:
     episodes: int
     episode_steps: int | None = None
 
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {sorted(TASKS)}, got {self.task!r}")
+        if self.policy not in REFERENCE_LABELS:
+            raise ValueError(f"reference policy must be one of {sorted(REFERENCE_LABELS)}, "
+                             f"got {self.policy!r}")
+
     @property
     def env_id(self) -> str:
         return TASKS[self.task].volts if self.policy == PADEN_PANJA else \
@@ -231,11 +238,8 @@ def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
     base = cast(PRS3BaseEnv, env.unwrapped)  # every task's id is a prs3 environment
     if spec.policy == PADEN_PANJA:
         policy: Any = baselines.make(PADEN_PANJA, params=base.params, layout=base.obs_layout)
-    elif spec.policy == ZERO_ACTION:
-        policy = HoldStill()
     else:
-        raise ValueError(f"reference policy must be {ZERO_ACTION!r} or {PADEN_PANJA!r}, "
-                         f"got {spec.policy!r}")
+        policy = HoldStill()
     start = time.perf_counter()
     episodes = evaluate(policy, env, spec.episodes)
     env.close()

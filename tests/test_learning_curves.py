@@ -220,6 +220,8 @@ def test_bad_settings_are_refused_with_the_field():
         lc.RunSpec("tracking", "ddpg", 0, 100, 10, 1, 1)
     with pytest.raises(ValueError, match="eval_every must be at least 1"):
         lc.RunSpec("tracking", "ppo", 0, 100, 0, 1, 1)
+    with pytest.raises(ValueError, match="reference policy must be one of"):
+        lc.ReferenceSpec("tracking", "lqr", 3)
     with pytest.raises(ValueError, match="different numbers of final episodes"):
         lc.aggregate([_episodes([1.0, 2.0]), _episodes([1.0])], ("tracking", "ppo"))
 
