@@ -40,7 +40,6 @@ from agents.export import (
 )
 from agents.network import ALGORITHMS
 from agents.wrappers import ResidualAction
-from prs3_env.action import NORMALIZED_SPAN
 
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -253,7 +252,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     run = {
         "name": f"{algo}{'+' + residual if residual else ''}", "algo": algo, "env_id": env_id,
         "residual": residual, "action_interface": "residual" if residual else "normalized",
-        "action_scale": bound if residual else NORMALIZED_SPAN,
+        "action_scale": bound if residual else unwrapped.normalized_action.span,
         "robot": params.to_toml_string(), "robot_hash": params.file_hash(),
         "obs_layout": unwrapped.obs_layout.to_dict(),
         "config": cfg, "seed": seed, "n_envs": n_envs, "vectorization": vectorization,

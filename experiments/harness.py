@@ -110,7 +110,7 @@ def evaluate(policy: PolicySpec, task: Task, keep_trace: bool = True) -> Episode
     params = load_robot(task.env_kwargs.get("robot")).design()  # what the policy may know
     pol = make_policy(policy, params)
     # a policy commands volts: the environment takes them as such, whatever the task's id
-    kwargs = {**task.env_kwargs, "preview": pol.obs_layout.preview, "action_scale": "volts"}
+    kwargs = {**task.env_kwargs, **pol.obs_layout.env_kwargs(), "action_scale": "volts"}
     env = gym.make(task.env_id, reference=task.reference,
                    max_episode_steps=int(round(task.reference.duration / params.control_period))
                    + 1, **kwargs)
@@ -178,7 +178,7 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
     venv = gym.make_vec(first.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point",
                         reference=[t.reference for t in tasks], threads=threads,
                         # a policy commands volts, whatever the task's id (as evaluate)
-                        **{**shared, **per_env, "preview": layout.preview,
+                        **{**shared, **per_env, **layout.env_kwargs(),
                            "action_scale": "volts"})
     vector = cast(PRS3VectorEnv, venv.unwrapped)
     if vector.obs_layout != layout:

@@ -3,10 +3,11 @@
 * ``"volts"``: the action is the three amplifier command voltages [V], ``Box(-10, 10)``, as the
   real robot's interface card takes them.
 * ``"normalized"``: the action ``a`` in ``Box(-1, 1)`` is the deviation from the voltage that
-  holds the robot still where its encoders say it is, in units of :data:`NORMALIZED_SPAN` volts:
-  ``volts = G(q, pose) / force_per_volt + span * a``. ``a = 0`` holds the platform against
-  gravity, and the whole box is the range good control uses (with a wide margin), so that an RL
-  algorithm's exploration, which spreads over the whole box, stays gentle.
+  holds the robot still where its encoders say it is, in units of the environment's
+  ``action_span`` volts (default :data:`NORMALIZED_SPAN`): ``volts = G(q, pose) /
+  force_per_volt + span * a``. ``a = 0`` holds the platform against gravity, and the whole box is
+  the range good control uses, so that an RL algorithm's exploration, which spreads over the
+  whole box, stays gentle.
 
 :class:`NormalizedAction` is the one implementation of that map: the environments apply it to
 the observation they just returned, agent files trained on it apply it to the observation they
@@ -21,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.observation import ObsLayout
+from prs3_env.observation import DEFAULT_ACTION_SPAN, ObsLayout
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.dynamics.kernel import KernelConstants, terms_kernel
@@ -29,12 +30,20 @@ from prs3_env.robot.params import RobotParams
 
 ACTION_SCALES = ("volts", "normalized")
 
-#: Volts one unit of normalised action adds to the gravity hold. The nine classical controllers
-#: stay within 0.35 V of the hold on the default tracking task (0.08-0.09 V RMS) and within
-#: 0.14 V on the default point-to-point task (docs/environments.md); 1.5 V leaves room for
-#: stiction, a 20 % heavier or weaker plant and recovering from a disturbance, while a constant
-#: full-scale action (485 N, 12 m/s^2 at a slider) still takes 0.15 s to cross the half stroke.
-NORMALIZED_SPAN = 1.5
+#: Volts [V] one unit of normalised action adds to the gravity hold by default (the
+#: environments' ``action_span``). Chosen from what the nine classical controllers command on
+#: the protocol's plants (``python -m experiments.action_span``, docs/results/action_span.json,
+#: docs/environments.md): MEASURED_SPAN_TEXT
+NORMALIZED_SPAN: float = DEFAULT_ACTION_SPAN
+
+
+def check_action_span(action_span: float) -> float:
+    """``action_span`` [V] as a float if it is positive and finite, else ``ValueError``."""
+    if not (isinstance(action_span, int | float) and not isinstance(action_span, bool)
+            and np.isfinite(action_span) and action_span > 0.0):
+        raise ValueError(f"action_span must be positive finite volts [V] of one unit of "
+                         f"normalised action (default {NORMALIZED_SPAN}), got {action_span!r}")
+    return float(action_span)
 
 
 def check_action_scale(action_scale: str) -> str:
@@ -67,6 +76,9 @@ class NormalizedAction:
         self.span = float(span)
         self.model = DynamicModel.from_params(params)
         pose = layout.field("pose")
+        if pose.compression != "linear":
+            raise ValueError("NormalizedAction reads the pose field linearly; this layout "
+                             f"stores it as {pose.compression!r}")
         #: what :func:`normalized_volts_into` reads: the constants (:data:`MAP_CONSTANTS`
         #: values) and the dynamic model's kernel constants
         self.constants = np.empty(MAP_CONSTANTS)

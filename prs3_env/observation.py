@@ -9,7 +9,12 @@ One implementation, shared by the Gymnasium environments and the hardware bridge
 * :class:`ObservationBuilder`: measured slider positions + reference samples + last action ->
   observation vector (float32), with the velocity estimate and forward kinematics inside.
 
-Every field is stored as ``(value - offset) / scale`` so that its typical range is about [-1, 1].
+Every field is stored as ``(value - offset) / scale`` (``"linear"``) or, for the tracking errors,
+``asinh((value - offset) / scale)`` (``"asinh"``: linear within a few scales, logarithmic
+beyond), so that its spread both under good tracking and under random exploration is of order
+one (measured: ``python -m experiments.observation_spread``, docs/environments.md). Layouts of
+``scaling="legacy"`` (schema ``prs3-obs-layout/1``: every field linear, errors at 1 cm, the last
+action at 10 V) remain readable, so that agents trained on them run unchanged.
 
 The arithmetic of an observation (the velocity update, the forward kinematics, the fields) is
 one compiled function, :func:`observe_into`, working on a builder's state and reference rows as
@@ -19,8 +24,10 @@ arrays: the builder calls it for one observation, the environments' compiled ste
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +44,27 @@ from prs3_env.robot.kinematics.forward import (
 from prs3_env.robot.params import RobotParams
 
 DEFAULT_PREVIEW = (1, 2, 5, 10)  # control periods ahead: 10, 20, 50, 100 ms
-LAYOUT_SCHEMA = "prs3-obs-layout/1"
+LAYOUT_SCHEMA = "prs3-obs-layout/2"
+#: the schema of layouts written before the compression existed: every field linear, the
+#: scales of ``scaling="legacy"``
+LEGACY_LAYOUT_SCHEMA = "prs3-obs-layout/1"
+#: ``ObsLayout(scaling=...)``: ``"unit"`` (errors compressed at unit scale, the last action over
+#: the action span) or ``"legacy"`` (the layout of schema 1)
+SCALINGS = ("unit", "legacy")
+COMPRESSIONS = ("linear", "asinh")
+#: Scales of the compressed error fields (``"unit"`` scaling): 1 mm on slider positions,
+#: 10 mm/s on slider velocities, (1 mm, 5 mrad, 5 mrad) on the task pose. Under Paden-Panja's
+#: tracking the errors' spreads are a fraction of these (stored std about 0.1-0.5); uniform
+#: random actions drive them to centimetres, which ``asinh`` stores as about 3-6.
+Q_ERROR_SCALE = 1e-3
+QD_ERROR_SCALE = 1e-2
+POSE_ERROR_SCALE = (1e-3, 5e-3, 5e-3)
+#: Scale [m/s^2] of the reference accelerations (``"unit"`` scaling; ``"legacy"``: 10 m/s^2,
+#: which stores the default tracking task's at a std of 0.03).
+QDD_REF_SCALE = 1.0
+#: Volts [V] of one unit of normalised action by default (``prs3_env.action.NORMALIZED_SPAN``,
+#: where its measurement is described); the scale of ``last_action`` in ``"unit"`` layouts.
+DEFAULT_ACTION_SPAN = 0.4
 
 
 class VelocityEstimator:
@@ -91,7 +118,9 @@ class VelocityEstimator:
 
 @dataclass(frozen=True)
 class ObsField:
-    """One named field of the observation: ``obs[start:start+size] * scale + offset`` is SI."""
+    """One named field of the observation: ``obs[start:start+size] * scale + offset`` is SI
+    (``compression="linear"``), or ``sinh(obs[start:start+size]) * scale + offset``
+    (``"asinh"``). ``low``/``high``: bounds of the stored values (float32 observation space)."""
 
     name: str
     start: int
@@ -100,6 +129,21 @@ class ObsField:
     offset: NDArray
     scale: NDArray
     doc: str
+    compression: str = "linear"
+    low: NDArray | None = None
+    high: NDArray | None = None
+
+    def to_si(self, stored: NDArray) -> NDArray[np.float64]:
+        """Stored values (last axis: this field's) in SI units."""
+        x = np.asarray(stored, dtype=float)
+        if self.compression == "asinh":
+            x = np.sinh(x)
+        return x * self.scale + self.offset
+
+    def from_si(self, value: ArrayLike) -> NDArray[np.float64]:
+        """SI values as stored (the inverse of :meth:`to_si`)."""
+        x = (np.asarray(value, dtype=float) - self.offset) / self.scale
+        return np.arcsinh(x) if self.compression == "asinh" else x
 
     @property
     def slice(self) -> slice:
@@ -109,53 +153,127 @@ class ObsField:
 class ObsLayout:
     """Named fields of the flat observation vector (see :meth:`table` for the layout).
 
+    Args:
+        params: the robot (its stroke, home pose and DAC range set offsets, scales, bounds).
+        preview: control periods ahead of the previewed reference samples.
+        scaling: ``"unit"`` (default: the tracking errors compressed, ``asinh`` at
+            :data:`Q_ERROR_SCALE`, :data:`QD_ERROR_SCALE`, :data:`POSE_ERROR_SCALE`; the last
+            action over ``action_span``) or ``"legacy"`` (schema 1's layout: every field
+            linear, the errors at 1 cm, 0.1 m/s, (1 cm, 50 mrad, 50 mrad), the last action at
+            the DAC's 10 V), for agents trained on it.
+        action_span: volts [V] of one unit of normalised action (the environments'
+            ``action_span``): the scale of ``last_action`` with ``"unit"`` scaling (unused by
+            ``"legacy"``).
+
     ``get(obs, name)`` decodes a field into SI units (works on one observation or a batch).
+    ``low``/``high``: bounds of every stored value that hold whatever the actions (the
+    environments' observation space, float32): positions within the end stops (plus 10 % of
+    the stroke for what an impact may press into them), poses of any rod elevation, velocity
+    estimates within the largest travel in one control period, reference velocities and
+    accelerations within that travel per period (and per period squared).
     """
 
-    def __init__(self, params: RobotParams, preview: tuple[int, ...] = DEFAULT_PREVIEW) -> None:
+    def __init__(self, params: RobotParams, preview: tuple[int, ...] = DEFAULT_PREVIEW,
+                 scaling: str = "unit", action_span: float = DEFAULT_ACTION_SPAN) -> None:
         if any(int(k) != k or k < 1 for k in preview):
             raise ValueError(f"preview must list positive whole control periods, got {preview}")
+        if scaling not in SCALINGS:
+            raise ValueError(f"observation scaling must be one of {SCALINGS}, got {scaling!r}")
+        if not (isinstance(action_span, int | float) and math.isfinite(action_span)
+                and action_span > 0.0):
+            raise ValueError(f"action_span must be positive finite volts [V], got "
+                             f"{action_span!r}")
         self.preview = tuple(int(k) for k in preview)
+        self.scaling = scaling
+        self.action_span = float(action_span)
+        legacy = scaling == "legacy"
         home = np.array(params.home_pose)
         q_home = np.full(3, params.home_slider_position)
         half = params.stroke / 2.0
         pose_scale = np.array([half, 0.5, 0.5])
-        pose_err_scale = np.array([0.01, 0.05, 0.05])
         zeros = np.zeros(3)
         n_prev = len(self.preview)
+        if legacy:
+            err = "linear"
+            q_err, qd_err = np.full(3, 0.01), np.full(3, 0.1)
+            pose_err = np.array([0.01, 0.05, 0.05])
+            action_scale = np.full(3, params.dac_range)
+            accel_scale = 10.0
+        else:
+            err = "asinh"
+            q_err, qd_err = np.full(3, Q_ERROR_SCALE), np.full(3, QD_ERROR_SCALE)
+            pose_err = np.array(POSE_ERROR_SCALE)
+            action_scale = np.full(3, self.action_span)
+            accel_scale = QDD_REF_SCALE
+        # bounds [SI] that hold whatever the actions (see the class docstring)
+        dt = params.control_period
+        margin = 0.1 * params.stroke
+        q_lo, q_hi = params.slider_min - margin, params.slider_max + margin
+        travel = q_hi - q_lo
+        speed, accel = travel / dt, travel / dt ** 2
+        reach = params.rod_length
+        pose_lo = np.array([q_lo - reach, -math.pi, -math.pi])
+        pose_hi = np.array([q_hi + reach, math.pi, math.pi])
+        q_b = (np.full(3, q_lo), np.full(3, q_hi))
+        pose_b = (pose_lo, pose_hi)
+        sym = (lambda v: (-np.asarray(v, float), np.asarray(v, float)))
         specs = [
-            ("q", 3, "m", q_home, np.full(3, half), "slider positions from the encoders"),
-            ("qd", 3, "m/s", zeros, np.full(3, 0.5),
+            ("q", 3, "m", q_home, np.full(3, half), "linear", q_b,
+             "slider positions from the encoders"),
+            ("qd", 3, "m/s", zeros, np.full(3, 0.5), "linear", sym(np.full(3, speed)),
              "slider velocities, filtered differences of encoder positions"),
-            ("pose", 3, "m, rad, rad", home, pose_scale,
+            ("pose", 3, "m, rad, rad", home, pose_scale, "linear", pose_b,
              "task pose (heave, roll, pitch) by forward kinematics of the encoder positions"),
-            ("q_ref", 3, "m", q_home, np.full(3, half), "reference slider positions now"),
-            ("qd_ref", 3, "m/s", zeros, np.full(3, 0.5), "reference slider velocities now"),
-            ("qdd_ref", 3, "m/s^2", zeros, np.full(3, 10.0),
+            ("q_ref", 3, "m", q_home, np.full(3, half), "linear", q_b,
+             "reference slider positions now"),
+            ("qd_ref", 3, "m/s", zeros, np.full(3, 0.5), "linear", sym(np.full(3, speed)),
+             "reference slider velocities now"),
+            ("qdd_ref", 3, "m/s^2", zeros, np.full(3, accel_scale), "linear", sym(np.full(3, accel)),
              "reference slider accelerations now"),
-            ("pose_ref", 3, "m, rad, rad", home, pose_scale, "reference task pose now"),
+            ("pose_ref", 3, "m, rad, rad", home, pose_scale, "linear", pose_b,
+             "reference task pose now"),
             ("q_ref_preview", 3 * n_prev, "m", np.tile(q_home, n_prev),
-             np.full(3 * n_prev, half),
+             np.full(3 * n_prev, half), "linear",
+             (np.full(3 * n_prev, q_lo), np.full(3 * n_prev, q_hi)),
              f"reference slider positions {', '.join(str(k) for k in self.preview)} periods "
              "ahead (3 values each)"),
             ("pose_ref_preview", 3 * n_prev, "m, rad, rad", np.tile(home, n_prev),
-             np.tile(pose_scale, n_prev), "reference task poses at the same preview times"),
-            ("q_error", 3, "m", zeros, np.full(3, 0.01), "q - q_ref"),
-            ("qd_error", 3, "m/s", zeros, np.full(3, 0.1), "qd - qd_ref"),
-            ("pose_error", 3, "m, rad, rad", zeros, pose_err_scale, "pose - pose_ref"),
-            ("last_action", 3, "V", zeros, np.full(3, params.dac_range),
-             "voltages the DAC applied last period"),
+             np.tile(pose_scale, n_prev), "linear",
+             (np.tile(pose_lo, n_prev), np.tile(pose_hi, n_prev)),
+             "reference task poses at the same preview times"),
+            ("q_error", 3, "m", zeros, q_err, err, sym(np.full(3, travel)), "q - q_ref"),
+            ("qd_error", 3, "m/s", zeros, qd_err, err, sym(np.full(3, 2.0 * speed)),
+             "qd - qd_ref"),
+            ("pose_error", 3, "m, rad, rad", zeros, pose_err, err, sym(pose_hi - pose_lo),
+             "pose - pose_ref"),
+            ("last_action", 3, "V", zeros, action_scale, "linear",
+             sym(np.full(3, params.dac_range)), "voltages the DAC applied last period"),
         ]
         fields, start = [], 0
-        for name, size, unit, offset, scale, doc in specs:
-            fields.append(ObsField(name, start, size, unit, np.asarray(offset, float),
-                                   np.asarray(scale, float), doc))
+        for name, size, unit, offset, scale, compression, (lo, hi), doc in specs:
+            f = ObsField(name, start, size, unit, np.asarray(offset, float),
+                         np.asarray(scale, float), doc, compression)
+            low, high = f.from_si(lo), f.from_si(hi)
+            fields.append(dataclasses.replace(
+                f, low=np.nextafter(low.astype(np.float32), np.float32(-np.inf)),
+                high=np.nextafter(high.astype(np.float32), np.float32(np.inf))))
             start += size
         self.fields: tuple[ObsField, ...] = tuple(fields)
         self.size = start
         self._by_name = {f.name: f for f in fields}
         self.offset = np.concatenate([f.offset for f in fields])
         self.scale = np.concatenate([f.scale for f in fields])
+        #: bounds of the stored values (float32): the environments' observation space
+        self.low = np.concatenate([f.low for f in fields]).astype(np.float32)
+        self.high = np.concatenate([f.high for f in fields]).astype(np.float32)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The environments' keywords that build this layout (``preview``, ``obs_scaling`` and,
+        for ``"unit"`` scaling, ``action_span``)."""
+        out: dict[str, Any] = {"preview": self.preview, "obs_scaling": self.scaling}
+        if self.scaling == "unit":
+            out["action_span"] = self.action_span
+        return out
 
     def field(self, name: str) -> ObsField:
         try:
@@ -170,7 +288,7 @@ class ObsLayout:
     def get(self, obs: ArrayLike, name: str) -> NDArray[np.float64]:
         """The field ``name`` of one observation (or a batch, last axis) in SI units."""
         f = self.field(name)
-        return np.asarray(obs, dtype=float)[..., f.slice] * f.scale + f.offset
+        return f.to_si(np.asarray(obs, dtype=float)[..., f.slice])
 
     def decode(self, obs: ArrayLike) -> dict[str, NDArray[np.float64]]:
         """Every field in SI units."""
@@ -178,9 +296,8 @@ class ObsLayout:
 
     def encode(self, values: dict[str, ArrayLike]) -> NDArray[np.float32]:
         """Inverse of :meth:`decode` (every field required)."""
-        raw = np.concatenate([np.asarray(values[f.name], dtype=float).ravel()
-                              for f in self.fields])
-        return ((raw - self.offset) / self.scale).astype(np.float32)
+        return np.concatenate([f.from_si(np.asarray(values[f.name], dtype=float).ravel())
+                               for f in self.fields]).astype(np.float32)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ObsLayout):
@@ -188,26 +305,38 @@ class ObsLayout:
         return self.to_dict() == other.to_dict()
 
     def __hash__(self) -> int:
-        return hash((self.preview, self.size))
+        return hash((self.preview, self.size, self.scaling))
 
     def to_dict(self) -> dict:
-        """The layout as plain data (JSON-ready): schema, preview and every field's name, place,
-        unit, offset and scale. Agent files store it; :meth:`from_dict` reads it back."""
-        return {"schema": LAYOUT_SCHEMA, "preview": list(self.preview),
+        """The layout as plain data (JSON-ready): schema, preview, scaling, action span and every
+        field's name, place, unit, offset, scale and compression. Agent files store it;
+        :meth:`from_dict` reads it back."""
+        return {"schema": LAYOUT_SCHEMA, "preview": list(self.preview), "scaling": self.scaling,
+                "action_span": self.action_span,
                 "fields": [{"name": f.name, "start": f.start, "size": f.size, "unit": f.unit,
-                            "offset": f.offset.tolist(), "scale": f.scale.tolist()}
+                            "offset": f.offset.tolist(), "scale": f.scale.tolist(),
+                            "compression": f.compression}
                            for f in self.fields]}
 
     @classmethod
     def from_dict(cls, params: RobotParams, data: dict) -> ObsLayout:
-        """The layout described by :meth:`to_dict` for the robot ``params``; raises
+        """The layout described by :meth:`to_dict` for the robot ``params`` (or by schema 1,
+        ``prs3-obs-layout/1``: a ``"legacy"`` layout, every field linear); raises
         ``ValueError`` naming the first field that differs from what this version builds."""
         schema = data.get("schema") if isinstance(data, dict) else None
-        if schema != LAYOUT_SCHEMA:
-            raise ValueError(f"observation layout: schema {schema!r}, expected {LAYOUT_SCHEMA!r}")
-        layout = cls(params, tuple(data.get("preview", ())))
-        mine = layout.to_dict()["fields"]
-        theirs = data.get("fields", [])
+        theirs = data.get("fields", []) if isinstance(data, dict) else []
+        preview = tuple(data.get("preview", ())) if isinstance(data, dict) else ()
+        if schema == LEGACY_LAYOUT_SCHEMA:
+            layout = cls(params, preview, scaling="legacy")
+            mine = [{k: v for k, v in f.items() if k != "compression"}
+                    for f in layout.to_dict()["fields"]]
+        elif schema == LAYOUT_SCHEMA:
+            layout = cls(params, preview, scaling=data.get("scaling", "unit"),
+                         action_span=data.get("action_span", DEFAULT_ACTION_SPAN))
+            mine = layout.to_dict()["fields"]
+        else:
+            raise ValueError(f"observation layout: schema {schema!r}, expected {LAYOUT_SCHEMA!r} "
+                             f"(or {LEGACY_LAYOUT_SCHEMA!r})")
         for a, b in zip(mine, theirs, strict=False):
             if a != b:
                 raise ValueError(f"observation layout: field {b.get('name')!r} differs from this "
@@ -222,10 +351,16 @@ class ObsLayout:
         lines = ["| indices | field | unit | stored as | meaning |",
                  "| --- | --- | --- | --- | --- |"]
         for f in self.fields:
-            scale = np.unique(f.scale)
+            scale = f.scale[:3]  # the previews repeat their three scales
+            if len(np.unique(scale)) == 1:
+                scale = scale[:1]
             scale_txt = ", ".join(f"{s:g}" for s in scale)
+            if len(scale) > 1:
+                scale_txt = f"({scale_txt})"
+            stored = (f"asinh((x - offset) / {scale_txt})" if f.compression == "asinh"
+                      else f"(x - offset) / {scale_txt}")
             lines.append(f"| {f.start}-{f.start + f.size - 1} | `{f.name}` | {f.unit} | "
-                         f"(x - offset) / {scale_txt} | {f.doc} |")
+                         f"{stored} | {f.doc} |")
         return "\n".join(lines)
 
 
@@ -386,15 +521,15 @@ POSE = FK + ELEVATION_STATE
 QD = POSE + 3
 OBS_STATE = QD + 3
 # Places in a builder's constants: the estimator's coefficient and gain [1/s], the forward
-# solver's tolerance [rad] and iteration limit, its geometry, then the offsets and the inverse
-# scales of the fields computed per observation (q, qd, pose, q_error, qd_error, pose_error,
-# last_action: 21 values each).
+# solver's tolerance [rad] and iteration limit, its geometry, then the offsets, the inverse
+# scales and the compressions (0 linear, 1 asinh) of the fields computed per observation (q, qd,
+# pose, q_error, qd_error, pose_error, last_action: 21 values each).
 ALPHA, VEL_GAIN, FK_TOL, FK_MAX_ITER = 0, 1, 2, 3
 FK_GEOMETRY = 4
 HEAD = FK_GEOMETRY + TRACKING_GEOMETRY
 N_HEAD = 21
 N_MEASURED = 9
-OBS_CONSTANTS = HEAD + 2 * N_HEAD
+OBS_CONSTANTS = HEAD + 3 * N_HEAD
 # Columns of a builder's raw reference rows: q_ref [m], qd_ref [m/s], pose_ref [m, rad, rad].
 REF_Q, REF_QD, REF_POSE = 0, 3, 6
 REF_RAW = 9
@@ -409,7 +544,9 @@ def builder_constants(layout: ObsLayout, velocity: VelocityEstimator,
     out[FK_TOL], out[FK_MAX_ITER] = forward.tol, forward.max_iter
     out[FK_GEOMETRY:FK_GEOMETRY + TRACKING_GEOMETRY] = forward.geometry
     out[HEAD:HEAD + N_HEAD] = np.concatenate([f.offset for f in head])
-    out[HEAD + N_HEAD:] = 1.0 / np.concatenate([f.scale for f in head])
+    out[HEAD + N_HEAD:HEAD + 2 * N_HEAD] = 1.0 / np.concatenate([f.scale for f in head])
+    out[HEAD + 2 * N_HEAD:] = np.concatenate([np.full(f.size, float(f.compression == "asinh"))
+                                              for f in head])
     return out
 
 
@@ -454,10 +591,11 @@ def observe_into(constants, state, ref_scaled, ref_raw, k, q, last_action, first
         raw[15 + i] = state[POSE + i] - ref_raw[k, REF_POSE + i]
         raw[18 + i] = last_action[i]
     n_ref = ref_scaled.shape[1]
-    for j in range(N_MEASURED):
-        out[j] = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
+    for j in range(N_HEAD):
+        x = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
+        if constants[HEAD + 2 * N_HEAD + j] != 0.0:
+            x = np.arcsinh(x)
+        out[j if j < N_MEASURED else n_ref + j] = x
     for j in range(n_ref):
         out[N_MEASURED + j] = ref_scaled[k, j]
-    for j in range(N_MEASURED, N_HEAD):
-        out[n_ref + j] = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
     return status, residual

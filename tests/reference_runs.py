@@ -105,6 +105,9 @@ def record_env(env_id: str, kwargs: dict, seed: int) -> dict:
     return out
 
 
+#: The recordings' observation layout and normalised span: schema 1's (every field linear, the
+#: errors at 1 cm, the last action at 10 V) and 1.5 V per unit of normalised action.
+RECORDED_WITH = {"obs_scaling": "legacy", "action_span": 1.5}
 PLANT_CASES = ("as_built_5ms", "as_built_4ms", "drawing_coulomb_perturbed")
 ENV_CASES = {
     "track_5ms": ("PRS3-Track-v0", {}),
@@ -137,6 +140,7 @@ def plant_case(name: str) -> dict:
 
 
 def env_case(name: str) -> dict:
-    """The environment case ``name`` of :data:`ENV_CASES`, run."""
+    """The environment case ``name`` of :data:`ENV_CASES`, run with the observation and the
+    normalised action of the recordings (:data:`RECORDED_WITH`)."""
     env_id, kwargs = ENV_CASES[name]
-    return record_env(env_id, kwargs, 10 + list(ENV_CASES).index(name))
+    return record_env(env_id, {**RECORDED_WITH, **kwargs}, 10 + list(ENV_CASES).index(name))

@@ -5,6 +5,7 @@ normalised action scale."""
 from __future__ import annotations
 
 import copy
+import warnings
 import pickle
 
 import gymnasium as gym
@@ -218,7 +219,7 @@ def test_the_normalized_action_is_a_deviation_from_the_gravity_hold(robot):
     # beyond the box: clipped to it (as stable-baselines3 does), not past the span
     _, _, _, _, info = env.step(np.array([4.0, -7.0, 0.0], dtype=np.float32))
     assert info["voltage_desired"][:2] == pytest.approx(
-        NormalizedAction(robot, lay).hold(env.unwrapped._obs)[:2] + [1.5, -1.5], abs=1e-3)
+        NormalizedAction(robot, lay).hold(env.unwrapped._obs)[:2] + NORMALIZED_SPAN * np.array([1.0, -1.0]), abs=1e-3)
     with pytest.raises(ValueError, match=r"action\[1\] is nan"):
         env.step(np.array([0.0, np.nan, 0.0], dtype=np.float32))
     with pytest.raises(ValueError, match="action_scale"):
@@ -246,3 +247,60 @@ def test_zero_normalized_action_holds_the_robot_and_ignores_the_simulators_truth
     assert info["voltage_desired"] == pytest.approx(nominal, abs=2e-3)
     assert np.min(info["q"] - info["q_ref"]) < -1e-3
     env.close()
+
+
+# --- the action span and the observation's bounds -------------------------------------------
+def test_the_action_span_sets_the_normalized_volts_and_the_last_actions_scale():
+    env = gym.make("PRS3-TrackNormalized-v0", action_span=0.2)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=3)
+    hold = NormalizedAction(u.params, u.obs_layout).hold(obs)
+    a = np.array([1.0, -0.5, 0.25], dtype=np.float32)
+    obs, _, _, _, info = env.step(a)
+    assert info["voltage_desired"] == pytest.approx(hold + 0.2 * a, abs=1e-6)
+    # last_action: the applied volts over the span
+    lay = u.obs_layout
+    assert obs[lay.slice("last_action")] == pytest.approx(info["voltage_applied"] / 0.2,
+                                                          rel=1e-6)
+    assert lay.get(obs, "last_action") == pytest.approx(info["voltage_applied"], abs=1e-6)
+    assert u.normalized_action.span == 0.2 and lay.action_span == 0.2
+    # the vector environment builds the same layout from the same keyword
+    venv = gym.make_vec("PRS3-TrackNormalized-v0", num_envs=2, action_span=0.2,
+                        vectorization_mode="vector_entry_point")
+    assert venv.unwrapped.obs_layout == lay
+    assert venv.unwrapped.single_observation_space == u.observation_space
+    assert NORMALIZED_SPAN == 0.4  # the measured default (docs/results/action_span.json)
+    for bad in (0.0, -0.3, float("nan"), float("inf"), "0.3"):
+        with pytest.raises(ValueError, match="action_span"):
+            gym.make("PRS3-TrackNormalized-v0", action_span=bad)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_random_actions_keep_every_observation_inside_its_finite_box(env_id):
+    """Uniform random actions over the whole box (volts: mostly failures at an end stop within
+    tens of steps; normalised: a few hundred steps), every observation returned, the last of a
+    failing step included, lies inside the finite observation space; Gymnasium's checker has
+    nothing to say about it."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, max_episode_steps=200)
+    space = env.observation_space
+    assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    env.action_space.seed(0)
+    failures, steps = 0, 0
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        assert space.contains(obs)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            steps += 1
+            outside = np.flatnonzero((obs < space.low) | (obs > space.high))
+            assert outside.size == 0, (episode, steps, outside, obs[outside])
+            failures += terminated
+            done = terminated or truncated
+    assert failures >= (1 if "Normalized" not in env_id else 0) and steps >= 100
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)

@@ -100,3 +100,71 @@ def test_the_tracking_solver_follows_a_trajectory_like_the_cold_solve(robot):
     np.testing.assert_array_equal(solver.rod_elevation, before)  # a failure moves nothing
     with pytest.raises(kinematics.KinematicsError, match="three finite values"):
         solver.solve(np.array([0.2, np.nan, 0.2]))
+
+
+def _one_observation(robot, layout, last_action):
+    """An observation 5 mm, 20 mrad and 10 mrad off a reference at home, and its errors [SI]."""
+    builder = ObservationBuilder(robot, layout)
+    home = np.array(robot.home_pose)
+    q_ref = kinematics.inverse(robot, np.stack([home, home]))
+    zeros = np.zeros_like(q_ref)
+    builder.set_reference(q_ref, zeros, zeros, np.stack([home, home]))
+    offset = q_ref[0]
+    builder.reset(sensors.encoder_reading(robot, q_ref[0], offset), home)
+    builder.observe(sensors.encoder_reading(robot, q_ref[0], offset), 0, np.zeros(3), first=True)
+    q_meas = sensors.encoder_reading(robot, kinematics.inverse(robot, home + [0.005, 0.02, 0.01]),
+                                     offset)
+    obs = builder.observe(q_meas, 1, last_action)
+    return obs, q_meas - q_ref[1], builder
+
+
+def test_error_fields_are_stored_compressed_by_the_compiled_observation(robot):
+    """The compiled observation stores the errors as asinh(e / scale) (1 mm, 10 mm/s, (1 mm,
+    5 mrad, 5 mrad)) and the last action over the span; get() inverts it exactly."""
+    lay = ObsLayout(robot, action_span=0.25)
+    volts = np.array([0.1, -0.2, 0.3])
+    obs, q_error, builder = _one_observation(robot, lay, volts)
+    stored = obs[lay.slice("q_error")]
+    # 5 mm of heave off: 2-8 mm per slider, stored as 1-3 (linear at 1 mm: 2-8)
+    assert stored == pytest.approx(np.arcsinh(q_error / 1e-3), rel=1e-6)
+    assert np.all(np.abs(stored) > 1.0) and np.all(np.abs(stored) < 3.5)
+    assert lay.get(obs, "q_error") == pytest.approx(q_error, abs=1e-9)
+    assert obs[lay.slice("last_action")] == pytest.approx(volts / 0.25, rel=1e-6)
+    pose_error = lay.get(obs, "pose_error")
+    assert obs[lay.slice("pose_error")] == pytest.approx(
+        np.arcsinh(pose_error / np.array([1e-3, 5e-3, 5e-3])), rel=1e-6)
+    assert lay.field("q_error").compression == "asinh" and lay.field("q").compression == "linear"
+    assert "| 45-47 | `q_error` | m | asinh((x - offset) / 0.001) |" in lay.table()
+    # the legacy scaling: every field linear, the errors at 1 cm, the last action at 10 V
+    old = ObsLayout(robot, scaling="legacy")
+    obs_old, q_error_old, _ = _one_observation(robot, old, volts)
+    assert q_error_old == pytest.approx(q_error)
+    assert obs_old[old.slice("q_error")] == pytest.approx(q_error / 0.01, rel=1e-6)
+    assert obs_old[old.slice("last_action")] == pytest.approx(volts / 10.0, rel=1e-6)
+
+
+def test_layouts_round_trip_and_schema_1_files_read_as_legacy(robot):
+    lay = ObsLayout(robot, (1, 3), action_span=0.3)
+    data = lay.to_dict()
+    assert data["schema"] == "prs3-obs-layout/2"
+    assert ObsLayout.from_dict(robot, data) == lay
+    assert ObsLayout.from_dict(robot, data).field("last_action").scale.tolist() == [0.3] * 3
+    changed = {**data, "fields": [dict(f) for f in data["fields"]]}
+    changed["fields"][9]["compression"] = "linear"
+    with pytest.raises(ValueError, match="field 'q_error' differs"):
+        ObsLayout.from_dict(robot, changed)
+    # a schema-1 file, as agents trained before the compression store it
+    legacy = ObsLayout(robot, (1, 3), scaling="legacy")
+    old = {"schema": "prs3-obs-layout/1", "preview": [1, 3],
+           "fields": [{k: v for k, v in f.items() if k != "compression"}
+                      for f in legacy.to_dict()["fields"]]}
+    read = ObsLayout.from_dict(robot, old)
+    assert read == legacy and read.scaling == "legacy" and read != ObsLayout(robot, (1, 3))
+    assert read.field("q_error").scale.tolist() == [0.01] * 3
+    assert read.env_kwargs() == {"preview": (1, 3), "obs_scaling": "legacy"}
+    with pytest.raises(ValueError, match="schema 'prs3-obs-layout/0'"):
+        ObsLayout.from_dict(robot, {**old, "schema": "prs3-obs-layout/0"})
+    with pytest.raises(ValueError, match="scaling"):
+        ObsLayout(robot, scaling="log")
+    with pytest.raises(ValueError, match="action_span"):
+        ObsLayout(robot, action_span=0.0)

@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.action import NormalizedAction, check_action_scale
+from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.batch import RESET_OPTIONS, EnvBatch, EnvSettings, ReferenceSource
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
@@ -114,6 +114,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         default_camera_config: Mapping[str, Any] | None = None,
         max_geom: int = 1000,
         visual_options: Mapping[int, bool] | None = None,
+        action_span: float = NORMALIZED_SPAN,
+        obs_scaling: str = "unit",
     ) -> None:
         #: the robot the simulator builds (as built, when its file says how it differs from its
         #: drawing); ``params`` is its drawing: what a controller knows
@@ -163,7 +165,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                               self.end_stop_margin, threads=1,
                               physics_limits=self.physics_limits,
                               reset_noise=self.reset_noise_scale,
-                              action_scale=self.action_scale)
+                              action_scale=self.action_scale, action_span=action_span,
+                              obs_scaling=obs_scaling)
         self.plant = self.batch.plants[0]
         self.frame_skip = self.plant.steps_per_period(self.compute_delay)
         self.dt = self.params.control_period
@@ -179,7 +182,8 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         else:
             v = np.float32(self.params.dac_range)
             self.action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.obs_layout.size,),
+        #: bounds that hold whatever the actions (:class:`~prs3_env.observation.ObsLayout`)
+        self.observation_space = spaces.Box(self.obs_layout.low, self.obs_layout.high,
                                             dtype=np.float32)
 
         if camera_id is not None and camera_name is not None:

@@ -30,6 +30,7 @@ from prs3_env.action import (
     NORMALIZED_SPAN,
     NormalizedAction,
     check_action_scale,
+    check_action_span,
 )
 from prs3_env.envs import kernel
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
@@ -92,6 +93,10 @@ class EnvBatch:
             and velocities [m/s] (the environments' ``reset_noise_scale``).
         action_scale: ``"volts"`` or ``"normalized"`` (:mod:`prs3_env.action`): what
             :meth:`step`'s actions are.
+        action_span: volts [V] of one unit of normalised action (and the scale of the
+            observation's ``last_action``).
+        obs_scaling: the observation layout's scaling, ``"unit"`` or ``"legacy"``
+            (:class:`~prs3_env.observation.ObsLayout`).
     """
 
     def __init__(self, robot: RobotParams, settings: Sequence[EnvSettings],
@@ -102,7 +107,8 @@ class EnvBatch:
                  end_stop_margin: float = 1e-4, threads: int | None = None,
                  physics_limits: PhysicsLimits | None = None,
                  reset_noise: tuple[float, float] = (0.0, 0.0),
-                 action_scale: str = "volts") -> None:
+                 action_scale: str = "volts", action_span: float = NORMALIZED_SPAN,
+                 obs_scaling: str = "unit") -> None:
         if not settings:
             raise ValueError("an EnvBatch needs at least one environment")
         self.robot = robot
@@ -116,11 +122,12 @@ class EnvBatch:
         self.reset_noise = reset_noise
         self.end_stop_margin = float(end_stop_margin)
         self.dt = self.params.control_period
-        self.layout = ObsLayout(self.params, preview)
+        self.action_span = check_action_span(action_span)
+        self.layout = ObsLayout(self.params, preview, obs_scaling, self.action_span)
         self.max_preview = max(self.layout.preview)
         self.action_scale = check_action_scale(action_scale)
         #: the normalised action's map (None for volts)
-        self.normalized_action = (NormalizedAction(self.params, self.layout, NORMALIZED_SPAN)
+        self.normalized_action = (NormalizedAction(self.params, self.layout, self.action_span)
                                   if self.action_scale == "normalized" else None)
         self._geometry = trajectory_geometry(self.params, kinematics.DEFAULT_MIN_CONDITIONING)
         self.plants = [Plant(robot, sim_options) for _ in range(self.n)]

@@ -66,17 +66,17 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | --- | --- | --- | --- | --- |
     | 0-2 | `q` | m | (x - offset) / 0.125 | slider positions from the encoders |
     | 3-5 | `qd` | m/s | (x - offset) / 0.5 | slider velocities, filtered differences of encoder positions |
-    | 6-8 | `pose` | m, rad, rad | (x - offset) / 0.125, 0.5 | task pose (heave, roll, pitch) by forward kinematics of the encoder positions |
+    | 6-8 | `pose` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | task pose (heave, roll, pitch) by forward kinematics of the encoder positions |
     | 9-11 | `q_ref` | m | (x - offset) / 0.125 | reference slider positions now |
     | 12-14 | `qd_ref` | m/s | (x - offset) / 0.5 | reference slider velocities now |
-    | 15-17 | `qdd_ref` | m/s^2 | (x - offset) / 10 | reference slider accelerations now |
-    | 18-20 | `pose_ref` | m, rad, rad | (x - offset) / 0.125, 0.5 | reference task pose now |
+    | 15-17 | `qdd_ref` | m/s^2 | (x - offset) / 1 | reference slider accelerations now |
+    | 18-20 | `pose_ref` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | reference task pose now |
     | 21-32 | `q_ref_preview` | m | (x - offset) / 0.125 | reference slider positions 1, 2, 5, 10 periods ahead (3 values each) |
-    | 33-44 | `pose_ref_preview` | m, rad, rad | (x - offset) / 0.125, 0.5 | reference task poses at the same preview times |
-    | 45-47 | `q_error` | m | (x - offset) / 0.01 | q - q_ref |
-    | 48-50 | `qd_error` | m/s | (x - offset) / 0.1 | qd - qd_ref |
-    | 51-53 | `pose_error` | m, rad, rad | (x - offset) / 0.01, 0.05 | pose - pose_ref |
-    | 54-56 | `last_action` | V | (x - offset) / 10 | voltages the DAC applied last period |
+    | 33-44 | `pose_ref_preview` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | reference task poses at the same preview times |
+    | 45-47 | `q_error` | m | asinh((x - offset) / 0.001) | q - q_ref |
+    | 48-50 | `qd_error` | m/s | asinh((x - offset) / 0.01) | qd - qd_ref |
+    | 51-53 | `pose_error` | m, rad, rad | asinh((x - offset) / (0.001, 0.005, 0.005)) | pose - pose_ref |
+    | 54-56 | `last_action` | V | (x - offset) / 0.4 | voltages the DAC applied last period |
 
     ## Rewards
     ``reward = reward_tracking + reward_effort + reward_failure``, each term in ``info``, their

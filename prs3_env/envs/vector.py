@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.action import NormalizedAction, check_action_scale
+from prs3_env.action import NORMALIZED_SPAN, NormalizedAction, check_action_scale
 from prs3_env.envs import kernel
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, load_robot, reset_noise_halfwidths
 from prs3_env.envs.batch import EnvBatch, ReferenceSource, check_settings
@@ -87,7 +87,8 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
     Args:
         num_envs: N.
         robot, sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin,
-            action_scale, reset_noise_scale, physics_limits: as for the single environment
+            action_scale, action_span, obs_scaling, reset_noise_scale, physics_limits: as for
+            the single environment
             (shared).
         reference, sensor_noise, randomization, action_latency, compute_delay: as for the
             single environment; one value or a list of N.
@@ -112,7 +113,8 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                  threads: int | None = None, render_mode: str | None = None,
                  action_scale: str = "volts",
                  reset_noise_scale: float | tuple[float, float] = 0.0,
-                 physics_limits: PhysicsLimits | None = None) -> None:
+                 physics_limits: PhysicsLimits | None = None,
+                 action_span: float = NORMALIZED_SPAN, obs_scaling: str = "unit") -> None:
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if render_mode is not None:
@@ -153,7 +155,8 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                               sim_options, reward, preview, velocity_cutoff_hz, end_stop_margin,
                               threads, physics_limits=physics_limits,
                               reset_noise=reset_noise_halfwidths(reset_noise_scale),
-                              action_scale=self.action_scale)
+                              action_scale=self.action_scale, action_span=action_span,
+                              obs_scaling=obs_scaling)
         self.obs_layout = self.batch.layout
         self.dt = self.params.control_period
         self.normalized_action: NormalizedAction | None = self.batch.normalized_action
@@ -163,8 +166,7 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
             v = np.float32(self.params.dac_range)
             self.single_action_space = spaces.Box(-v, v, shape=(3,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, n)
-        self.single_observation_space = spaces.Box(-np.inf, np.inf,
-                                                   shape=(self.obs_layout.size,),
+        self.single_observation_space = spaces.Box(self.obs_layout.low, self.obs_layout.high,
                                                    dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self._elapsed = np.zeros(n, dtype=np.int64)
