@@ -69,6 +69,10 @@ class ClassicalController:
         # one gather decodes the six fields the laws read (q, qd, pose, q_ref, qd_ref, qdd_ref)
         fields = [self.obs_layout.field(n) for n in ("q", "qd", "pose", "q_ref", "qd_ref",
                                                   "qdd_ref")]
+        compressed = [f.name for f in fields if f.compression != "linear"]
+        if compressed:
+            raise ValueError(f"{self.name}: the laws read {compressed} linearly; this layout "
+                             "stores them compressed")
         self._idx = np.concatenate([np.arange(f.start, f.start + f.size) for f in fields])
         self._scale = np.concatenate([f.scale for f in fields])
         self._offset = np.concatenate([f.offset for f in fields])

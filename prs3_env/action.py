@@ -33,7 +33,11 @@ ACTION_SCALES = ("volts", "normalized")
 #: Volts [V] one unit of normalised action adds to the gravity hold by default (the
 #: environments' ``action_span``). Chosen from what the nine classical controllers command on
 #: the protocol's plants (``python -m experiments.action_span``, docs/results/action_span.json,
-#: docs/environments.md): MEASURED_SPAN_TEXT
+#: docs/environments.md): over 3 plants of the protocol's ``train`` set, 2 tracking and 2
+#: point-to-point references each, every step of the nine, their deviation from the hold has a
+#: median of 0.04 V, a 99th percentile of 0.24 V, a 99.9th of 0.37 V (rounded up: 0.4 V) and a
+#: maximum of 0.56 V. Uniform random actions at 0.4 V survive a median of 526 steps on the
+#: default tracking task (30 episodes), against 123 at the former 1.5 V.
 NORMALIZED_SPAN: float = DEFAULT_ACTION_SPAN
 
 

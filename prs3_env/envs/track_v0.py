@@ -41,21 +41,25 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | 0, 1, 2 | amplifier command of slider 0, 1, 2 | V | DAC-quantised (12 bit, 4.88 mV), saturated at the DAC range like the card (+9.995 V / -10 V), held for 10 ms; the amplifier gives gain x V amperes, saturating at its peak current |
 
     With ``action_scale="normalized"`` (registered as ``PRS3-TrackNormalized-v0``) the action
-    is ``Box(-1, 1, (3,), float32)``: ``volts = G(q, pose) / force_per_volt + 1.5 V x a``, the
-    deviation from the voltage that holds the robot still at the state of the last observation
-    (gravity from the robot file's own dynamic model, about 0.1 V at home), in units of
-    :data:`~prs3_env.action.NORMALIZED_SPAN` = 1.5 V. Good control stays within 0.35 V of the
-    hold (0.08 V RMS), so the box is what matters with a wide margin, and an RL algorithm's
-    exploration over it stays gentle: uniform random actions survive 61 steps (median of 30
-    episodes, 28-122), against 13 (8-36) on the volts box. Components outside [-1, 1] are clipped to it (as stable-baselines3 does);
+    is ``Box(-1, 1, (3,), float32)``: ``volts = G(q, pose) / force_per_volt + action_span x a``,
+    the deviation from the voltage that holds the robot still at the state of the last
+    observation (gravity from the robot file's own dynamic model, about 0.1 V at home), in units
+    of ``action_span`` (default :data:`~prs3_env.action.NORMALIZED_SPAN` = 0.4 V: the 99.9th
+    percentile of what the nine classical controllers command about the hold on the
+    protocol's plants, 0.37 V; ``python -m experiments.action_span``). An RL algorithm's
+    exploration over the box stays gentle: uniform random actions survive a median of 526
+    steps (30 episodes), against 123 at 1.5 V. Components outside [-1, 1] are clipped to it (as stable-baselines3 does);
     then the same DAC. ``info["voltage_desired"]`` holds the volts either way.
 
     NaN or inf raises ``ValueError`` naming the component.
 
     ## Observation space
-    ``Box(-inf, inf, (57,), float32)`` with the default preview; each field is stored as
-    ``(value - offset) / scale`` (range about [-1, 1]) and ``env.unwrapped.obs_layout.get(obs,
-    name)`` returns it in SI units. Only what the real robot provides: encoder positions,
+    ``Box(low, high, (57,), float32)`` with the default preview, finite bounds that hold
+    whatever the actions (``ObsLayout.low``, ``.high``); each field is stored as
+    ``(value - offset) / scale``, the errors as ``asinh((value - offset) / scale)``, so that
+    each spreads of order one under good tracking and under random actions
+    (docs/environments.md), and ``env.unwrapped.obs_layout.get(obs, name)`` returns it in SI
+    units. Only what the real robot provides: encoder positions,
     velocity from filtered differences, forward kinematics of the encoder positions; plus the
     reference and the last applied action. While an episode runs the robot stays inside its
     stroke and the physics limits (below), so every value is bounded: a diverged step never
@@ -146,7 +150,9 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `end_stop_margin` | 1e-4 m | distance to an end stop that ends the episode |
     | `width`, `height` | 480, 480 | rendering [pixels] |
     | `camera_name`, `camera_id` | "front", None | a camera of the model (give one of them); both None: the free camera of `default_camera_config` |
-    | `action_scale` | "volts" | "volts" (`Box(-10, 10)`) or "normalized" (`Box(-1, 1)` about the gravity hold, 1.5 V per unit) |
+    | `action_scale` | "volts" | "volts" (`Box(-10, 10)`) or "normalized" (`Box(-1, 1)` about the gravity hold, `action_span` volts per unit) |
+    | `action_span` | 0.4 V | volts of one unit of normalised action, and the scale of the observation's `last_action` |
+    | `obs_scaling` | "unit" | the observation layout: "unit" (errors compressed, above) or "legacy" (schema 1: every field linear, for agents trained on it) |
     | `reset_noise_scale` | 0 | half-widths of uniform start noise on the slider positions [m] and velocities [m/s]; one number for both |
     | `physics_limits` | `PhysicsLimits()`: 1 mm, 1.5, 5 | loop-closure gap [m], speed and acceleration factors of the divergence checks |
     | `default_camera_config` | the front camera's view | MuJoCo free-camera settings (`lookat`, `distance`, `azimuth`, `elevation`), as in Gymnasium's MuJoCo environments |
