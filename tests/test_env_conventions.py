@@ -275,7 +275,6 @@ def test_the_action_span_sets_the_normalized_volts_and_the_last_actions_scale():
             gym.make("PRS3-TrackNormalized-v0", action_span=bad)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_random_actions_keep_every_observation_inside_its_finite_box(env_id):
     """Uniform random actions over the whole box (volts: mostly failures at an end stop within
@@ -284,12 +283,12 @@ def test_random_actions_keep_every_observation_inside_its_finite_box(env_id):
     nothing to say about it."""
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(env_id, max_episode_steps=200)
+    env = gym.make(env_id, max_episode_steps=300)
     space = env.observation_space
     assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
     env.action_space.seed(0)
     failures, steps = 0, 0
-    for episode in range(4):
+    for episode in range(8):
         obs, _ = env.reset(seed=episode)
         assert space.contains(obs)
         done = False
@@ -300,7 +299,10 @@ def test_random_actions_keep_every_observation_inside_its_finite_box(env_id):
             assert outside.size == 0, (episode, steps, outside, obs[outside])
             failures += terminated
             done = terminated or truncated
-    assert failures >= (1 if "Normalized" not in env_id else 0) and steps >= 100
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    assert failures >= (2 if "Normalized" not in env_id else 0) and steps >= 200
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         check_env(env.unwrapped, skip_render_check=True)
+    # (the volts ids' action box is +-10 V by design, which the checker remarks on)
+    about_obs = [str(w.message) for w in caught if "observation" in str(w.message).lower()]
+    assert not about_obs, about_obs

@@ -115,3 +115,22 @@ def test_many_episodes_of_a_normalized_task_id_run_their_policy_in_volts():
     track = dataclasses.replace(tracking_reference(ROBOT), duration=1.0)
     tasks = [Task("n", "PRS3-TrackNormalized-v0", track, seed=2)]
     assert evaluate_many("pd_g", tasks)[0].metrics == evaluate("pd_g", tasks[0]).metrics
+
+
+@pytest.mark.slow
+def test_the_shipped_agent_of_layout_schema_1_runs_on_its_own_legacy_observation():
+    """The shipped agent stores a schema-1 layout (every field linear, the errors at 1 cm):
+    the harness builds that observation (``obs_scaling="legacy"``) and the agent tracks as it
+    did when trained, a quarter millimetre RMS on 2 s of the Fig. 7-like motion (4 s measured
+    0.24, 0.20, 0.22 mm before and after the unit-scale layout)."""
+    import agents
+    from experiments.harness import evaluate_many
+
+    path = "agents/pretrained/track_residual_sac.zip"
+    policy = agents.load(path)
+    assert policy.obs_layout.scaling == "legacy"
+    assert policy.obs_layout.field("q_error").compression == "linear"
+    track = dataclasses.replace(tracking_reference(ROBOT), duration=2.0)
+    result = evaluate_many(path, [Task("agent", "PRS3-Track-v0", track, seed=0)])[0]
+    assert not result.metrics["failure"]
+    assert max(result.metrics["rms_error_m"]) < 0.5e-3
