@@ -175,7 +175,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
-    otherwise the agent learns the normalised action, ``volts = gravity hold + 1.5 V x a``
+    otherwise the agent learns the normalised action, ``volts = gravity hold + action_span x a``
     (``action_scale="normalized"``, :mod:`prs3_env.action`). ``resume``: a checkpoint ``.zip``
     written by an earlier run (its ``*_vecnormalize_*_steps.pkl`` beside it); it is unpickled,
     so resume only from your own runs. ``normalize_obs``: stable-baselines3's running

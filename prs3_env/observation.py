@@ -150,6 +150,12 @@ class ObsField:
         return slice(self.start, self.start + self.size)
 
 
+def _symmetric(bound: NDArray) -> tuple[NDArray, NDArray]:
+    """(-bound, bound) as float arrays."""
+    b = np.asarray(bound, dtype=float)
+    return -b, b
+
+
 class ObsLayout:
     """Named fields of the flat observation vector (see :meth:`table` for the layout).
 
@@ -216,20 +222,19 @@ class ObsLayout:
         pose_hi = np.array([q_hi + reach, math.pi, math.pi])
         q_b = (np.full(3, q_lo), np.full(3, q_hi))
         pose_b = (pose_lo, pose_hi)
-        sym = (lambda v: (-np.asarray(v, float), np.asarray(v, float)))
         specs = [
             ("q", 3, "m", q_home, np.full(3, half), "linear", q_b,
              "slider positions from the encoders"),
-            ("qd", 3, "m/s", zeros, np.full(3, 0.5), "linear", sym(np.full(3, speed)),
+            ("qd", 3, "m/s", zeros, np.full(3, 0.5), "linear", _symmetric(np.full(3, speed)),
              "slider velocities, filtered differences of encoder positions"),
             ("pose", 3, "m, rad, rad", home, pose_scale, "linear", pose_b,
              "task pose (heave, roll, pitch) by forward kinematics of the encoder positions"),
             ("q_ref", 3, "m", q_home, np.full(3, half), "linear", q_b,
              "reference slider positions now"),
-            ("qd_ref", 3, "m/s", zeros, np.full(3, 0.5), "linear", sym(np.full(3, speed)),
-             "reference slider velocities now"),
-            ("qdd_ref", 3, "m/s^2", zeros, np.full(3, accel_scale), "linear", sym(np.full(3, accel)),
-             "reference slider accelerations now"),
+            ("qd_ref", 3, "m/s", zeros, np.full(3, 0.5), "linear",
+             _symmetric(np.full(3, speed)), "reference slider velocities now"),
+            ("qdd_ref", 3, "m/s^2", zeros, np.full(3, accel_scale), "linear",
+             _symmetric(np.full(3, accel)), "reference slider accelerations now"),
             ("pose_ref", 3, "m, rad, rad", home, pose_scale, "linear", pose_b,
              "reference task pose now"),
             ("q_ref_preview", 3 * n_prev, "m", np.tile(q_home, n_prev),
@@ -241,13 +246,13 @@ class ObsLayout:
              np.tile(pose_scale, n_prev), "linear",
              (np.tile(pose_lo, n_prev), np.tile(pose_hi, n_prev)),
              "reference task poses at the same preview times"),
-            ("q_error", 3, "m", zeros, q_err, err, sym(np.full(3, travel)), "q - q_ref"),
-            ("qd_error", 3, "m/s", zeros, qd_err, err, sym(np.full(3, 2.0 * speed)),
+            ("q_error", 3, "m", zeros, q_err, err, _symmetric(np.full(3, travel)), "q - q_ref"),
+            ("qd_error", 3, "m/s", zeros, qd_err, err, _symmetric(np.full(3, 2.0 * speed)),
              "qd - qd_ref"),
-            ("pose_error", 3, "m, rad, rad", zeros, pose_err, err, sym(pose_hi - pose_lo),
+            ("pose_error", 3, "m, rad, rad", zeros, pose_err, err, _symmetric(pose_hi - pose_lo),
              "pose - pose_ref"),
             ("last_action", 3, "V", zeros, action_scale, "linear",
-             sym(np.full(3, params.dac_range)), "voltages the DAC applied last period"),
+             _symmetric(np.full(3, params.dac_range)), "voltages the DAC applied last period"),
         ]
         fields, start = [], 0
         for name, size, unit, offset, scale, compression, (lo, hi), doc in specs:

@@ -5,8 +5,8 @@ normalised action scale."""
 from __future__ import annotations
 
 import copy
-import warnings
 import pickle
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -219,7 +219,8 @@ def test_the_normalized_action_is_a_deviation_from_the_gravity_hold(robot):
     # beyond the box: clipped to it (as stable-baselines3 does), not past the span
     _, _, _, _, info = env.step(np.array([4.0, -7.0, 0.0], dtype=np.float32))
     assert info["voltage_desired"][:2] == pytest.approx(
-        NormalizedAction(robot, lay).hold(env.unwrapped._obs)[:2] + NORMALIZED_SPAN * np.array([1.0, -1.0]), abs=1e-3)
+        NormalizedAction(robot, lay).hold(env.unwrapped._obs)[:2]
+        + NORMALIZED_SPAN * np.array([1.0, -1.0]), abs=1e-3)
     with pytest.raises(ValueError, match=r"action\[1\] is nan"):
         env.step(np.array([0.0, np.nan, 0.0], dtype=np.float32))
     with pytest.raises(ValueError, match="action_scale"):

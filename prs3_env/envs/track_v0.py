@@ -48,8 +48,8 @@ class PRS3TrackEnv(PRS3BaseEnv):
     percentile of what the nine classical controllers command about the hold on the
     protocol's plants, 0.37 V; ``python -m experiments.action_span``). An RL algorithm's
     exploration over the box stays gentle: uniform random actions survive a median of 526
-    steps (30 episodes), against 123 at 1.5 V. Components outside [-1, 1] are clipped to it (as stable-baselines3 does);
-    then the same DAC. ``info["voltage_desired"]`` holds the volts either way.
+    steps (30 episodes), against 123 at 1.5 V. Components outside [-1, 1] are clipped to it (as
+    stable-baselines3 does); then the same DAC. ``info["voltage_desired"]`` holds the volts either way.
 
     NaN or inf raises ``ValueError`` naming the component.
 
