@@ -40,7 +40,6 @@ from agents.export import (
 )
 from agents.network import ALGORITHMS
 from agents.wrappers import ResidualAction
-from prs3_env.action import NORMALIZED_SPAN
 
 if TYPE_CHECKING:
     from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -176,7 +175,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     """Train an agent and write ``out/agent.zip`` (a data-only agent file).
 
     ``residual``: a baseline's name for residual RL (action = baseline + ``bound`` volts x a);
-    otherwise the agent learns the normalised action, ``volts = gravity hold + 1.5 V x a``
+    otherwise the agent learns the normalised action, ``volts = gravity hold + action_span x a``
     (``action_scale="normalized"``, :mod:`prs3_env.action`). ``resume``: a checkpoint ``.zip``
     written by an earlier run (its ``*_vecnormalize_*_steps.pkl`` beside it); it is unpickled,
     so resume only from your own runs. ``normalize_obs``: stable-baselines3's running
@@ -253,7 +252,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     run = {
         "name": f"{algo}{'+' + residual if residual else ''}", "algo": algo, "env_id": env_id,
         "residual": residual, "action_interface": "residual" if residual else "normalized",
-        "action_scale": bound if residual else NORMALIZED_SPAN,
+        "action_scale": bound if residual else unwrapped.normalized_action.span,
         "robot": params.to_toml_string(), "robot_hash": params.file_hash(),
         "obs_layout": unwrapped.obs_layout.to_dict(),
         "config": cfg, "seed": seed, "n_envs": n_envs, "vectorization": vectorization,

@@ -42,21 +42,25 @@ class PRS3TrackEnv(PRS3BaseEnv):
 
     With ``action_scale="normalized"`` (registered as ``PRS3-TrackNormalized-v0``: "Normalized"
     in an id names the action interface alone) the action
-    is ``Box(-1, 1, (3,), float32)``: ``volts = G(q, pose) / force_per_volt + 1.5 V x a``, the
-    deviation from the voltage that holds the robot still at the state of the last observation
-    (gravity from the robot file's own dynamic model, about 0.1 V at home), in units of
-    :data:`~prs3_env.action.NORMALIZED_SPAN` = 1.5 V. Good control stays within 0.35 V of the
-    hold (0.08 V RMS), so the box is what matters with a wide margin, and an RL algorithm's
-    exploration over it stays gentle: uniform random actions survive 61 steps (median of 30
-    episodes, 28-122), against 13 (8-36) on the volts box. Components outside [-1, 1] are clipped to it (as stable-baselines3 does);
-    then the same DAC. ``info["voltage_desired"]`` holds the volts either way.
+    is ``Box(-1, 1, (3,), float32)``: ``volts = G(q, pose) / force_per_volt + action_span x a``,
+    the deviation from the voltage that holds the robot still at the state of the last
+    observation (gravity from the robot file's own dynamic model, about 0.1 V at home), in units
+    of ``action_span`` (default :data:`~prs3_env.action.NORMALIZED_SPAN` = 0.4 V: the 99.9th
+    percentile of what the nine classical controllers command about the hold on the
+    protocol's plants, 0.37 V; ``python -m experiments.action_span``). An RL algorithm's
+    exploration over the box stays gentle: uniform random actions survive a median of 526
+    steps (30 episodes), against 123 at 1.5 V. Components outside [-1, 1] are clipped to it (as
+    stable-baselines3 does); then the same DAC. ``info["voltage_desired"]`` holds the volts either way.
 
     NaN or inf raises ``ValueError`` naming the component.
 
     ## Observation space
-    ``Box(-inf, inf, (57,), float32)`` with the default preview; each field is stored as
-    ``(value - offset) / scale`` (range about [-1, 1]) and ``env.unwrapped.obs_layout.get(obs,
-    name)`` returns it in SI units. Only what the real robot provides: encoder positions,
+    ``Box(low, high, (57,), float32)`` with the default preview, finite bounds that hold
+    whatever the actions (``ObsLayout.low``, ``.high``); each field is stored as
+    ``(value - offset) / scale``, the errors as ``asinh((value - offset) / scale)``, so that
+    each spreads of order one under good tracking and under random actions
+    (docs/environments.md), and ``env.unwrapped.obs_layout.get(obs, name)`` returns it in SI
+    units. Only what the real robot provides: encoder positions,
     velocity from filtered differences, forward kinematics of the encoder positions; plus the
     reference and the last applied action. While an episode runs the robot stays inside its
     stroke and the physics limits (below), so every value is bounded: a diverged step never
@@ -67,17 +71,17 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | --- | --- | --- | --- | --- |
     | 0-2 | `q` | m | (x - offset) / 0.125 | slider positions from the encoders |
     | 3-5 | `qd` | m/s | (x - offset) / 0.5 | slider velocities, filtered differences of encoder positions |
-    | 6-8 | `pose` | m, rad, rad | (x - offset) / 0.125, 0.5 | task pose (heave, roll, pitch) by forward kinematics of the encoder positions |
+    | 6-8 | `pose` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | task pose (heave, roll, pitch) by forward kinematics of the encoder positions |
     | 9-11 | `q_ref` | m | (x - offset) / 0.125 | reference slider positions now |
     | 12-14 | `qd_ref` | m/s | (x - offset) / 0.5 | reference slider velocities now |
-    | 15-17 | `qdd_ref` | m/s^2 | (x - offset) / 10 | reference slider accelerations now |
-    | 18-20 | `pose_ref` | m, rad, rad | (x - offset) / 0.125, 0.5 | reference task pose now |
+    | 15-17 | `qdd_ref` | m/s^2 | (x - offset) / 1 | reference slider accelerations now |
+    | 18-20 | `pose_ref` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | reference task pose now |
     | 21-32 | `q_ref_preview` | m | (x - offset) / 0.125 | reference slider positions 1, 2, 5, 10 periods ahead (3 values each) |
-    | 33-44 | `pose_ref_preview` | m, rad, rad | (x - offset) / 0.125, 0.5 | reference task poses at the same preview times |
-    | 45-47 | `q_error` | m | (x - offset) / 0.01 | q - q_ref |
-    | 48-50 | `qd_error` | m/s | (x - offset) / 0.1 | qd - qd_ref |
-    | 51-53 | `pose_error` | m, rad, rad | (x - offset) / 0.01, 0.05 | pose - pose_ref |
-    | 54-56 | `last_action` | V | (x - offset) / 10 | voltages the DAC applied last period |
+    | 33-44 | `pose_ref_preview` | m, rad, rad | (x - offset) / (0.125, 0.5, 0.5) | reference task poses at the same preview times |
+    | 45-47 | `q_error` | m | asinh((x - offset) / 0.001) | q - q_ref |
+    | 48-50 | `qd_error` | m/s | asinh((x - offset) / 0.01) | qd - qd_ref |
+    | 51-53 | `pose_error` | m, rad, rad | asinh((x - offset) / (0.001, 0.005, 0.005)) | pose - pose_ref |
+    | 54-56 | `last_action` | V | (x - offset) / 0.4 | voltages the DAC applied last period |
 
     ## Rewards
     Gymnasium's MuJoCo v5 form (:class:`~prs3_env.envs.options.RewardOptions`): ``reward =
@@ -156,7 +160,9 @@ class PRS3TrackEnv(PRS3BaseEnv):
     | `end_stop_margin` | 1e-4 m | distance to an end stop that ends the episode |
     | `width`, `height` | 480, 480 | rendering [pixels] |
     | `camera_name`, `camera_id` | "front", None | a camera of the model (give one of them); both None: the free camera of `default_camera_config` |
-    | `action_scale` | "volts" | "volts" (`Box(-10, 10)`) or "normalized" (`Box(-1, 1)` about the gravity hold, 1.5 V per unit) |
+    | `action_scale` | "volts" | "volts" (`Box(-10, 10)`) or "normalized" (`Box(-1, 1)` about the gravity hold, `action_span` volts per unit) |
+    | `action_span` | 0.4 V | volts of one unit of normalised action, and the scale of the observation's `last_action` |
+    | `obs_scaling` | "unit" | the observation layout: "unit" (errors compressed, above) or "legacy" (schema 1: every field linear, for agents trained on it) |
     | `reset_noise_scale` | 0 | half-widths of uniform start noise on the slider positions [m] and velocities [m/s]; one number for both |
     | `physics_limits` | `PhysicsLimits()`: 1 mm, 1.5, 5 | loop-closure gap [m], speed and acceleration factors of the divergence checks (or a dict of them) |
     | `default_camera_config` | the front camera's view | MuJoCo free-camera settings (`lookat`, `distance`, `azimuth`, `elevation`), as in Gymnasium's MuJoCo environments |
