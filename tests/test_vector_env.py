@@ -50,7 +50,8 @@ def single_envs(env_id: str, kwargs_per_env: list[dict]) -> gym.vector.SyncVecto
 @pytest.mark.slow
 @pytest.mark.parametrize(("env_id", "shared"), [
     ("PRS3-Track-v0", {}), ("PRS3-PointToPoint-v0", {}),
-    ("PRS3-TrackNormalized-v0", {"reset_noise_scale": (0.002, 0.01)})])
+    # a wide span (1.5 V) so that the random actions still crash within the run
+    ("PRS3-TrackNormalized-v0", {"reset_noise_scale": (0.002, 0.01), "action_span": 1.5})])
 def test_the_batch_gives_the_observations_and_rewards_of_single_environments(env_id, shared):
     """Four environments with their own computation delays, randomisation, sensor noise and
     action latency (volts, or normalised actions with reset noise), over 1,250 steps that cross
