@@ -55,11 +55,15 @@ agents-compare: venv
 simulate: venv
 	$(BIN)/prs3 simulate
 
+# The suite runs in two processes (pytest-xdist), a test file per process at a time: the
+# tests inject their clocks, so sharing the cores changes no verdict, only the wall time.
+TEST_WORKERS ?= 2
+
 test: venv
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: venv
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 lint: venv
 	$(BIN)/ruff check .
