@@ -624,6 +624,51 @@ def document(results: Sequence[dict[str, Any]], tasks: Sequence[str], command: s
     return doc
 
 
+#: settings that must agree for runs to share a page (the evaluation protocol)
+COMPARABLE = ("eval_every", "eval_episodes", "final_episodes", "episode_steps")
+
+
+def merge(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One document of several benchmark runs made apart (e.g. the off-policy runs and PPO's on
+    a machine shared in turn): their runs together, each reference line once, the commands
+    joined by "; ", the wall times added. ``ValueError`` names the setting when their
+    evaluation protocols differ, or a task's reference line when two documents measured it
+    differently (the same references must give the same numbers)."""
+    if not docs:
+        raise ValueError("merge needs at least one benchmark document")
+    first = docs[0]
+    for doc in docs:
+        if doc.get("format") != FORMAT:
+            raise ValueError(f"a benchmark document of format {doc.get('format')!r}; this "
+                             f"version merges format {FORMAT}")
+        for key in COMPARABLE:
+            if doc["settings"].get(key) != first["settings"].get(key):
+                raise ValueError(f"documents evaluated differently: {key} "
+                                 f"{first['settings'].get(key)!r} and "
+                                 f"{doc['settings'].get(key)!r}")
+    tasks = list(dict.fromkeys(t for doc in docs for t in doc["tasks"]))
+    references: dict[tuple[str, str], dict[str, Any]] = {}
+    for doc in docs:
+        for ref in doc["references"]:
+            key = (ref["spec"]["task"], ref["spec"]["policy"])
+            if key in references and references[key]["final"]["episodes"] != \
+                    ref["final"]["episodes"]:
+                raise ValueError(f"reference line {key[1]!r} on {key[0]!r} differs between "
+                                 "the documents")
+            references.setdefault(key, ref)
+    workers = [doc["settings"].get("workers") for doc in docs]
+    merged = {**first, "command": "; ".join(doc["command"] for doc in docs),
+              "settings": {**first["settings"],
+                           "workers": " and ".join(str(w) for w in dict.fromkeys(workers))},
+              "tasks": tasks,
+              "task_ids": {t: d["task_ids"][t] for d in docs for t in d["tasks"]},
+              "wall_time_s": sum(doc["wall_time_s"] for doc in docs),
+              "runs": [r for doc in docs for r in doc["runs"]],
+              "references": list(references.values())}
+    merged["summary"] = summarize(merged)
+    return merged
+
+
 def save(doc: dict[str, Any], out: str | Path) -> dict[str, Path]:
     """Write the JSON, the page and the figure into ``out``; returns their paths."""
     out = Path(out)
@@ -670,7 +715,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1,
                         help="runs in parallel processes, one core each")
     parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                        help="run nothing: merge these learning_curves.json files (runs made "
+                             "apart, same evaluation settings) into one page in --out")
     args = parser.parse_args(argv)
+    if args.merge:
+        try:
+            doc = merge([json.loads(Path(f).read_text()) for f in args.merge])
+        except (OSError, ValueError, KeyError) as error:
+            parser.error(f"--merge: {error}")
+        paths = save(doc, args.out)
+        print(paths["md"].read_text())
+        print(f"saved {', '.join(str(p) for p in paths.values())}")
+        return 0
     if args.episode_steps is not None and args.episode_steps < 1:
         parser.error(f"--episode-steps must be at least 1, got {args.episode_steps}")
     steps = {a: getattr(args, f"{a}_steps") for a in ALGOS}

@@ -247,3 +247,34 @@ def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(
     # on the same reference Paden-Panja tracks, holding still does not
     assert lines[lc.PADEN_PANJA]["pooled_rms_m"] < 0.5 * lines[lc.ZERO_ACTION]["pooled_rms_m"]
     assert (out / "learning_curves.png").stat().st_size > 20_000
+
+
+def test_documents_made_apart_merge_into_the_page_of_one_run(tmp_path):
+    """Split the synthetic benchmark into its tracking and point-to-point halves (as runs made
+    on a shared machine in turn are): merged, they give the same summary as the whole; a
+    different evaluation protocol, or one reference line measured differently, is refused."""
+    whole = synthetic_document()
+    halves = []
+    for task in lc.TASKS:
+        results = ([r for r in whole["runs"] if r["spec"]["task"] == task]
+                   + [r for r in whole["references"] if r["spec"]["task"] == task])
+        halves.append(lc.document(results, [task], f"half {task}", whole["settings"], 300.0))
+    merged = lc.merge(halves)
+    assert merged["summary"] == whole["summary"]
+    assert merged["wall_time_s"] == 600.0
+    assert merged["command"] == "half tracking; half point_to_point"
+    # the same reference line twice is kept once
+    assert len(lc.merge([whole, halves[0]])["references"]) == len(whole["references"])
+    other = {**halves[1], "settings": {**halves[1]["settings"], "final_episodes": 10}}
+    with pytest.raises(ValueError, match="final_episodes"):
+        lc.merge([halves[0], other])
+    moved = json.loads(json.dumps(halves[0]))
+    moved["references"][0]["final"]["episodes"][0]["rms_error_m"] *= 2
+    with pytest.raises(ValueError, match="differs"):
+        lc.merge([whole, moved])
+    (tmp_path / "a.json").write_text(json.dumps(halves[0]))
+    (tmp_path / "b.json").write_text(json.dumps(halves[1]))
+    assert lc.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "b.json"),
+                    "--out", str(tmp_path / "page")]) == 0
+    check_page(json.loads((tmp_path / "page" / "learning_curves.json").read_text()),
+               (tmp_path / "page" / "learning_curves.md").read_text())
