@@ -53,6 +53,20 @@ TASKS: dict[str, type[PRS3BaseEnv]] = {"tracking": PRS3TrackEnv,
 CONDITION_ARGUMENTS = ("robot", "compute_delay", "sensor_noise", "randomization")
 
 
+def check_pool_arguments(task: str, conditions: int, env_kwargs: Mapping[str, Any]) -> None:
+    """The arguments of a randomized environment (single or vector): a known task, at least
+    one condition, none of the conditions' own keywords; ``ValueError`` naming the one
+    that is wrong."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+    taken = sorted(set(env_kwargs) & set(CONDITION_ARGUMENTS))
+    if taken:
+        raise ValueError(f"{taken} are the conditions' own (each episode draws them); pass "
+                         "a Distribution instead")
+    if conditions < 1:
+        raise ValueError(f"conditions must be at least 1, got {conditions}")
+
+
 class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """The tracking (or point-to-point) task, each episode on one condition of a pool drawn
     from a plant and loop distribution (see the module docstring for the arguments)."""
@@ -62,14 +76,7 @@ class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def __init__(self, task: str = "tracking", conditions: int = 64, set_name: str = "train",
                  distribution: Distribution | None = None, **env_kwargs: Any) -> None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
-        taken = sorted(set(env_kwargs) & set(CONDITION_ARGUMENTS))
-        if taken:
-            raise ValueError(f"{taken} are the conditions' own (each episode draws them); pass "
-                             "a Distribution instead")
-        if conditions < 1:
-            raise ValueError(f"conditions must be at least 1, got {conditions}")
+        check_pool_arguments(task, conditions, env_kwargs)
         self.task = task
         self.pool: list[Condition] = draw_conditions(set_name, conditions, distribution)
         self._env_kwargs = dict(env_kwargs)

@@ -57,7 +57,7 @@ from prs3_env.envs.point_to_point_v0 import (
     check_set_point_transition,
     random_set_points,
 )
-from prs3_env.envs.randomized import CONDITION_ARGUMENTS, TASKS
+from prs3_env.envs.randomized import check_pool_arguments
 from prs3_env.envs.track_v0 import random_training_reference
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference
@@ -464,14 +464,7 @@ class PRS3RandomizedVectorEnv(PRS3VectorEnv):
     def __init__(self, num_envs: int = 1, task: str = "tracking", conditions: int = 64,
                  set_name: str = "train", distribution: Distribution | None = None,
                  set_point_transition: float = SET_POINT_TRANSITION, **kwargs: Any) -> None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
-        taken = sorted(set(kwargs) & set(CONDITION_ARGUMENTS))
-        if taken:
-            raise ValueError(f"{taken} are the conditions' own (each episode draws them); pass "
-                             "a Distribution instead")
-        if conditions < 1:
-            raise ValueError(f"conditions must be at least 1, got {conditions}")
+        check_pool_arguments(task, conditions, kwargs)
         self.task = task
         self.set_point_transition = check_set_point_transition(set_point_transition)
         self.pool: list[Condition] = draw_conditions(set_name, conditions, distribution)
