@@ -641,11 +641,11 @@ def merge(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         if doc.get("format") != FORMAT:
             raise ValueError(f"a benchmark document of format {doc.get('format')!r}; this "
                              f"version merges format {FORMAT}")
-        for key in COMPARABLE:
-            if doc["settings"].get(key) != first["settings"].get(key):
-                raise ValueError(f"documents evaluated differently: {key} "
-                                 f"{first['settings'].get(key)!r} and "
-                                 f"{doc['settings'].get(key)!r}")
+        for setting in COMPARABLE:
+            if doc["settings"].get(setting) != first["settings"].get(setting):
+                raise ValueError(f"documents evaluated differently: {setting} "
+                                 f"{first['settings'].get(setting)!r} and "
+                                 f"{doc['settings'].get(setting)!r}")
     tasks = list(dict.fromkeys(t for doc in docs for t in doc["tasks"]))
     references: dict[tuple[str, str], dict[str, Any]] = {}
     for doc in docs:
