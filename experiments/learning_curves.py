@@ -591,7 +591,7 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
         ax.set_title(f"{task} ({TASKS[task].normalized})")
         ax.grid(True, which="both", alpha=0.25)
         ax.legend(fontsize=7)
-    fig.suptitle("stable-baselines3 defaults from scratch (lines: seeds; band: min-max; "
+    fig.suptitle("stable-baselines3 defaults from scratch\n(lines: seeds; band: min-max; "
                  "x: evaluation with a failure)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
