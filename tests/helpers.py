@@ -7,6 +7,10 @@ moving bodies from the exact kinematics, differentiated by virtual work.
 
 from __future__ import annotations
 
+import subprocess
+import time
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -68,3 +72,27 @@ def dead_zone(robot: RobotParams, kp: float) -> NDArray:
                               + np.asarray(robot.leg_values("rod_mass"))
                               + robot.platform_mass * robot.platform_mass_factor / 3.0)
     return (static + (1.0 - eta) * (weight + static)) / (eta * kp)
+
+
+#: [s] of wall clock: how long a wait on another process may take before the machine counts as
+#: hung. It bounds a test's duration only; no verdict is a measured duration.
+HANG_GUARD = 240.0
+
+
+def wait_for(predicate: Callable[[], bool], what: str, proc: subprocess.Popen | None = None,
+             *, guard: float = HANG_GUARD, clock: Callable[[], float] = time.monotonic,
+             sleep: Callable[[float], None] = time.sleep, poll: float = 0.05) -> None:
+    """Poll ``predicate`` until it holds, for a test that waits on another process (a log
+    writer, a deploy, a supervisor). The verdict comes from the processes, not the clock: with
+    ``proc`` (the run the wait depends on), that process ending first fails at once, naming
+    its exit code and stderr; ``guard`` seconds of ``clock`` only keep a hung machine from
+    hanging the suite (``AssertionError`` "hung: ..."). ``clock`` and ``sleep`` are injected
+    so that the guard itself is tested in simulated time."""
+    start = clock()
+    while not predicate():
+        if proc is not None and proc.poll() is not None and not predicate():
+            raise AssertionError(f"the run ended (exit {proc.returncode}) before {what}: "
+                                 f"{proc.stderr.read() if proc.stderr else ''}")
+        if clock() - start > guard:
+            raise AssertionError(f"hung: {what} did not happen within {guard:g} s")
+        sleep(poll)

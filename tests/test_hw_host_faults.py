@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import HANG_GUARD, wait_for
 
 from hw_bridge.cycle_log import CYCLE_BYTES, CycleLog, LogError, check_log_target
 from hw_bridge.log_writer import FileFault
@@ -31,7 +32,6 @@ from prs3_env.robot.params import RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
 P = RobotParams.default()
-WAIT = 240.0  # [s] of wall clock: bounds a test's duration only
 
 
 def row(k: int) -> list:
@@ -105,12 +105,10 @@ if __name__ == "__main__":
 '''
     script = tmp_path / "loop.py"
     script.write_text(code)
-    result = subprocess.run([sys.executable, str(script)], cwd=ROOT, timeout=WAIT,
+    result = subprocess.run([sys.executable, str(script)], cwd=ROOT, timeout=HANG_GUARD,
                             capture_output=True, text=True)
     assert result.returncode == -signal.SIGKILL, result.stderr
-    start = time.monotonic()
-    while len(rows_of(path)) < 700 and time.monotonic() - start < WAIT:
-        time.sleep(0.05)
+    wait_for(lambda: len(rows_of(path)) >= 700, "the log writer's 700 rows")
     written = rows_of(path)
     assert [int(r["k"]) for r in written] == list(range(700))
 
@@ -223,10 +221,8 @@ def test_a_log_disk_that_fills_mid_run_lands_the_platform(tmp_path):
     from hw_bridge.deploy import deploy
 
     said: list[str] = []
-    start = time.monotonic()
     summary = deploy(_settings(tmp_path, log_fault=FileFault(errno.ENOSPC, 40_000)),
                      say=said.append, warn=said.append)
-    assert time.monotonic() - start < WAIT
     assert summary.ended.startswith("the log was lost") and "No space left" in summary.log_lost
     assert summary.run_cycles < 200                     # stopped 1-2 s into a 3 s run
     assert summary.stop_kind == "controlled" and summary.landed
@@ -257,11 +253,11 @@ def test_a_real_tmpfs_that_fills_mid_run_ends_deploy_with_one_message(tmp_path, 
         filled = threading.Event()
 
         def fill() -> None:  # another process's file fills the disk once the run is under way
-            deadline = time.monotonic() + WAIT
-            while not (log.exists() and log.stat().st_size > 20_000):
-                if time.monotonic() > deadline:
-                    return
-                time.sleep(0.01)
+            try:
+                wait_for(lambda: log.exists() and log.stat().st_size > 20_000,
+                         "the run's first 20 kB of log")
+            except AssertionError:
+                return
             try:
                 with open(logs / "filler", "wb") as fh:
                     while True:
@@ -315,13 +311,11 @@ def test_a_reference_out_of_the_workspace_is_refused_before_the_cards(tmp_path, 
     table = tmp_path / "ref.csv"
     z = P.home_pose[0]
     table.write_text(f"t,z,roll,pitch\n0,{z},0,0\n1,{z},0,0\n2,{z + 0.5},0,0\n")
-    start = time.monotonic()
     code = main(["deploy", "--policy", "pd_g", "--reference", str(table), "--log",
                  str(tmp_path / "run.csv"), "--journal", str(tmp_path / "journal.csv")])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "--reference" in err and "leaves the workspace at t = " in err, err
-    assert time.monotonic() - start < WAIT             # no hang (a guard, not the verdict)
     assert not (tmp_path / "journal.csv").exists() and not (tmp_path / "run.csv").exists()
 
 
@@ -337,13 +331,8 @@ def _deploy_in_a_process(log: Path, journal: Path, state: Path,
 
 
 def _wait_for_rows(proc: subprocess.Popen, log: Path, rows: int) -> None:
-    """Until ``log`` holds ``rows`` cycles, the run still going (the wall clock only guards
-    against a hung machine)."""
-    start = time.monotonic()
-    while len(rows_of(log)) < rows:
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - start < WAIT
-        time.sleep(0.02)
+    """Until ``log`` holds ``rows`` cycles, the run still going."""
+    wait_for(lambda: len(rows_of(log)) >= rows, f"{rows} logged cycles", proc)
 
 
 @pytest.mark.slow
@@ -355,15 +344,13 @@ def test_a_second_deploy_on_cards_a_run_holds_is_refused_with_its_pid(tmp_path, 
     try:
         _wait_for_rows(proc, first / "run.csv", 100)
         # the same card set (the emulator's state file), another log
-        begun = time.monotonic()
         code = main(["deploy", "--policy", "paden_panja", "--start", "pose", "--duration", "6",
                      "--log", str(tmp_path / "second.csv"), "--emulator-state", str(state)])
         err = capsys.readouterr().err
-        assert time.monotonic() - begun < WAIT         # no hang (a guard, not the verdict)
         assert code == 2 and f"held by PID {proc.pid} (prs3 deploy)" in err, err
         assert len(err.strip().splitlines()) == 1
         # the first run went on undisturbed and landed
-        out, first_err = proc.communicate(timeout=WAIT)
+        out, first_err = proc.communicate(timeout=HANG_GUARD)
         assert proc.returncode == 0, out + first_err
         assert "completed" in out and "landed on the lower stops" in out
         assert_cards_at_rest(tmp_path)
@@ -414,20 +401,16 @@ def test_cards_that_die_mid_run_end_deploy_within_seconds_with_nothing_left_runn
     killed = []
 
     def kill_the_cards() -> None:
-        deadline = time.monotonic() + WAIT
-        while len(rows_of(log)) < 100 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        killed.append(time.monotonic())
+        wait_for(lambda: len(rows_of(log)) >= 100, "100 logged cycles")
+        killed.append(len(rows_of(log)))
         server.kill()
 
     threading.Thread(target=kill_the_cards, daemon=True).start()
     with pytest.raises(DeployError) as caught:
         deploy(_settings(tmp_path, card_server=address, emulator_state=None, duration=20.0),
                say=lambda text: None, warn=lambda text: None)
-    ended = time.monotonic()
-    # no hang: deploy's own stop timeouts (card server 10 s, supervisor 10 + 5 s) end it;
-    # the wall clock only guards against a hung machine
-    assert killed and ended - killed[0] < WAIT
+    # deploy's own stop timeouts (card server 10 s, supervisor 10 + 5 s) end it
+    assert killed
     assert caught.value.code == FAILED and "the run failed" in str(caught.value)
     assert "the supervisor could not land it" in str(caught.value)   # no cards to reach
     assert [p for p in mp.active_children() if p.pid != server.pid] == []
@@ -457,26 +440,29 @@ def test_the_supervisor_lands_on_a_full_disk(tmp_path):
                str(tmp_path / "state.json")]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
-        start = time.monotonic()
-        while len(rows_of(logs / "run.csv")) < 100:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - start < WAIT
-            time.sleep(0.02)
+        _wait_for_rows(proc, logs / "run.csv", 100)
         _fill(logs)
         os.kill(proc.pid, signal.SIGKILL)
-        _, err = proc.communicate(timeout=WAIT)   # ends once the supervisor is gone
+        _, err = proc.communicate(timeout=HANG_GUARD)   # ends once the supervisor is gone
         line = next(x for x in err.splitlines() if x.startswith("prs3 supervisor:"))
         assert "No space left on device" in line
         outcome = json.loads(line.split("): ", 1)[1])
         assert outcome["landed"] and outcome["stop_max_speed_m_s"] <= 0.03
-        start = time.monotonic()
-        while not (tmp_path / "state.json").exists() and time.monotonic() - start < WAIT:
-            time.sleep(0.05)
+        wait_for((tmp_path / "state.json").exists, "the card server's final state")
         assert_cards_at_rest(tmp_path)
     finally:
         if proc.poll() is None:
             proc.kill()
         _unmount(logs)
+
+
+def _free(names: list[str]) -> bool:
+    """Whether no process holds the cards (taking their lock and giving it back at once)."""
+    try:
+        CardLock(names).release()
+    except CardsBusy:
+        return False
+    return True
 
 
 @pytest.mark.slow
@@ -486,7 +472,6 @@ def test_the_supervisor_holds_the_cards_while_it_lands_after_a_sigkill(tmp_path)
     proc = _deploy_in_a_process(tmp_path / "run.csv", tmp_path / "journal.csv", state, 8.0)
     try:
         _wait_for_rows(proc, tmp_path / "run.csv", 200)
-        start = time.monotonic()
         with pytest.raises(CardsBusy, match=f"PID {proc.pid} \\(prs3 deploy\\)"):
             CardLock(names)
         os.kill(proc.pid, signal.SIGKILL)
@@ -494,17 +479,9 @@ def test_the_supervisor_holds_the_cards_while_it_lands_after_a_sigkill(tmp_path)
         with pytest.raises(CardsBusy, match=r"\(supervisor\)"):   # the loop is gone
             CardLock(names)
         report = tmp_path / "run.supervisor.json"
-        while not report.exists():
-            assert time.monotonic() - start < WAIT
-            time.sleep(0.05)
+        wait_for(report.exists, "the supervisor's report")
         assert json.loads(report.read_text())["landed"]
-        while True:  # free once the supervisor has ended
-            try:
-                CardLock(names).release()
-                break
-            except CardsBusy:
-                assert time.monotonic() - start < WAIT
-                time.sleep(0.1)
+        wait_for(lambda: _free(names), "the cards' release by the supervisor")
         assert_cards_at_rest(tmp_path)
     finally:
         if proc.poll() is None:

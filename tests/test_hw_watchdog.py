@@ -14,10 +14,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from helpers import HANG_GUARD, wait_for
 
 from hw_bridge.cards import last_dac_codes
 from hw_bridge.ports import journal_from_csv
@@ -26,7 +26,6 @@ from prs3_env.robot.params import RobotParams
 
 ROOT = Path(__file__).resolve().parents[1]
 P = RobotParams.default()
-WAIT = 240.0  # [s] of wall clock: bounds a test's duration only
 
 
 def launch(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, dict[str, Path]]:
@@ -45,20 +44,6 @@ def rows_of(path: Path) -> list[dict[str, str]]:
         return []
     with open(path) as fh:
         return list(csv.DictReader(fh))
-
-
-def wait_for(predicate, what: str, proc: subprocess.Popen | None = None) -> None:
-    """Poll ``predicate`` until it holds. The verdict comes from the processes, not the clock:
-    with ``proc`` (the run it depends on), that process ending first fails at once; ``WAIT``
-    only keeps a hung machine from hanging the suite."""
-    start = time.monotonic()
-    while not predicate():
-        if proc is not None and proc.poll() is not None and not predicate():
-            raise AssertionError(f"the run ended (exit {proc.returncode}) before {what}: "
-                                 f"{proc.stderr.read() if proc.stderr else ''}")
-        if time.monotonic() - start > WAIT:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
 
 
 def assert_cards_at_rest(paths: dict[str, Path]) -> None:
@@ -133,7 +118,7 @@ def test_sighup_lands_the_platform_and_the_run_log_goes_on_to_the_rest(tmp_path)
     try:
         wait_for(lambda: len(rows_of(paths["run.csv"])) >= 200, "the run to be under way", proc)
         os.kill(proc.pid, signal.SIGHUP)
-        assert proc.wait(WAIT) == 3, proc.stderr.read() if proc.stderr else ""
+        assert proc.wait(HANG_GUARD) == 3, proc.stderr.read() if proc.stderr else ""
         rows = rows_of(paths["run.csv"])
         stop = [r for r in rows if r["mode"] == "stop"]
         assert stop and stop[-1]["phase"] in ("stop:release", "stop:done")
