@@ -12,7 +12,7 @@ One implementation, shared by the Gymnasium environments and the hardware bridge
 Every field is stored as ``(value - offset) / scale`` (``"linear"``) or, for the tracking errors,
 ``asinh((value - offset) / scale)`` (``"asinh"``: linear within a few scales, logarithmic
 beyond), so that its spread both under good tracking and under random exploration is of order
-one (measured: ``python -m experiments.observation_spread``, docs/environments.md). Layouts of
+one (measured: ``python -m experiments.action_span``, docs/environments.md). Layouts of
 ``scaling="legacy"`` (schema ``prs3-obs-layout/1``: every field linear, errors at 1 cm, the last
 action at 10 V) remain readable, so that agents trained on them run unchanged.
 

@@ -272,21 +272,9 @@ class RandomizationOptions:
     @classmethod
     def of(cls, value: RandomizationOptions | Mapping[str, float] | None
            ) -> RandomizationOptions:
-        """The options themselves, or built from a mapping such as ``{"mass": 0.2}`` (unknown
-        keys raise ``ValueError`` naming them)."""
-        if value is None:
-            return cls()
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, Mapping):
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise ValueError(f"randomization key(s) {unknown} unknown; use "
-                                 f"{sorted(names)}")
-            return cls(**{k: float(v) for k, v in value.items()})
-        raise TypeError(f"randomization must be RandomizationOptions or a mapping, got "
-                        f"{type(value).__name__}")
+        """The options themselves, the defaults (None), or built from a mapping such as
+        ``{"mass": 0.2}`` (unknown keys raise ``ValueError`` naming them)."""
+        return _options_of(cls, "randomization", value)
 
     def draw(self, rng: np.random.Generator) -> PlantPerturbation:
         """One perturbation of the plant, uniformly within the ranges."""

@@ -67,6 +67,17 @@ def check_pool_arguments(task: str, conditions: int, env_kwargs: Mapping[str, An
         raise ValueError(f"conditions must be at least 1, got {conditions}")
 
 
+def pick_condition(options: dict[str, Any], pool_size: int, rng: np.random.Generator) -> int:
+    """The pool index of an episode: ``options["condition"]`` (taken out of ``options``;
+    ``ValueError`` unless it indexes the pool), else one drawn uniformly with ``rng``."""
+    index = options.pop("condition", None)
+    if index is None:
+        return int(rng.integers(pool_size))
+    if not (isinstance(index, int | np.integer) and 0 <= index < pool_size):
+        raise ValueError(f"condition must index the pool of {pool_size}, got {index!r}")
+    return int(index)
+
+
 class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """The tracking (or point-to-point) task, each episode on one condition of a pool drawn
     from a plant and loop distribution (see the module docstring for the arguments)."""
@@ -115,13 +126,9 @@ class PRS3RandomizedEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
               options: dict[str, Any] | None = None) -> tuple[NDArray[np.float32], dict]:
         super().reset(seed=seed)
         options = dict(options or {})
-        index = options.pop("condition", None)
-        if index is None:
-            index = int(self.np_random.integers(len(self.pool)))
-        elif not (isinstance(index, int | np.integer) and 0 <= index < len(self.pool)):
-            raise ValueError(f"condition must index the pool of {len(self.pool)}, got {index!r}")
-        self.condition = self.pool[int(index)]
-        self._active = self.environment(int(index))
+        index = pick_condition(options, len(self.pool), self.np_random)
+        self.condition = self.pool[index]
+        self._active = self.environment(index)
         options.setdefault("perturbation", self.condition.perturbation())
         obs, info = self._active.reset(seed=int(self.np_random.integers(2**31)),
                                        options=options)

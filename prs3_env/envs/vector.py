@@ -57,7 +57,7 @@ from prs3_env.envs.point_to_point_v0 import (
     check_set_point_transition,
     random_set_points,
 )
-from prs3_env.envs.randomized import check_pool_arguments
+from prs3_env.envs.randomized import check_pool_arguments, pick_condition
 from prs3_env.envs.track_v0 import random_training_reference
 from prs3_env.observation import DEFAULT_PREVIEW
 from prs3_env.references import Reference
@@ -482,13 +482,9 @@ class PRS3RandomizedVectorEnv(PRS3VectorEnv):
 
     def _reset_row(self, i: int, options: dict[str, Any]) -> dict[str, Any]:
         options = dict(options)
-        index = options.pop("condition", None)
-        if index is None:
-            index = int(self._rng(i).integers(len(self.pool)))
-        elif not (isinstance(index, int | np.integer) and 0 <= index < len(self.pool)):
-            raise ValueError(f"condition must index the pool of {len(self.pool)}, got {index!r}")
-        condition = self.pool[int(index)]
-        self._use(i, int(index))
+        index = pick_condition(options, len(self.pool), self._rng(i))
+        condition = self.pool[index]
+        self._use(i, index)
         options.setdefault("perturbation", condition.perturbation())
         info = self.batch.reset(i, options)
         info["condition"] = condition.describe()
