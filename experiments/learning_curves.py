@@ -34,8 +34,10 @@ failure). The goal is met when at least two thirds of the seeds (2 of 3) reach i
 
 Writes ``learning_curves.json`` (every evaluation's episodes, the summaries, the settings, the
 machine, wall times, the command), ``learning_curves.md`` (the tables) and
-``learning_curves.png`` (RMS error against steps, one panel per task) into ``--out``. A
-benchmark, not a test: hours of CPU at the default budgets.
+``learning_curves.png`` (RMS error against steps, one panel per task) into ``--out``, and
+each job's own document into ``--out/jobs/`` as it ends (``--merge`` joins documents). A line
+per evaluation is printed as it happens. A benchmark, not a test: hours of CPU at the default
+budgets.
 """
 
 from __future__ import annotations
@@ -247,8 +249,24 @@ def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
             "final": _record(0, episodes, time.perf_counter() - start)}
 
 
-def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
-    """One run with stable-baselines3's defaults: its curve, final evaluation, wall times."""
+def job_name(job: RunSpec | ReferenceSpec) -> str:
+    """A job's name in progress lines and file names, e.g. ``tracking sac seed 0``."""
+    return (f"{job.task} {job.algo} seed {job.seed}" if isinstance(job, RunSpec)
+            else f"{job.task} {job.policy}")
+
+
+def progress_line(spec: RunSpec, record: dict[str, Any], elapsed_s: float) -> str:
+    """One evaluation of a run as a line: steps, pooled RMS [mm], failures, elapsed time."""
+    figures = evaluation_figures(record)
+    return (f"{job_name(spec)}: {figures['timesteps']:>7d} / {spec.timesteps} steps, RMS "
+            f"{_mm(figures['rms_error_m'])} mm, {figures['failures']} / {figures['episodes']} "
+            f"failed, {elapsed_s / 60:.1f} min")
+
+
+def train_and_evaluate(spec: RunSpec, progress: Callable[[str], None] | None = None
+                       ) -> dict[str, Any]:
+    """One run with stable-baselines3's defaults: its curve, final evaluation, wall times;
+    ``progress`` gets a line per evaluation (:func:`progress_line`)."""
     from agents.training import set_torch_threads
 
     set_torch_threads(1)  # before torch loads: one core per run, subnormals flushed
@@ -263,6 +281,7 @@ def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
     failed: list[str] = []
     curve: list[dict[str, Any]] = []
     eval_time = [0.0]
+    started = time.perf_counter()
 
     def evaluate_now(timesteps: int, episodes: int) -> dict[str, Any]:
         start = time.perf_counter()
@@ -271,7 +290,10 @@ def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
         actor.close()
         wall = time.perf_counter() - start
         eval_time[0] += wall
-        return _record(timesteps, result, wall)
+        record = _record(timesteps, result, wall)
+        if progress is not None:
+            progress(progress_line(spec, record, time.perf_counter() - started))
+        return record
 
     class Every(BaseCallback):
         """Evaluates every ``eval_every`` steps up to the budget (PPO's last rollout may run
@@ -308,8 +330,16 @@ def train_and_evaluate(spec: RunSpec) -> dict[str, Any]:
 Job = RunSpec | ReferenceSpec
 
 
-def run_job(job: Job) -> dict[str, Any]:
-    return train_and_evaluate(job) if isinstance(job, RunSpec) else reference_line(job)
+def _print(text: str) -> None:
+    print(text, flush=True)
+
+
+def run_job(job: Job, verbose: bool = False) -> dict[str, Any]:
+    """A job's result; ``verbose`` prints a line per evaluation of a run (from whichever
+    process runs it)."""
+    if isinstance(job, RunSpec):
+        return train_and_evaluate(job, _print if verbose else None)
+    return reference_line(job)
 
 
 def _cost(job: Job) -> float:
@@ -320,28 +350,35 @@ def _cost(job: Job) -> float:
 
 
 def run_all(jobs: Sequence[Job], workers: int = 1,
-            progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+            progress: Callable[[str], None] | None = None,
+            finished: Callable[[Job, dict[str, Any]], None] | None = None
+            ) -> list[dict[str, Any]]:
     """Every job, in ``workers`` processes (one core each; the longest first); results in the
-    jobs' order."""
-    def name(job: Job) -> str:
-        return (f"{job.task} {job.algo} seed {job.seed}" if isinstance(job, RunSpec)
-                else f"{job.task} {job.policy}")
-
+    jobs' order. ``progress`` gets a line as each job ends (and, when given, the runs print a
+    line per evaluation); ``finished`` gets each job and its result as it ends."""
     report = progress or (lambda text: None)
+    verbose = progress is not None
+
+    def done(job: Job, result: dict[str, Any]) -> None:
+        if finished is not None:
+            finished(job, result)
+        report(f"done: {job_name(job)}")
+
     if workers <= 1:
         results = []
         for job in jobs:
-            results.append(run_job(job))
-            report(f"done: {name(job)}")
+            results.append(run_job(job, verbose))
+            done(job, results[-1])
         return results
     order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i]))
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures: dict[int, Future] = {i: pool.submit(run_job, jobs[i]) for i in order}
+        futures: dict[int, Future] = {i: pool.submit(run_job, jobs[i], verbose) for i in order}
         for i, future in futures.items():
-            def done(_: Future, job: Job = jobs[i]) -> None:
-                report(f"done: {name(job)}")
+            def on_done(f: Future, job: Job = jobs[i]) -> None:
+                if f.exception() is None:
+                    done(job, f.result())
 
-            future.add_done_callback(done)
+            future.add_done_callback(on_done)
         return [futures[i].result() for i in range(len(jobs))]
 
 
@@ -657,7 +694,7 @@ def merge(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
                                  "the documents")
             references.setdefault(key, ref)
     workers = [doc["settings"].get("workers") for doc in docs]
-    merged = {**first, "command": "; ".join(doc["command"] for doc in docs),
+    merged = {**first, "command": "; ".join(dict.fromkeys(doc["command"] for doc in docs)),
               "settings": {**first["settings"],
                            "workers": " and ".join(str(w) for w in dict.fromkeys(workers))},
               "tasks": tasks,
@@ -694,6 +731,21 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | None, seeds: Sequence[int]
         jobs += [ReferenceSpec(task, policy, final_episodes, episode_steps)
                  for policy in (ZERO_ACTION, PADEN_PANJA)]
     return jobs
+
+
+def recorded_command(argv: Sequence[str]) -> str:
+    """The command as the documents record it: without ``--out``, whose directory is the
+    machine's and not part of what was measured."""
+    kept: list[str] = []
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--out":
+            skip = True
+        elif not arg.startswith("--out="):
+            kept.append(arg)
+    return " ".join(["python -m experiments.learning_curves", *kept])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -736,11 +788,23 @@ def main(argv: list[str] | None = None) -> int:
                     args.eval_episodes, args.final_episodes, args.episode_steps)
     except ValueError as error:
         parser.error(str(error))
-    command = ("python -m experiments.learning_curves "
-               + " ".join(sys.argv[1:] if argv is None else argv)).strip()
+    command = recorded_command(sys.argv[1:] if argv is None else argv)
     start = time.perf_counter()
-    results = run_all(jobs, args.workers, lambda text: print(text, flush=True))
     settings = {k: v for k, v in vars(args).items() if k != "out"}
+    jobs_dir = Path(args.out) / "jobs"
+
+    def keep(job: Job, result: dict[str, Any]) -> None:
+        """Each job's own document as it ends, so that a long benchmark cut short keeps what
+        it finished (``--merge`` joins them)."""
+        jobs_dir.mkdir(parents=True, exist_ok=True)
+        one = document([result], [job.task], command, settings, result["wall_time_s"]
+                       if "wall_time_s" in result else result["final"]["wall_time_s"])
+        (jobs_dir / (job_name(job).replace(" ", "_") + ".json")).write_text(
+            json.dumps(one, indent=1) + "\n")
+
+    print(f"{len(jobs)} jobs in {args.workers} worker(s); each one's document is saved in "
+          f"{jobs_dir} as it ends", flush=True)
+    results = run_all(jobs, args.workers, _print, keep)
     doc = document(results, args.tasks, command, settings, time.perf_counter() - start)
     paths = save(doc, args.out)
     print(paths["md"].read_text())

@@ -227,12 +227,29 @@ def test_bad_settings_are_refused_with_the_field():
 
 
 @pytest.mark.slow
-def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(tmp_path):
+def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(tmp_path,
+                                                                             capsys):
     out = tmp_path / "lc"
     assert lc.main(["--tasks", "tracking", "--algos", "ppo", "--seeds", "0", "--ppo-steps",
                     "2048", "--eval-every", "1024", "--eval-episodes", "1", "--final-episodes",
                     "1", "--episode-steps", "60", "--out", str(out)]) == 0
     doc = json.loads((out / "learning_curves.json").read_text())
+    # the machine's directory is not part of the recorded command
+    assert doc["command"] == ("python -m experiments.learning_curves --tasks tracking --algos "
+                              "ppo --seeds 0 --ppo-steps 2048 --eval-every 1024 "
+                              "--eval-episodes 1 --final-episodes 1 --episode-steps 60")
+    # a line per evaluation, as it happens: the steps and the RMS error of that evaluation
+    printed = capsys.readouterr().out
+    for c in doc["runs"][0]["curve"]:
+        rms = lc.evaluation_figures(c)["rms_error_m"]
+        assert (f"tracking ppo seed 0: {c['timesteps']:>7d} / 2048 steps, RMS "
+                f"{1e3 * rms:.3f} mm") in printed
+    # each job's document saved as it ended; merged, they are the whole benchmark's page
+    jobs = sorted((out / "jobs").glob("*.json"))
+    assert [j.name for j in jobs] == ["tracking_paden_panja.json", "tracking_ppo_seed_0.json",
+                                      "tracking_zero_action.json"]
+    merged = lc.merge([json.loads(j.read_text()) for j in jobs])
+    assert merged["summary"] == doc["summary"] and merged["command"] == doc["command"]
     check_page(doc, (out / "learning_curves.md").read_text())
     [run] = doc["runs"]
     assert [c["timesteps"] for c in run["curve"]] == [0, 1024, 2048]
