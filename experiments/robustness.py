@@ -42,6 +42,7 @@ from experiments.protocol import (
     tasks,
 )
 from experiments.tuning import GainCandidate
+from prs3_env.references import periods_in
 from prs3_env.references.presets import fig7_tracking
 from prs3_env.robot.params import RobotParams
 
@@ -174,7 +175,7 @@ class AgentSpec:
 def _margin_task(name: str, total_delay: float = NOMINAL.compute_delay_s) -> Task:
     """The nominal condition on the cut Fig. 7-like motion, with a total loop delay [s]."""
     params = RobotParams.default()
-    latency = int(math.floor(total_delay / params.control_period + 1e-9))
+    latency = periods_in(total_delay, params.control_period)  # whole periods of delay
     compute = max(total_delay - latency * params.control_period, 0.0)
     kwargs = {**NOMINAL.env_kwargs(), "compute_delay": compute, "action_latency": latency}
     ref = replace(fig7_tracking(params), duration=MARGIN_DURATION)

@@ -37,7 +37,7 @@ from hw_bridge.motion import MotionConfig, model_for
 from hw_bridge.ownership import CardLock, CardsBusy, card_names
 from hw_bridge.realtime import MAX_LATENCY
 from hw_bridge.safety import SafetyConfig
-from prs3_env.references import Reference, sample_reference
+from prs3_env.references import Reference, periods_in, sample_reference
 from prs3_env.robot.params import RobotParams
 
 BACKENDS = ("emulated", "devport", "comedi")
@@ -199,7 +199,7 @@ def check_reference(s: DeploySettings, safety: SafetyConfig) -> None:
     :class:`DeployError` naming the time and the limit otherwise."""
     params = s.params
     dt = params.control_period
-    n = int(math.floor(_run_duration(s) / dt + 1e-9))
+    n = periods_in(_run_duration(s), dt)
     times = np.arange(n + 1) * dt
     try:
         samples = sample_reference(params, s.reference, times)

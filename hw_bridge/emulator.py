@@ -287,7 +287,7 @@ class CardEmulator(PortIO):
         for c in range(3):
             s = self.encoder_map[c]
             x = (q[s] - self.q_home[s]) / res * self.encoder_scale[c]
-            out.append(self.encoder_sign[c] * int(np.floor(x + 1e-9)))
+            out.append(self.encoder_sign[c] * int(sensors.count_of(x)))
         return out
 
     def counts(self) -> NDArray[np.int64]:

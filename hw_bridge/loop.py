@@ -31,7 +31,6 @@ Time comes from the backend's clock (:mod:`hw_bridge.realtime`), so a test can i
 from __future__ import annotations
 
 import dataclasses
-import math
 import signal
 import sys
 from dataclasses import dataclass, field
@@ -60,7 +59,7 @@ from hw_bridge.safety import SafetyConfig, SafetyLayer, floor_for
 from hw_bridge.stopping import CONTROLLED, SENSING, ControlledStop, SensingStop, largest_speed
 from prs3_env.observation import ObservationBuilder
 from prs3_env.policy import Policy
-from prs3_env.references import Reference, sample_reference
+from prs3_env.references import Reference, periods_in, sample_reference
 from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
@@ -196,7 +195,7 @@ class _Run:
         self.dt = dt = params.control_period
         self.duration = reference.duration if duration is None else min(duration,
                                                                         reference.duration)
-        self.n = int(math.floor(self.duration / dt + 1e-9))
+        self.n = periods_in(self.duration, dt)
         self.samples = sample_reference(params, reference, np.arange(self.n + 1) * dt)
         self.model = model_for(params, model)
         motion = motion or MotionConfig()

@@ -9,7 +9,6 @@ different file plays "the real robot whose true parameters we do not know".
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY
 from prs3_env.envs.track_v0 import PRS3TrackEnv
 from prs3_env.observation import ObsLayout
-from prs3_env.references import Reference
+from prs3_env.references import Reference, periods_in
 from prs3_env.robot import sensors
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
@@ -86,7 +85,7 @@ def record_run(params: RobotParams, reference: Reference,
                        if compute_delay is None else compute_delay)
     policy = ExcitationTracker(params, env.obs_layout, bandwidth)
     obs, info = env.reset(seed=seed)
-    n = int(math.floor(reference.duration / params.control_period + 1e-9))
+    n = periods_in(reference.duration, params.control_period)
     counts = [info["encoder_counts"]]
     codes = []
     for _ in range(n):

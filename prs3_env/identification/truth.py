@@ -18,7 +18,6 @@ amplifier delivered what it was told.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +26,7 @@ from numpy.typing import NDArray
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY
 from prs3_env.envs.track_v0 import PRS3TrackEnv
 from prs3_env.identification.recording import ExcitationTracker
-from prs3_env.references import Reference
+from prs3_env.references import Reference, periods_in
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim import SimOptions
@@ -88,7 +87,7 @@ def record_truth(plant_params: RobotParams, reference: Reference, *,
     obs, _ = env.reset(seed=seed)
     shift = env.encoder_origin - env.plant.q          # plant frame -> encoder frame
     gain = np.asarray(plant_params.leg_values("amplifier_gain"))
-    n = int(math.floor(reference.duration / params.control_period + 1e-9))
+    n = periods_in(reference.duration, params.control_period)
     rows: list[tuple] = []
     q0, qd0 = env.plant.q, env.plant.qd
     for k in range(n):

@@ -17,7 +17,7 @@ reference, maps it to slider positions, velocities and accelerations and checks,
 every sample lies inside the robot's workspace.
 """
 
-from prs3_env.references.base import TIME_TOLERANCE, Evaluation, Pose, Reference
+from prs3_env.references.base import TIME_TOLERANCE, Evaluation, Pose, Reference, periods_in
 from prs3_env.references.point_to_point import PointToPoint, Segment
 from prs3_env.references.random_smooth import RANDOM_MIN_FREQUENCY, RandomSmooth
 from prs3_env.references.sampling import ReferenceSampler, ReferenceSamples, sample_reference
@@ -37,6 +37,7 @@ __all__ = [
     "ReferenceSampler",
     "ReferenceSamples",
     "SampledTable",
+    "periods_in",
     "Segment",
     "paper_fig10_periods",
     "sample_reference",

@@ -28,6 +28,16 @@ Evaluation = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
 #: clipped, so that a time grid accumulated in floating point may end on the duration.
 TIME_TOLERANCE = 1e-9
 
+#: Guard added before flooring a duration's periods [periods]: a duration that is a whole
+#: number of periods counts them all though ``duration / period`` may come out a few 1e-15 short.
+PERIOD_GUARD = 1e-9
+
+
+def periods_in(duration: float, period: float) -> int:
+    """The whole control periods in ``duration`` [s] at ``period`` [s]:
+    ``floor(duration / period)`` (a run samples ``k * period`` for k = 0 ... that count)."""
+    return int(math.floor(duration / period + PERIOD_GUARD))
+
 
 class Reference(abc.ABC):
     """A task-space reference: pose, velocity and acceleration at times in ``[0, duration]``.

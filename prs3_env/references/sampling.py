@@ -9,13 +9,12 @@ same message; the lazy one does so when it reaches that block.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.references.base import Reference
+from prs3_env.references.base import Reference, periods_in
 from prs3_env.robot import kinematics
 from prs3_env.robot.kinematics import POSE_NAMES, KinematicsError
 from prs3_env.robot.kinematics.trajectory import trajectory_geometry, trajectory_rows
@@ -124,7 +123,7 @@ class ReferenceSampler:
         #: many references of the robot passes its own)
         self.geometry = (trajectory_geometry(params, min_conditioning) if geometry is None
                          else geometry)
-        n = int(math.floor(reference.duration / period + 1e-9))
+        n = periods_in(reference.duration, period)
         self.times: NDArray[np.float64] = np.arange(n + 1, dtype=np.float64) * period
         self.rows = n + 1
         self.pose, self.pose_d, self.pose_dd, self.q, self.qd, self.qdd = (

@@ -49,7 +49,6 @@ __all__ = [
     "dac_zero_code",
     "encoder_reading",
     "encoder_counts_into",
-    "encoder_reading_into",
     "encoder_resolution",
     "position_to_counts",
     "volts_to_dac_code",
@@ -204,14 +203,16 @@ def position_to_counts(params: EncoderSpec, q: ArrayLike, q_offset: ArrayLike) -
     """
     qa = _finite_array("q", q)
     _check_channels("q", qa)
-    off = _offset_array(q_offset)
-    x = (qa - off) / params.encoder_resolution
-    big = np.abs(x) >= _MAX_COUNT
-    if big.any():
-        idx = _first(big)
-        raise ValueError(f"q{_index(idx)} = {qa[idx]} m is {x[idx]:.3g} counts from q_offset: "
+    off = _channels(_offset_array(q_offset))
+    rows = np.ascontiguousarray(qa.reshape(-1, 3))
+    counts = np.empty(rows.shape, dtype=np.int64)
+    bad = counts_into(params.encoder_resolution, rows, off, counts)
+    if bad >= 0:
+        idx = np.unravel_index(bad, qa.shape) if qa.ndim == 2 else (bad,)
+        x = (qa[idx] - off[bad % 3]) / params.encoder_resolution
+        raise ValueError(f"q{_index(idx)} = {qa[idx]} m is {x:.3g} counts from q_offset: "
                          "beyond a 64-bit count")
-    return np.floor(x + _COUNT_GUARD).astype(np.int64)
+    return counts.reshape(qa.shape)
 
 
 def counts_to_position(params: EncoderSpec, counts: ArrayLike,
@@ -229,8 +230,10 @@ def counts_to_position(params: EncoderSpec, counts: ArrayLike,
     """
     n = _integer_array("counts", counts)
     _check_channels("counts", n)
-    off = _offset_array(q_offset)
-    return off + (n.astype(np.float64) + 0.5) * params.encoder_resolution
+    out = np.empty(n.shape, dtype=np.float64)
+    positions_into(params.encoder_resolution, np.ascontiguousarray(n.reshape(-1, 3)),
+                   _channels(_offset_array(q_offset)), out.reshape(-1, 3))
+    return out
 
 
 def wrap_counts(params: CounterSpec, counts: ArrayLike) -> NDArray[np.int64]:
@@ -259,17 +262,14 @@ def encoder_reading(params: EncoderSpec, q: ArrayLike, q_offset: ArrayLike) -> N
     """
     qa = np.asarray(q, dtype=np.float64)
     off = np.asarray(q_offset, dtype=np.float64)
-    res = params.encoder_resolution
-    if qa.shape == (3,) and off.shape == (3,):  # one reading per control period: plain floats
-        x = [(a - b) / res for a, b in zip(qa.tolist(), off.tolist(), strict=True)]
-        if all(abs(v) < _MAX_COUNT for v in x):  # False for NaN and inf too
-            return np.array([b + (math.floor(v + _COUNT_GUARD) + 0.5) * res
-                             for v, b in zip(x, off.tolist(), strict=True)])
-    elif qa.shape[-1:] == (3,) and qa.ndim <= 2:
-        xa = (qa - off) / res
-        # one comparison rejects NaN, inf and out-of-range counts alike (NaN < bound is False)
-        if np.abs(xa).max() < _MAX_COUNT:
-            return off + (np.floor(xa + _COUNT_GUARD) + 0.5) * res
+    if qa.shape[-1:] == (3,) and qa.ndim <= 2 and off.shape in ((), (3,)):
+        rows = np.ascontiguousarray(qa.reshape(-1, 3))
+        off3 = _channels(off)
+        counts = np.empty(rows.shape, dtype=np.int64)
+        out = np.empty(rows.shape, dtype=np.float64)
+        if encoder_rows_into(params.encoder_resolution, rows, off3, off3, counts, out) < 0:
+            return out.reshape(qa.shape)
+    # something is wrong (a non-finite value, a count beyond 64 bits, a shape): say what
     return counts_to_position(params, position_to_counts(params, q, q_offset), q_offset)
 
 
@@ -380,15 +380,8 @@ def volts_to_dac_code(params: DacSpec, volts: ArrayLike) -> NDArray[np.int64]:
 
     Raises ValueError naming the component and value for NaN or inf (e.g. "voltage[1] is nan").
     """
-    v = np.asarray(volts, dtype=np.float64)
-    if not np.isfinite(v).all():
-        v = _finite_array("voltage", volts)  # raises, naming the component
-    top = (1 << params.dac_bits) - 1
-    # Pre-clip (saturated either way) so that huge voltages cannot overflow the division.
-    full_range = params.dac_lsb * (1 << params.dac_bits)  # 2 dac_range [V]
-    v = np.clip(v, -full_range, full_range)
-    code = np.rint(v / params.dac_lsb) + dac_zero_code(params)
-    return np.clip(code, 0, top).astype(np.int64)
+    zero = dac_zero_code(params)
+    return _dac_steps(params, volts).astype(np.int64) + zero
 
 
 def dac_code_to_volts(params: DacSpec, code: ArrayLike) -> NDArray[np.float64]:
@@ -417,71 +410,120 @@ def dac_output(params: DacSpec, volts: ArrayLike) -> NDArray[np.float64]:
     Runs every control period: one command per channel (a 1-D array of up to 8 values) takes a
     plain-float path, larger arrays a vectorised one; both round half to even like ``np.rint``.
     """
+    return _dac_steps(params, volts) * params.dac_lsb
+
+
+def _dac_steps(params: DacSpec, volts: ArrayLike) -> NDArray[np.float64]:
+    """``code - zero code`` of each voltage (:func:`dac_step`), float64 with the shape of
+    ``volts``; ValueError naming the first non-finite component."""
     v = np.asarray(volts, dtype=np.float64)
-    zero = dac_zero_code(params)
-    lsb = params.dac_lsb
-    if v.ndim == 1 and v.size <= 8:
-        out = []
-        for i, x in enumerate(v.tolist()):
-            if not math.isfinite(x):
-                raise ValueError(f"voltage[{i}] is {x}")
-            n = round(x / lsb)
-            out.append(lsb * (-zero if n < -zero else zero - 1 if n > zero - 1 else n))
-        return np.array(out)
-    if not np.isfinite(v).all():
+    flat = np.ascontiguousarray(v.reshape(-1))
+    steps = np.empty(flat.shape, dtype=np.float64)
+    bad = dac_steps_into(params.dac_lsb, dac_zero_code(params), flat, steps)
+    if bad >= 0:
         _finite_array("voltage", volts)  # raises, naming the component
-    steps = np.empty_like(v)  # code - zero code; inf saturates like any large value
-    np.rint(v / lsb, out=steps)
-    np.maximum(steps, -zero, out=steps)
-    np.minimum(steps, zero - 1, out=steps)
-    return steps * lsb
+    return steps.reshape(v.shape)
 
 
-# --- compiled, for the step pipeline --------------------------------------------------------------
+# --- the formulas, compiled: every path above and the step pipeline call these -----------------
+
+def _channels(offset: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A per-slider offset (a scalar or shape (3,)) as a contiguous (3,) array."""
+    return np.ascontiguousarray(np.broadcast_to(offset, (3,)), dtype=np.float64)
+
 
 @jit
-def encoder_reading_into(resolution, q, q_offset, out):  # pragma: no cover
-    """:func:`encoder_reading` of three finite positions [m] into ``out``, compiled (the same
-    arithmetic); False, leaving ``out`` alone, when a count would be non-finite or beyond
-    +-2**62 (the caller reports it with :func:`encoder_reading`'s message)."""
-    x0 = (q[0] - q_offset[0]) / resolution
-    x1 = (q[1] - q_offset[1]) / resolution
-    x2 = (q[2] - q_offset[2]) / resolution
-    if not (abs(x0) < _MAX_COUNT and abs(x1) < _MAX_COUNT and abs(x2) < _MAX_COUNT):
-        return False
-    out[0] = q_offset[0] + (math.floor(x0 + _COUNT_GUARD) + 0.5) * resolution
-    out[1] = q_offset[1] + (math.floor(x1 + _COUNT_GUARD) + 0.5) * resolution
-    out[2] = q_offset[2] + (math.floor(x2 + _COUNT_GUARD) + 0.5) * resolution
-    return True
+def count_of(x):  # pragma: no cover
+    """The encoder count of a position ``x`` counts above homing (finite, below +-2**62):
+    ``floor(x + guard)``, the count whose interval ``[n, n + 1)`` holds it."""
+    return math.floor(x + _COUNT_GUARD)
+
+
+@jit
+def centre_of(origin, n, resolution):  # pragma: no cover
+    """The position [m] the controller reads for count ``n``: the centre of its interval above
+    ``origin`` [m], ``origin + (n + 0.5) resolution``."""
+    return origin + (n + 0.5) * resolution
+
+
+@jit
+def dac_step(volts, lsb, zero_code):  # pragma: no cover
+    """``code - zero_code`` of the PCI-1720 for a finite voltage [V]: ``rint(volts / lsb)``
+    (round half to even), saturated at the end codes ``[-zero_code, zero_code - 1]`` as the
+    card does."""
+    n = np.rint(volts / lsb)
+    if n < -zero_code:
+        return -float(zero_code)
+    if n > zero_code - 1:
+        return float(zero_code - 1)
+    return n
+
+
+@jit
+def counts_into(resolution, q, homed, counts):  # pragma: no cover
+    """:func:`count_of` of positions ``q`` (N, 3) [m] since homing at ``homed`` (3,) [m] into
+    ``counts`` (N, 3); -1, or the flat index of the first position whose count would be
+    non-finite or beyond +-2**62 (``counts`` then unfinished)."""
+    for i in range(q.shape[0]):
+        for j in range(3):
+            x = (q[i, j] - homed[j]) / resolution
+            if not abs(x) < _MAX_COUNT:
+                return 3 * i + j
+            counts[i, j] = count_of(x)
+    return -1
+
+
+@jit
+def positions_into(resolution, counts, origin, out):  # pragma: no cover
+    """:func:`centre_of` of counts (N, 3) from ``origin`` (3,) [m] into ``out`` (N, 3)."""
+    for i in range(counts.shape[0]):
+        for j in range(3):
+            out[i, j] = centre_of(origin[j], counts[i, j], resolution)
+
+
+@jit
+def encoder_rows_into(resolution, q, homed, origin, counts, out):  # pragma: no cover
+    """The encoders of positions ``q`` (N, 3) [m]: the counts since homing at ``homed`` into
+    ``counts``, their positions from ``origin`` into ``out`` (:func:`counts_into` then
+    :func:`positions_into`); -1 or the first bad flat index as :func:`counts_into`."""
+    bad = counts_into(resolution, q, homed, counts)
+    if bad < 0:
+        positions_into(resolution, counts, origin, out)
+    return bad
 
 
 @jit
 def encoder_counts_into(resolution, q, homed, origin, counts, out):  # pragma: no cover
-    """The encoders of three finite positions ``q`` [m], compiled: the counts since homing at
-    ``homed`` [m] (:func:`position_to_counts`) into ``counts``, and their positions from
-    ``origin`` [m], what the controller takes count 0 for (:func:`counts_to_position`), into
-    ``out``; the same arithmetic. Returns -1, or the first channel whose count would be
-    non-finite or beyond +-2**62 (``counts``, ``out`` then unfinished; the caller reports it
-    with :func:`position_to_counts`'s message)."""
+    """The encoders of three finite positions ``q`` (3,) [m], for the step pipeline: the counts
+    since homing at ``homed`` [m] (:func:`count_of`) into ``counts``, and their positions from
+    ``origin`` [m], what the controller takes count 0 for (:func:`centre_of`), into ``out``.
+    Returns -1, or the first channel whose count would be non-finite or beyond +-2**62
+    (``counts``, ``out`` then unfinished; the caller reports it with
+    :func:`position_to_counts`'s message)."""
     for j in range(3):
         x = (q[j] - homed[j]) / resolution
         if not abs(x) < _MAX_COUNT:
             return j
-        n = math.floor(x + _COUNT_GUARD)
+        n = count_of(x)
         counts[j] = n
-        out[j] = origin[j] + (n + 0.5) * resolution
+        out[j] = centre_of(origin[j], n, resolution)
+    return -1
+
+
+@jit
+def dac_steps_into(lsb, zero_code, volts, steps):  # pragma: no cover
+    """:func:`dac_step` of voltages ``volts`` (flat) into ``steps``; -1, or the index of the
+    first non-finite voltage (``steps`` then unfinished)."""
+    for i in range(volts.shape[0]):
+        if not math.isfinite(volts[i]):
+            return i
+        steps[i] = dac_step(volts[i], lsb, zero_code)
     return -1
 
 
 @jit
 def dac_output_into(lsb, zero_code, volts, out):  # pragma: no cover
-    """:func:`dac_output` of three finite voltages [V] into ``out``, compiled (the same
-    arithmetic: round half to even, saturate at the end codes); ``zero_code`` is
-    :func:`dac_zero_code`. The caller checks that the voltages are finite."""
+    """:func:`dac_output` of three finite voltages [V] into ``out``, for the step pipeline;
+    ``zero_code`` is :func:`dac_zero_code`. The caller checks that the voltages are finite."""
     for i in range(3):
-        n = np.rint(volts[i] / lsb)
-        if n < -zero_code:
-            n = -zero_code
-        elif n > zero_code - 1:
-            n = zero_code - 1
-        out[i] = lsb * n
+        out[i] = lsb * dac_step(volts[i], lsb, zero_code)
