@@ -136,13 +136,44 @@ def test_a_plain_agent_commands_the_volts_its_normalized_training_env_applied(tr
 
 
 @pytest.mark.slow
-def test_training_resumes_from_a_checkpoint(trained, tmp_path):
+def test_training_resumes_from_a_checkpoint(trained, tmp_path, monkeypatch):
+    """Resuming continues the checkpoint's run: training starts from its weights, its
+    optimiser's state and its step count, not from a new network of the same seed."""
+    import stable_baselines3 as sb3
+    import torch
+
     record, root = trained["ppo"]
-    checkpoint = sorted((root / "run" / "checkpoints").glob("ppo_*_steps.zip"))[-1]
+    checkpoint = max((root / "run" / "checkpoints").glob("ppo_*_steps.zip"),
+                     key=lambda path: int(path.stem.split("_")[1]))
+    saved = sb3.PPO.load(str(checkpoint), device="cpu")
+    at_start: dict[str, object] = {}
+    learn = sb3.PPO.learn
+
+    def learn_from_here(self, *args, **kwargs):
+        at_start["steps"] = self.num_timesteps
+        at_start["weights"] = {k: v.clone() for k, v in self.policy.state_dict().items()}
+        at_start["optimizer"] = {i: {k: v.clone() for k, v in moments.items()} for i, moments
+                                 in self.policy.optimizer.state_dict()["state"].items()}
+        return learn(self, *args, **kwargs)
+
+    monkeypatch.setattr(sb3.PPO, "learn", learn_from_here)
     again = agents.train("ppo", timesteps=64, seed=1, config=root / "config.toml", n_envs=1,
                          out=tmp_path / "resumed", resume=checkpoint, eval_freq=10_000,
                          checkpoint_freq=10_000, progress_bar=False)
-    assert again.timesteps > record.timesteps - 64  # continued counting, not restarted
+    assert at_start["steps"] == saved.num_timesteps == int(checkpoint.stem.split("_")[1])
+    weights = saved.policy.state_dict()
+    assert at_start["weights"].keys() == weights.keys()
+    for name, value in weights.items():
+        assert torch.equal(at_start["weights"][name], value), name
+    # the trained network is not the seed's initial one: 192 steps of PPO moved it
+    fresh = sb3.PPO("MlpPolicy", saved.get_env() or gym.make("PRS3-TrackNormalized-v0"),
+                    seed=1, device="cpu", policy_kwargs={"net_arch": [16, 16]})
+    assert not all(torch.equal(fresh.policy.state_dict()[k], v) for k, v in weights.items())
+    # Adam's moments came back too (a restart would begin with an empty state)
+    moments = saved.policy.optimizer.state_dict()["state"]
+    assert moments and all(torch.equal(at_start["optimizer"][i]["exp_avg"], m["exp_avg"])
+                           for i, m in moments.items())
+    assert again.timesteps == saved.num_timesteps + 64  # continued counting, not restarted
 
 
 def test_residual_action_adds_a_bounded_correction_to_its_baseline():

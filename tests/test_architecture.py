@@ -137,8 +137,13 @@ def test_no_import_forms_a_circle():
 
 
 def test_the_layer_table_covers_every_module():
+    unplaced = []
     for module in ALL:
-        layer_of(module)
+        try:
+            layer_of(module)
+        except AssertionError:
+            unplaced.append(module)
+    assert ALL and not unplaced, f"modules in no layer (add them to LAYERS): {unplaced}"
 
 
 @pytest.mark.parametrize("statement", [

@@ -42,7 +42,14 @@ def run(name: str, env_id: str, steps: int, seed: int = 0, **kwargs):
 def test_tracking_controllers_reach_the_papers_millimetre(name):
     """The paper's Table 6: 0.75-0.99 mm RMS for Paden-Panja, 2.3-3.4 mm for its inverse
     dynamics. With the tuned gains (robust to 0-9 ms of delay, so softer than the kit's
-    hand-picked ones) every tracking law is within 1.2 mm on the Fig. 7-like motion."""
+    hand-picked ones) every tracking law is within 1.2 mm on the Fig. 7-like motion.
+
+    This bound is the closed loop's millimetre, not a check of the law's terms: on this robot
+    the Coriolis term moves Paden-Panja's RMS error by about 0.001 mm (measured on this motion:
+    0.815 / 0.657 / 1.064 mm with it, 0.813 / 0.658 / 1.063 mm without), so no closed-loop
+    bound can see it dropped. ``tests/test_laws.py`` does: every term of every law against its
+    formula at 1e-5 V, each term visible at 20 times that at some state (dropping C(q, qd) qd_d
+    from Paden-Panja fails there by 1.2 mV)."""
     e = run(name, "PRS3-Track-v0", 500, reference=FIG7)[100:]
     rms = np.sqrt(np.mean(e**2, axis=0))
     assert np.all(rms < 1.2e-3), f"{name}: RMS {rms * 1e3} mm"
