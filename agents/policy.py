@@ -48,6 +48,18 @@ def to_volts(action: ArrayLike, scale: float) -> NDArray[np.float64]:
     return scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
 
 
+def residual_volts(baseline: Any, observation: ArrayLike, action: ArrayLike, bound: float,
+                   episode_start: ArrayLike | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Residual RL's command: ``baseline(obs) + bound * clip(a, -1, 1)`` volts, and the
+    baseline's own volts, for one observation or a batch. The one composition that training
+    (:class:`~agents.wrappers.ResidualAction`, :class:`~agents.vec_env.BatchedVecEnv`) and a
+    trained agent (:class:`AgentPolicy`) share."""
+    base, _ = baseline.predict(observation, episode_start=episode_start)
+    base = np.asarray(base, dtype=np.float64)
+    return base + to_volts(action, bound), base
+
+
 class AgentPolicy:
     """A trained agent behind the policy interface (:class:`prs3_env.policy.Policy`).
 
@@ -120,11 +132,10 @@ class AgentPolicy:
         action = self.actor(self.normalizer(obs))
         if self.normalized is not None:
             volts = self.normalized.to_volts(action, obs)
+        elif self.baseline is not None:
+            volts, _ = residual_volts(self.baseline, obs, action, self.bound, episode_start)
         else:
             volts = to_volts(action, self.bound)
-        if self.baseline is not None:
-            base, _ = self.baseline.predict(obs, episode_start=episode_start)
-            volts = volts + base
         return volts.astype(np.float32), state
 
 

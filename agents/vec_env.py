@@ -29,7 +29,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 )
 
 import prs3_env  # noqa: F401  (registers the environments)
-from agents.policy import to_volts
+from agents.policy import residual_volts, to_volts
 from agents.wrappers import UNIT_BOX
 from prs3_env.envs.vector import PRS3VectorEnv
 
@@ -114,9 +114,8 @@ class BatchedVecEnv(VecEnv):
                 return actions  # the environment maps them (and clips them to the box)
             return to_volts(actions, self.scale)
         start = getattr(self, "_episode_start", None)
-        base, _ = self.baseline.predict(self._obs, episode_start=start)
         self._episode_start = None
-        return np.asarray(base, dtype=np.float64) + to_volts(actions, self.bound)
+        return residual_volts(self.baseline, self._obs, actions, self.bound, start)[0]
 
     def close(self) -> None:
         self.venv.close()

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.policy import to_volts
+from agents.policy import residual_volts
 
 UNIT_BOX = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 
@@ -54,9 +54,8 @@ class ResidualAction(gym.Wrapper):
     def step(self, action: NDArray):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        base, _ = self.baseline.predict(self._obs)
-        volts = (base + to_volts(action, self.bound)).astype(np.float32)
-        obs, reward, terminated, truncated, info = self.env.step(volts)
-        info["voltage_baseline"] = np.asarray(base, dtype=float)
+        volts, base = residual_volts(self.baseline, self._obs, action, self.bound)
+        obs, reward, terminated, truncated, info = self.env.step(volts.astype(np.float32))
+        info["voltage_baseline"] = base
         self._obs = obs
         return obs, reward, terminated, truncated, info

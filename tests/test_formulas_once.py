@@ -11,7 +11,10 @@ The formulas and how each is recognised in the syntax tree:
 * the DAC's code, ``rint(volts / lsb)`` or ``round(volts / lsb)``: only in
   :func:`prs3_env.robot.sensors.dac_step`;
 * the tracking reward's kernel ``x / (1 + x)``: only in
-  :func:`prs3_env.envs.kernel.reward_terms`.
+  :func:`prs3_env.envs.kernel.reward_terms`;
+* residual RL's command, a baseline's volts plus ``to_volts`` of the learned action: only in
+  :func:`agents.policy.residual_volts` (training's wrapper, the batched vector environment and
+  a trained agent call it).
 
 A second test checks the homes behave as the formulas say, so that the check is not met by
 a home that computes something else.
@@ -88,6 +91,13 @@ def reward_kernel(node: ast.AST) -> bool:
             and ast.dump(node.left) == ast.dump(node.right.right))
 
 
+def residual_sum(node: ast.AST) -> bool:
+    """``base + to_volts(a, bound)``: a sum with a learned correction in volts."""
+    return (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add)
+            and any(isinstance(t, ast.Call) and _name(t.func) == "to_volts"
+                    for t in (node.left, node.right)))
+
+
 FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
     "a floor with a guard (an encoder count, a run's periods)":
         (floor_with_guard, {"prs3_env/robot/sensors.py:count_of",
@@ -95,6 +105,8 @@ FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
     "the position of an encoder count": (count_centre, {"prs3_env/robot/sensors.py:centre_of"}),
     "the DAC's rounding to a code": (dac_rounding, {"prs3_env/robot/sensors.py:dac_step"}),
     "the tracking reward's kernel": (reward_kernel, {"prs3_env/envs/kernel.py:reward_terms"}),
+    "residual RL's baseline plus correction":
+        (residual_sum, {"agents/policy.py:residual_volts"}),
 }
 
 
@@ -131,7 +143,8 @@ def test_the_recogniser_finds_a_second_copy():
     copies = {floor_with_guard: "int(np.floor(x + 1e-9))",
               count_centre: "off + (n.astype(np.float64) + 0.5) * params.encoder_resolution",
               dac_rounding: "round(x / lsb)",
-              reward_kernel: "x / (1.0 + x)"}
+              reward_kernel: "x / (1.0 + x)",
+              residual_sum: "volts = volts + base if False else base + to_volts(action, b)"}
     for pattern, text in copies.items():
         assert any(pattern(n) for n in ast.walk(ast.parse(text))), text
 
