@@ -29,14 +29,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 import baselines
 from experiments.protocol import draw_conditions, references
 from prs3_env.action import NormalizedAction
-from prs3_env.envs import kernel
 from prs3_env.envs.vector import PRS3TrackVectorEnv, PRS3VectorEnv
 from prs3_env.observation import ObsLayout
+
+#: no autoreset: an evaluation steps the episodes still running, none past its end
+DISABLED = AutoresetMode.DISABLED
 
 PERCENTILES = (50.0, 90.0, 99.0, 99.9, 100.0)
 FORMER_SPAN = 1.5  # V: the normalised action's span before this measurement
@@ -54,25 +57,23 @@ def baseline_deviations(conditions: int = 3, refs_per_family: int = 2,
             fam_refs = [r.reference for r in refs if r.family == family]
             jobs = [(name, ref) for name in baselines.NAMES for ref in fam_refs]
             venv = PRS3VectorEnv(len(jobs), reference=[ref for _, ref in jobs],
-                                 **cond.env_kwargs(), threads=1)
+                                 **cond.env_kwargs(), threads=1, autoreset_mode=DISABLED)
             params = venv.params
             hold_map = NormalizedAction(params, venv.obs_layout)
             policies = [baselines.make(name, params=params, layout=venv.obs_layout)
                         for name, _ in jobs]
-            venv.reset(seed=[cond.seed or 0] * len(jobs),
-                       options={"perturbation": [cond.perturbation()] * len(jobs)})
-            batch = venv.batch
+            obs, _ = venv.reset(seed=[cond.seed or 0] * len(jobs),
+                                options={"perturbation": [cond.perturbation()] * len(jobs)})
             running = np.ones(len(jobs), dtype=bool)
             desired = np.zeros((len(jobs), 3))
             while running.any():
                 live = np.flatnonzero(running)
                 for i in live.tolist():
-                    desired[i] = policies[i].predict(batch.obs[i].copy())[0]
-                hold = hold_map.hold(batch.obs[live])
+                    desired[i] = policies[i].predict(obs[i])[0]
+                hold = hold_map.hold(obs[live])
                 pooled.append(np.abs(desired[live] - hold).ravel())
-                batch.step(desired, running)
-                ended = batch.out[:, kernel.TERMINATED] + batch.out[:, kernel.TRUNCATED] > 0
-                running &= ~ended
+                obs, _, terminated, truncated, _ = venv.step(desired, active=running)
+                running &= ~(terminated | truncated)
             venv.close()
     return np.concatenate(pooled)
 
@@ -81,16 +82,16 @@ def random_survival(span: float, episodes: int = 30) -> list[int]:
     """Steps survived by uniform random normalised actions at ``span`` [V] on the default
     tracking task, one episode per seed 0..episodes-1."""
     venv = PRS3TrackVectorEnv(episodes, action_scale="normalized", action_span=span,
-                              threads=1)
+                              threads=1, autoreset_mode=DISABLED)
     venv.reset(seed=list(range(episodes)))
     rng = np.random.default_rng(12345)
-    batch = venv.batch
     running = np.ones(episodes, dtype=bool)
     steps = np.zeros(episodes, dtype=int)
     while running.any():
-        batch.step(rng.uniform(-1.0, 1.0, (episodes, 3)), running)
+        _, _, terminated, truncated, _ = venv.step(rng.uniform(-1.0, 1.0, (episodes, 3)),
+                                                   active=running)
         steps[running] += 1
-        running &= ~(batch.out[:, kernel.TERMINATED] + batch.out[:, kernel.TRUNCATED] > 0)
+        running &= ~(terminated | truncated)
     venv.close()
     return steps.tolist()
 
@@ -110,22 +111,21 @@ def spreads(span: float, episodes: int = 8) -> dict[str, dict[str, float]]:
         normalized = label == "random"
         venv = PRS3TrackVectorEnv(episodes,
                                   action_scale="normalized" if normalized else "volts",
-                                  action_span=span, threads=1)
+                                  action_span=span, threads=1, autoreset_mode=DISABLED)
         policy = None if normalized else baselines.make("paden_panja", params=venv.params,
                                                          layout=venv.obs_layout)
-        venv.reset(seed=list(range(episodes)))
-        batch = venv.batch
+        obs, _ = venv.reset(seed=list(range(episodes)))
         rng = np.random.default_rng(7)
         running = np.ones(episodes, dtype=bool)
-        seen = [batch.obs.copy()]
+        seen = [obs]
         while running.any():
             if policy is None:
                 action = rng.uniform(-1.0, 1.0, (episodes, 3))
             else:
-                action = policy.predict(batch.obs.copy())[0].astype(float)
-            batch.step(action, running)
-            seen.append(batch.obs[running].copy())
-            running &= ~(batch.out[:, kernel.TERMINATED] + batch.out[:, kernel.TRUNCATED] > 0)
+                action = policy.predict(obs)[0].astype(float)
+            obs, _, terminated, truncated, _ = venv.step(action, active=running)
+            seen.append(obs[running])
+            running &= ~(terminated | truncated)
         out[label] = field_spreads(seen, venv.obs_layout)
         venv.close()
     return out

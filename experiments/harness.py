@@ -86,6 +86,29 @@ class Trace:
     q: NDArray
 
 
+#: The information keys a :class:`Trace` records, in its fields' order (``voltage_applied``
+#: is 0 V at the reset, before any command).
+TRACE_KEYS = ("time", "q_measured", "q_ref", "pose", "pose_ref", "voltage_applied", "q")
+
+
+def trace_row(info: dict[str, Any], i: int | None = None, reset: bool = False
+              ) -> tuple[Any, ...]:
+    """One row of a :class:`Trace` from a single environment's ``info`` (``i`` None) or from
+    environment ``i`` of a vector environment's; a reset's row (``reset``) has 0 V applied."""
+    row = []
+    for key in TRACE_KEYS:
+        if reset and key == "voltage_applied":
+            row.append(np.zeros(3))
+        else:
+            row.append(info[key] if i is None else info[key][i])
+    return tuple(row)
+
+
+def trace_of(rows: Sequence[tuple[Any, ...]]) -> Trace:
+    """The :class:`Trace` of an episode's rows (:func:`trace_row`)."""
+    return Trace(*(np.array([r[k] for r in rows]) for k in range(len(TRACE_KEYS))))
+
+
 @dataclass
 class EpisodeResult:
     policy: str
@@ -122,20 +145,18 @@ def evaluate(policy: PolicySpec, task: Task, keep_trace: bool = True) -> Episode
     obs, info = env.reset(seed=task.seed, options=options)
     if hasattr(pol, "reset"):
         pol.reset()
-    rows = [(info["time"], info["q_measured"], info["q_ref"], info["pose"], info["pose_ref"],
-             np.zeros(3), info["q"])]
+    rows = [trace_row(info, reset=True)]
     failure = ""
     while True:
         action, _ = pol.predict(obs, deterministic=True)
         obs, _, terminated, truncated, info = env.step(action)
-        rows.append((info["time"], info["q_measured"], info["q_ref"], info["pose"],
-                     info["pose_ref"], info["voltage_applied"], info["q"]))
+        rows.append(trace_row(info))
         if terminated:
             failure = info["failure"]
         if terminated or truncated:
             break
     env.close()
-    trace = Trace(*(np.array([r[k] for r in rows]) for k in range(7)))
+    trace = trace_of(rows)
     return EpisodeResult(policy_name(policy), task.name, task.seed,
                          metrics(trace, task, failure, base_env.params),
                          trace if keep_trace else None, time.perf_counter() - start)
@@ -162,8 +183,11 @@ def evaluate_many(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool = 
 
 def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
                     threads: int | None) -> list[EpisodeResult]:
-    """The episodes of tasks that share an environment and its arguments, stepped together."""
-    from prs3_env.envs import kernel
+    """The episodes of tasks that share an environment and its arguments, stepped together
+    through the vector environment's public API: no autoreset, each step only the episodes
+    still running (``step(actions, active=...)``), the episode's own end its only limit."""
+    from gymnasium.vector import AutoresetMode
+
     from prs3_env.envs.vector import PRS3VectorEnv
 
     start = time.perf_counter()
@@ -177,6 +201,7 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
                if any(k in t.env_kwargs for t in tasks)}
     venv = gym.make_vec(first.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point",
                         reference=[t.reference for t in tasks], threads=threads,
+                        autoreset_mode=AutoresetMode.DISABLED, max_episode_steps=None,
                         # a policy commands volts, whatever the task's id (as evaluate)
                         **{**shared, **per_env, **layout.env_kwargs(),
                            "action_scale": "volts"})
@@ -184,39 +209,32 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
     if vector.obs_layout != layout:
         raise ValueError(f"{policy_name(policy)} reads another observation layout than "
                          f"{first.env_id} builds")
-    batch = vector.batch
     n = len(tasks)
-    vector.reset(seed=[t.seed for t in tasks],
-                 options={"perturbation": [t.perturbation for t in tasks]})
+    obs, info = vector.reset(seed=[t.seed for t in tasks],
+                             options={"perturbation": [t.perturbation for t in tasks]})
     rows: list[list[tuple]] = []
     for i, pol in enumerate(policies):
         if hasattr(pol, "reset"):
             pol.reset()
-        info = batch.info(i)
-        rows.append([(info["time"], info["q_measured"], info["q_ref"], info["pose"],
-                      info["pose_ref"], np.zeros(3), info["q"])])
+        rows.append([trace_row(info, i, reset=True)])
     running = np.ones(n, dtype=bool)
     failures = [""] * n
     desired = np.zeros((n, 3))
     while running.any():
         for i in np.flatnonzero(running).tolist():
-            action, _ = policies[i].predict(batch.obs[i].copy(), deterministic=True)
+            action, _ = policies[i].predict(obs[i], deterministic=True)
             desired[i] = checked_volts(params, action)
-        batch.step(desired, running)
+        obs, _, terminated, truncated, info = vector.step(desired, active=running)
         for i in np.flatnonzero(running).tolist():
-            info = batch.info(i)
-            rows[i].append((info["time"], info["q_measured"], info["q_ref"], info["pose"],
-                            info["pose_ref"], info["voltage_applied"], info["q"]))
-            out = batch.out[i]
-            if out[kernel.TERMINATED]:
-                failures[i] = info["failure"]
-            if out[kernel.TERMINATED] or out[kernel.TRUNCATED]:
-                running[i] = False
+            rows[i].append(trace_row(info, i))
+            if terminated[i]:
+                failures[i] = info["failure"][i]
+        running &= ~(terminated | truncated)
     venv.close()
     wall = (time.perf_counter() - start) / n
     results = []
     for task, episode, failure in zip(tasks, rows, failures, strict=True):
-        trace = Trace(*(np.array([r[k] for r in episode]) for k in range(7)))
+        trace = trace_of(episode)
         results.append(EpisodeResult(policy_name(policy), task.name, task.seed,
                                      metrics(trace, task, failure, params),
                                      trace if keep_trace else None, wall))

@@ -129,6 +129,49 @@ def test_autoreset_modes():
         env.close()
 
 
+def test_an_evaluation_steps_only_the_episodes_still_running():
+    """step(actions, active=mask), DISABLED autoreset: the environments left out hold (their
+    observation, their truth), report no reward or end and mask their information; the one
+    stepped runs as it would alone; an ended one stays ended until reset; other modes refuse
+    the mask."""
+    robot = RobotParams.default()
+    short, long = (HeaveSine(0.0, 1.0, d, robot.home_pose) for d in (0.03, 0.08))  # 3, 8 steps
+    env = gym.make_vec("PRS3-Track-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                       reference=[short, long], autoreset_mode=AutoresetMode.DISABLED,
+                       max_episode_steps=None)
+    alone = gym.make("PRS3-Track-v0", reference=long)
+    obs, _ = env.reset(seed=[0, 1])
+    single, _ = alone.reset(seed=1)
+    hold = np.tile(env.unwrapped.plants[0].gravity_voltage(), (2, 1)).astype(np.float32)
+    running = np.ones(2, dtype=bool)
+    steps = 0
+    while running.any():
+        before = obs.copy()
+        q_before = env.unwrapped.batch.info(0)["q"]
+        obs, reward, terminated, truncated, info = env.step(hold, active=running)
+        steps += 1
+        single, r1, _, t1, i1 = alone.step(hold[1])
+        np.testing.assert_array_equal(obs[1], single)
+        assert reward[1] == r1 and truncated[1] == t1
+        assert np.array_equal(info["q"][1], i1["q"])
+        if not running[0]:  # held: nothing moved, nothing reported
+            np.testing.assert_array_equal(obs[0], before[0])
+            assert env.unwrapped.batch.info(0)["q"].tolist() == q_before.tolist()
+            assert reward[0] == 0.0 and not (terminated[0] or truncated[0])
+            assert not info["_q"][0] and info["_q"][1]
+        running &= ~(terminated | truncated)
+        assert running.tolist() == [steps < 3, steps < 8]
+    assert steps == 8
+    with pytest.raises(RuntimeError, match=r"environments \[0\] ended"):
+        env.step(hold, active=np.array([True, False]))
+    with pytest.raises(ValueError, match="bool array of shape"):
+        env.step(hold, active=np.array([1, 0]))
+    next_step = gym.make_vec("PRS3-Track-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    next_step.reset(seed=0)
+    with pytest.raises(ValueError, match="autoreset_mode DISABLED"):
+        next_step.step(hold, active=np.array([True, False]))
+
+
 def test_per_environment_references_and_reset_options():
     robot = RobotParams.default()
     home = np.array(robot.home_pose)

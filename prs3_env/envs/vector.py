@@ -288,28 +288,38 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                 out[i][name] = values[i]
         return out
 
-    def step(self, actions: ArrayLike) -> tuple[NDArray[np.float32], NDArray[Any], NDArray[Any],
-                                                NDArray[Any], dict[str, Any]]:
+    def step(self, actions: ArrayLike, active: ArrayLike | None = None
+             ) -> tuple[NDArray[np.float32], NDArray[Any], NDArray[Any], NDArray[Any],
+                        dict[str, Any]]:
         """One control period of every environment (volts (N, 3)); see the module for the
-        autoreset modes."""
+        autoreset modes.
+
+        ``active`` (``autoreset_mode`` DISABLED only; None: all): a bool mask (N,) of the
+        environments to step. The others hold: their actions are ignored, their observations
+        stay, their rewards and ends are 0 and False and their information is masked out
+        (``info["_key"]`` False). An evaluation steps the episodes still running this way,
+        none past its end, and an ended environment stays ended until it is reset."""
         n = self.num_envs
         if not self._started.all():
             raise RuntimeError("call reset() before step()")
         desired = self._desired
         desired[:] = self._checked(actions)
         mode = self.autoreset_mode
+        if active is not None:
+            active = self._checked_active(active)
         resetting = self._ended.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, bool)
-        if mode == AutoresetMode.DISABLED and self._ended.any():
-            raise RuntimeError(f"environments {np.flatnonzero(self._ended).tolist()} ended; with "
-                               "autoreset_mode DISABLED reset them (options['reset_mask']) "
-                               "before the next step")
-        stepping = ~resetting
+        ended_before = self._ended & (True if active is None else active)
+        if mode == AutoresetMode.DISABLED and ended_before.any():
+            raise RuntimeError(f"environments {np.flatnonzero(ended_before).tolist()} ended; "
+                               "with autoreset_mode DISABLED reset them (options['reset_mask'])"
+                               " or leave them out of `active` before the next step")
+        stepping = ~resetting if active is None else active
         batch = self.batch
-        batch.step(desired, None if not resetting.any() else stepping)
+        batch.step(desired, None if stepping.all() else stepping)
         out = batch.out
-        rewards = out[:, kernel.REWARD].copy()
-        terminated = out[:, kernel.TERMINATED] != 0.0
-        truncated = out[:, kernel.TRUNCATED] != 0.0
+        rewards = np.where(stepping, out[:, kernel.REWARD], 0.0)
+        terminated = stepping & (out[:, kernel.TERMINATED] != 0.0)
+        truncated = stepping & (out[:, kernel.TRUNCATED] != 0.0)
         self._elapsed[stepping] += 1
         if self.max_episode_steps is not None:
             truncated |= stepping & (self._elapsed >= self.max_episode_steps)
@@ -335,10 +345,26 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
                 _merge_resets(info, masks, resets)
         for key, mask in list(masks.items()):
             info["_" + key] = mask.copy()
-        self._ended = terminated | truncated
+        if active is None:
+            self._ended = terminated | truncated
+        else:  # the environments left out keep their state, ended or not
+            self._ended = np.where(stepping, terminated | truncated, self._ended)
         if mode == AutoresetMode.SAME_STEP:
             self._ended[:] = False
         return batch.obs.copy(), rewards, terminated, truncated, info
+
+    def _checked_active(self, active: ArrayLike) -> NDArray[np.bool_]:
+        """``step``'s ``active`` mask, checked: DISABLED autoreset, bool, shape (N,)."""
+        if self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError(f"step(active=...) holds environments out of a step, which only "
+                             f"autoreset_mode DISABLED allows (this one is "
+                             f"{self.autoreset_mode.value!r}): make the vector environment "
+                             "with autoreset_mode=AutoresetMode.DISABLED")
+        mask = np.asarray(active)
+        if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            raise ValueError(f"active must be a bool array of shape ({self.num_envs},), got "
+                             f"{mask.dtype} {mask.shape}")
+        return mask.copy()
 
     def _checked(self, actions: ArrayLike) -> NDArray[np.float64]:
         """The actions (N, 3) (volts, or normalised: the step maps them onto volts at the
