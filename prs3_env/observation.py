@@ -42,6 +42,7 @@ from prs3_env.robot.kinematics.forward import (
     tracking_solve,
 )
 from prs3_env.robot.params import RobotParams
+from prs3_env.robot.rows import Place, Row
 
 DEFAULT_PREVIEW = (1, 2, 5, 10)  # control periods ahead: 10, 20, 50, 100 ms
 LAYOUT_SCHEMA = "prs3-obs-layout/2"
@@ -478,9 +479,9 @@ class ObservationBuilder:
                               q_ref[rows].reshape(count, -1), pose_ref[rows].reshape(count, -1)),
                              axis=1)
         self.ref_scaled[start:stop] = (raw - self.layout.offset[sl]) / self.layout.scale[sl]
-        self.ref_raw[start:stop, REF_Q:REF_Q + 3] = q_ref[:count]
-        self.ref_raw[start:stop, REF_QD:REF_QD + 3] = qd_ref[:count]
-        self.ref_raw[start:stop, REF_POSE:REF_POSE + 3] = pose_ref[:count]
+        self.ref_raw[start:stop, REF.q:REF.q + 3] = q_ref[:count]
+        self.ref_raw[start:stop, REF.qd:REF.qd + 3] = qd_ref[:count]
+        self.ref_raw[start:stop, REF.pose:REF.pose + 3] = pose_ref[:count]
         self.rows = max(self.rows, stop)
 
     def reset(self, q_measured: ArrayLike, pose_guess: ArrayLike | None = None,
@@ -535,9 +536,15 @@ HEAD = FK_GEOMETRY + TRACKING_GEOMETRY
 N_HEAD = 21
 N_MEASURED = 9
 OBS_CONSTANTS = HEAD + 3 * N_HEAD
-# Columns of a builder's raw reference rows: q_ref [m], qd_ref [m/s], pose_ref [m, rad, rad].
-REF_Q, REF_QD, REF_POSE = 0, 3, 6
-REF_RAW = 9
+#: A builder's raw reference row, per control period (and what ``info`` reports of it).
+REF_RAW_ROW = Row(
+    "the reference's raw values at a control period",
+    Place("q", 3, "m", "slider positions", info="q_ref"),
+    Place("qd", 3, "m/s", "slider velocities"),
+    Place("pose", 3, "m, rad, rad", "the task pose (z, roll, pitch)", info="pose_ref"),
+)
+REF = REF_RAW_ROW.at
+REF_RAW = REF_RAW_ROW.size
 
 
 def builder_constants(layout: ObsLayout, velocity: VelocityEstimator,
@@ -591,9 +598,9 @@ def observe_into(constants, state, ref_scaled, ref_raw, k, q, last_action, first
         raw[i] = q[i]
         raw[3 + i] = state[QD + i]
         raw[6 + i] = state[POSE + i]
-        raw[9 + i] = q[i] - ref_raw[k, REF_Q + i]
-        raw[12 + i] = state[QD + i] - ref_raw[k, REF_QD + i]
-        raw[15 + i] = state[POSE + i] - ref_raw[k, REF_POSE + i]
+        raw[9 + i] = q[i] - ref_raw[k, REF.q + i]
+        raw[12 + i] = state[QD + i] - ref_raw[k, REF.qd + i]
+        raw[15 + i] = state[POSE + i] - ref_raw[k, REF.pose + i]
         raw[18 + i] = last_action[i]
     n_ref = ref_scaled.shape[1]
     for j in range(N_HEAD):

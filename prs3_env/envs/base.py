@@ -256,7 +256,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def encoder_origin(self) -> NDArray[np.float64]:
         """The drawing's slider positions of the homing pose [m]: what the counters' zero
         reads as."""
-        return self.batch.floats[0, kernel.ORIGIN:kernel.ORIGIN + 3].copy()
+        return self.batch.floats[0, kernel.FLOATS_ROW.slice("origin")].copy()
 
     @property
     def _obs(self) -> NDArray[np.float32]:
@@ -265,7 +265,7 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     @property
     def _k(self) -> int:
-        return int(self.batch.ints[0, kernel.K])
+        return int(self.batch.ints[0, kernel.INT.k])
 
     def _rng(self, i: int) -> np.random.Generator:
         return self.np_random
@@ -309,14 +309,15 @@ class PRS3BaseEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         batch = self.batch
         batch.step_one(self._checked_action(action))
         out = batch.out[0]
-        terminated, truncated = bool(out[kernel.TERMINATED]), bool(out[kernel.TRUNCATED])
+        terminated = bool(out[kernel.OUTPUT.terminated])
+        truncated = bool(out[kernel.OUTPUT.truncated])
         info = batch.info(0)
         if terminated or truncated:
             self._ended = (f"terminated by a failure ({info['failure']})" if terminated else
                            "truncated at the end of its reference")
         if self.render_mode == "human":
             self.render()
-        return batch.obs[0].copy(), float(out[kernel.REWARD]), terminated, truncated, info
+        return batch.obs[0].copy(), float(out[kernel.OUTPUT.reward]), terminated, truncated, info
 
     def render(self) -> Any:
         """A frame in the ``render_mode`` the environment was made with: ``"rgb_array"``

@@ -20,7 +20,7 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,9 +36,8 @@ from prs3_env.envs import kernel
 from prs3_env.envs.options import PhysicsLimits, RandomizationOptions, RewardOptions
 from prs3_env.observation import (
     OBS_STATE,
-    REF_POSE,
-    REF_Q,
     REF_RAW,
+    REF_RAW_ROW,
     ObservationBuilder,
     ObsLayout,
 )
@@ -47,17 +46,49 @@ from prs3_env.robot import kinematics, sensors
 from prs3_env.robot.kinematics.forward import tracking_failure
 from prs3_env.robot.kinematics.trajectory import trajectory_geometry
 from prs3_env.robot.params import RobotParams
+from prs3_env.robot.rows import Row
 from prs3_env.sim.drive import DRIVE_CONSTANTS
 from prs3_env.sim.mjcf import SimOptions
-from prs3_env.sim.period import ADDRESSES, PLANT_STATE, TRUE_CURRENT, TRUE_POSE, TRUE_Q, TRUE_STATE
+from prs3_env.sim.period import ADDRESSES, PLANT_STATE, TRUE_ROW, TRUE_STATE
 from prs3_env.sim.period import read_true_state as _read_true_state
 from prs3_env.sim.plant import Plant, PlantPerturbation
 
 ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
 RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
-#: The reward's terms in ``info``, in :data:`~prs3_env.envs.kernel.TERMS`' order: they sum to
+#: The reward's terms in ``info``, in :data:`~prs3_env.envs.OUTPUT.terms`' order: they sum to
 #: the reward exactly.
-REWARD_TERMS = ("reward_healthy", "reward_tracking", "reward_effort", "reward_failure")
+REWARD_TERMS = cast(tuple[str, ...], kernel.OUT_ROW.place("terms").info)
+#: The rows whose places with an ``info`` key ``info`` reports, in its order: the true state,
+#: the step's outputs, the reference at the step (:data:`~prs3_env.observation.REF_RAW_ROW`).
+INFO_ROWS: tuple[tuple[str, Row], ...] = (("true", TRUE_ROW), ("out", kernel.OUT_ROW),
+                                          ("reference", REF_RAW_ROW))
+
+
+def _info_entries() -> tuple[tuple[str, int, int | slice, str], ...]:
+    """``(key, source, where in its row, kind)`` of every value ``info`` reports from
+    :data:`INFO_ROWS` (``source``: the row's index there); kind: ``"array"``, ``"integer"``
+    (an ``np.int64`` array) or ``"scalar"`` (a float)."""
+    out: list[tuple[str, int, int | slice, str]] = []
+    for source, (_, row) in enumerate(INFO_ROWS):
+        for place in row.info_places():
+            start = row.offset(place.name)
+            if isinstance(place.info, tuple):  # one key per value
+                out += [(key, source, start + j, "scalar") for j, key in enumerate(place.info)]
+            elif place.size == 1:
+                out.append((str(place.info), source, start, "scalar"))
+            else:
+                out.append((str(place.info), source, row.slice(place.name),
+                            "integer" if place.integer else "array"))
+    return tuple(out)
+
+
+INFO_ENTRIES = _info_entries()
+_INFO_BY_KIND = {kind: tuple((key, source, at) for key, source, at, k in INFO_ENTRIES
+                             if k == kind) for kind in ("array", "integer", "scalar")}
+# The rows of the step's arrays (prs3_env.envs.kernel) and their places' offsets.
+CONSTS, INTS, FLOATS, OUTS = kernel.CONSTS_ROW, kernel.INTS_ROW, kernel.FLOATS_ROW, kernel.OUT_ROW
+CONST, INT, FLOAT, OUTPUT = kernel.CONST, kernel.INT, kernel.FLOAT, kernel.OUTPUT
+_ACTION, _NOISE = OUTS.slice("action"), FLOATS.slice("noise")  # read every step
 
 
 @dataclass(frozen=True)
@@ -152,23 +183,25 @@ class EnvBatch:
     def _make_tables(self) -> None:
         n, p = self.n, self.params
         opt = self.reward_options
-        self.consts = np.empty(kernel.STEP_CONSTANTS)
-        c = self.consts
-        c[kernel.ENCODER_RESOLUTION], c[kernel.DAC_LSB] = p.encoder_resolution, p.dac_lsb
-        c[kernel.DAC_ZERO_CODE], c[kernel.DAC_RANGE] = sensors.dac_zero_code(p), p.dac_range
-        c[kernel.END_STOP_LOW] = p.slider_min + self.end_stop_margin
-        c[kernel.END_STOP_HIGH] = p.slider_max - self.end_stop_margin
-        c[kernel.ROD_MIN], c[kernel.ROD_MAX] = p.rod_elevation_min, p.rod_elevation_max
-        c[kernel.REWARD_AT:kernel.REWARD_AT + kernel.REWARD_CONSTANTS] = opt.constants
-        c[kernel.NORMALIZED] = 1.0 if self.normalized_action is not None else 0.0
         limits = self.physics_limits
-        c[kernel.MAX_GAP] = limits.max_gap
-        c[kernel.MAX_SPEED] = limits.max_speed(p)
-        c[kernel.MAX_ACCELERATION] = limits.max_acceleration(p)
-        self.ints = np.zeros((n, kernel.STEP_INTS), dtype=np.int64)
-        self.floats = np.zeros((n, kernel.STEP_FLOATS))
-        self.out = np.zeros((n, kernel.OUT))
-        self.true = np.zeros((n, TRUE_STATE))
+        values = {"encoder_resolution": p.encoder_resolution, "dac_lsb": p.dac_lsb,
+                  "dac_zero_code": sensors.dac_zero_code(p), "dac_range": p.dac_range,
+                  "end_stop_low": p.slider_min + self.end_stop_margin,
+                  "end_stop_high": p.slider_max - self.end_stop_margin,
+                  "rod_min": p.rod_elevation_min, "rod_max": p.rod_elevation_max,
+                  "max_gap": limits.max_gap, "max_speed": limits.max_speed(p),
+                  "max_acceleration": limits.max_acceleration(p),
+                  "normalized": 1.0 if self.normalized_action is not None else 0.0,
+                  "reward": opt.constants}
+        unset = {place.name for place in CONSTS.places} - set(values)
+        assert not unset, f"the step's constants {sorted(unset)} are not set"
+        self.consts = CONSTS.zeros()
+        for name, value in values.items():
+            self.consts[CONSTS.slice(name)] = value
+        self.ints = INTS.zeros(n, dtype=np.int64)
+        self.floats = FLOATS.zeros(n)
+        self.out = OUTS.zeros(n)
+        self.true = TRUE_ROW.zeros(n)
         self.obs = np.zeros((n, self.layout.size), dtype=np.float32)
         self.addr = np.zeros((n, ADDRESSES), dtype=np.int64)
         self.drive = np.zeros((n, DRIVE_CONSTANTS))
@@ -187,7 +220,7 @@ class EnvBatch:
             self.addr[i] = plant.addresses
             self.drive[i] = plant.drive.packed
             self.schedule[i] = plant.schedule(s.compute_delay)
-            self.ints[i, kernel.LATENCY] = s.action_latency
+            self.ints[i, INT.latency] = s.action_latency
         self._rows_written = np.zeros(n, dtype=np.int64)
         na = self.normalized_action
         # the normalised action's constants, or placeholders of their shapes (never read)
@@ -209,7 +242,7 @@ class EnvBatch:
         self.addr[i] = plant.addresses
         self.drive[i] = plant.drive.packed
         self.schedule[i] = plant.schedule(setting.compute_delay)
-        self.ints[i, kernel.LATENCY] = setting.action_latency
+        self.ints[i, INT.latency] = setting.action_latency
         self._noisy = [j for j, s in enumerate(self.settings) if s.sensor_noise]
 
     def _grow_reference(self, rows: int) -> None:
@@ -275,22 +308,20 @@ class EnvBatch:
         plant.reset(pose, pose_d)
         self.references[i], self.samplers[i] = reference, sampler
         ints, floats, row = self.ints[i], self.floats[i], self.out[i]
-        ints[kernel.K] = 0
-        ints[kernel.ROWS] = sampler.rows
-        ints[kernel.HEAD] = 0
-        ints[kernel.FAILURE] = kernel.NONE
+        ints[INT.k] = 0
+        ints[INT.rows] = sampler.rows
+        ints[INT.head] = 0
+        ints[INT.failure] = kernel.NONE
         self.failures[i] = ""
         self.pending[i] = 0.0
-        floats[kernel.LAST_APPLIED:kernel.LAST_APPLIED + 3] = 0.0
-        floats[kernel.NOISE:kernel.NOISE + 3] = 0.0
-        floats[kernel.SQUARED_ERROR:kernel.SQUARED_ERROR + 3] = 0.0
-        floats[kernel.SATURATED] = 0.0
+        floats[:] = 0.0  # the episode's sums, the last volts, the noise: none yet
+        row[:] = 0.0     # no reward, volts, gap or end yet
         # homing: the counters start at zero here, which the controller takes for the drawing's
         # slider positions of the initial pose (a robot as built is not exactly there)
         now = self._true_now(i)
-        floats[kernel.HOMED:kernel.HOMED + 3] = now[TRUE_Q:TRUE_Q + 3]
+        floats[FLOATS.slice("homed")] = now[TRUE_ROW.slice("q")]
         self.true[i] = now
-        floats[kernel.ORIGIN:kernel.ORIGIN + 3] = (
+        floats[FLOATS.slice("origin")] = (
             sampler.q[0] if pose is initial and not given  # the first sample's, the same IK
             else kinematics.inverse(self.params, pose))
         q_meas = self._measure_at_reset(i, rng)
@@ -301,12 +332,6 @@ class EnvBatch:
         self._write_reference(i)
         builder.reset(q_meas, pose, qd)
         self.obs[i] = builder.observe(q_meas, 0, np.zeros(3), first=True)
-        row[kernel.DESIRED:kernel.DESIRED + 3] = 0.0
-        row[kernel.APPLIED:kernel.APPLIED + 3] = 0.0
-        row[kernel.GAP] = 0.0
-        row[kernel.REWARD] = 0.0
-        row[kernel.TERMS:kernel.TERMS + 4] = 0.0
-        row[kernel.TERMINATED] = row[kernel.TRUNCATED] = 0.0
         info = self.info(i)
         for name in REWARD_TERMS:
             del info[name]
@@ -363,17 +388,17 @@ class EnvBatch:
         """The encoders at homing (counts and positions, noise included), as the compiled
         step measures them."""
         floats, row = self.floats[i], self.out[i]
-        q = self.true[i, TRUE_Q:TRUE_Q + 3].copy()
+        q = self.true[i, TRUE_ROW.slice("q")].copy()
         noise = self.settings[i].sensor_noise
         if noise:
             q = q + rng.normal(0.0, noise, 3) * self.params.encoder_resolution
-        homed = floats[kernel.HOMED:kernel.HOMED + 3]
+        homed = floats[FLOATS.slice("homed")]
         if sensors.encoder_counts_into(self.params.encoder_resolution, q, homed,
-                                       floats[kernel.ORIGIN:kernel.ORIGIN + 3],
-                                       row[kernel.COUNTS:kernel.COUNTS + 3],
-                                       row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3]) >= 0:
+                                       floats[FLOATS.slice("origin")],
+                                       row[OUTS.slice("counts")],
+                                       row[OUTS.slice("q_measured")]) >= 0:
             sensors.position_to_counts(self.params, q, homed)  # raises, naming the channel
-        return row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy()
+        return row[OUTS.slice("q_measured")].copy()
 
     def _write_reference(self, i: int) -> None:
         """Scale the reference rows environment i's next step needs (sampling a block when
@@ -399,23 +424,23 @@ class EnvBatch:
         :attr:`out`, :attr:`true` and :attr:`failures`."""
         ints = self.ints
         if active is None:
-            ints[:, kernel.ACTIVE] = 1
-            rows = np.flatnonzero(ints[:, kernel.K] + 1 >= self._rows_written).tolist()
+            ints[:, INT.active] = 1
+            rows = np.flatnonzero(ints[:, INT.k] + 1 >= self._rows_written).tolist()
         else:
-            ints[:, kernel.ACTIVE] = active
-            rows = np.flatnonzero(active & (ints[:, kernel.K] + 1 >= self._rows_written)
+            ints[:, INT.active] = active
+            rows = np.flatnonzero(active & (ints[:, INT.k] + 1 >= self._rows_written)
                                   ).tolist()
         for i in rows:  # the reference rows of this step, sampled when first needed
             self._write_reference(i)
-        self.out[:, kernel.ACTION:kernel.ACTION + 3] = actions
+        self.out[:, _ACTION] = actions
         if self._noisy:
             self._run(kernel.physics_rows, self.consts, ints, self.floats, self.addr, self.drive,
                       self.pstate, self.schedule, self.pending, self.true, self.obs, self.out,
                       *self._action_map)
             res = self.params.encoder_resolution
             for i in self._noisy:  # the encoders are read only after a period that held
-                if ints[i, kernel.ACTIVE] and ints[i, kernel.FAILURE] == kernel.NONE:
-                    self.floats[i, kernel.NOISE:kernel.NOISE + 3] = self.rng(i).normal(
+                if ints[i, INT.active] and ints[i, INT.failure] == kernel.NONE:
+                    self.floats[i, _NOISE] = self.rng(i).normal(
                         0.0, self.settings[i].sensor_noise, 3) * res
             self._run(kernel.measure_rows, self.consts, ints, self.floats, self.obs_const,
                       self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs,
@@ -426,7 +451,7 @@ class EnvBatch:
                       self.ref_scaled, self.ref_raw, self.true, self.obs, self.out,
                       *self._action_map)
         failures = self.failures
-        for i in np.flatnonzero(ints[:, kernel.FAILURE] * ints[:, kernel.ACTIVE]).tolist():
+        for i in np.flatnonzero(ints[:, INT.failure] * ints[:, INT.active]).tolist():
             failures[i] = self._failure_message(i)
         self._clear_failures(active)
 
@@ -434,7 +459,7 @@ class EnvBatch:
         """Forget the failure messages of the environments that stepped without one."""
         ints, failures = self.ints, self.failures
         for i, message in enumerate(failures):
-            if message and ints[i, kernel.FAILURE] == kernel.NONE and (
+            if message and ints[i, INT.failure] == kernel.NONE and (
                     active is None or active[i]):
                 failures[i] = ""
 
@@ -442,18 +467,18 @@ class EnvBatch:
         """:meth:`step` of a batch of one, for the action ``action`` (3,) (the single
         environment's path: the same compiled step, less bookkeeping)."""
         ints, out = self.ints, self.out
-        ints[0, kernel.ACTIVE] = 1
-        if ints[0, kernel.K] + 1 >= self._rows_written[0]:
+        ints[0, INT.active] = 1
+        if ints[0, INT.k] + 1 >= self._rows_written[0]:
             self._write_reference(0)
-        out[0, kernel.ACTION:kernel.ACTION + 3] = action
+        out[0, _ACTION] = action
         if self._noisy:
-            self.step(out[:, kernel.ACTION:kernel.ACTION + 3].copy())
+            self.step(out[:, _ACTION].copy())
             return
         kernel.step_rows(0, 1, self.consts, ints, self.floats, self.addr, self.drive,
                          self.pstate, self.schedule, self.pending, self.obs_const,
                          self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs, out,
                          *self._action_map)
-        self.failures[0] = self._failure_message(0) if ints[0, kernel.FAILURE] else ""
+        self.failures[0] = self._failure_message(0) if ints[0, INT.failure] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:
         """``function(lo, hi, *tables)`` over all rows, in chunks that this thread and the
@@ -478,9 +503,9 @@ class EnvBatch:
 
     def _failure_message(self, i: int) -> str:
         """Why environment i's last step failed, as the environments report it."""
-        code = int(self.ints[i, kernel.FAILURE])
-        index = int(self.ints[i, kernel.FAILURE_INDEX])
-        value = float(self.out[i, kernel.FAILURE_VALUE])
+        code = int(self.ints[i, INT.failure])
+        index = int(self.ints[i, INT.failure_index])
+        value = float(self.out[i, OUTPUT.failure_value])
         p, plant, limits = self.params, self.plants[i], self.physics_limits
         t = plant.time
         if code == kernel.DIVERGED:
@@ -495,13 +520,13 @@ class EnvBatch:
         if code in (kernel.SPEED_LIMIT, kernel.ACCELERATION_LIMIT):
             speed = code == kernel.SPEED_LIMIT
             name, unit = ("velocity", "m/s") if speed else ("acceleration", "m/s^2")
-            limit = float(self.consts[kernel.MAX_SPEED if speed else kernel.MAX_ACCELERATION])
+            limit = float(self.consts[CONST.max_speed if speed else CONST.max_acceleration])
             why = (f"{limits.speed_factor:g} x what the peak force gives over the stroke" if speed
                    else f"{limits.acceleration_factor:g} x the peak force on the rotor inertia")
             return (f"physics: slider {index} {name} {value:+.3f} {unit} at t = {t:.3f} s, "
                     f"beyond the {limit:.3f} {unit} the drive can reach ({why})")
         if code == kernel.KINEMATICS:
-            q = self.out[i, kernel.Q_MEASURED:kernel.Q_MEASURED + 3].copy()
+            q = self.out[i, OUTS.slice("q_measured")].copy()
             return "kinematics: " + tracking_failure(index, q, self.builders[i].forward.max_iter,
                                                      value)
         if code == kernel.END_STOP:
@@ -510,32 +535,46 @@ class EnvBatch:
             return (f"rod_angle: rod {index} at {value:.4f} rad is past its joint limits "
                     f"[{p.rod_elevation_min:.4f}, {p.rod_elevation_max:.4f}] rad")
         # an encoder count beyond 64 bits: what the encoder model says of it
-        q = self.true[i, TRUE_Q:TRUE_Q + 3] + self.floats[i, kernel.NOISE:kernel.NOISE + 3]
-        sensors.position_to_counts(p, q, self.floats[i, kernel.HOMED:kernel.HOMED + 3])
+        q = self.true[i, TRUE_ROW.slice("q")] + self.floats[i, FLOATS.slice("noise")]
+        sensors.position_to_counts(p, q, self.floats[i, FLOATS.slice("homed")])
         raise AssertionError(f"encoder failure without an encoder error at slider {index}")
 
     # --- what the environments report ------------------------------------------------------
     def info(self, i: int) -> dict[str, Any]:
         """Environment i's information after its last step or reset (SI units)."""
-        k = int(self.ints[i, kernel.K])
-        row, true = self.out[i].copy(), self.true[i].copy()  # the info's arrays view these
-        raw = self.ref_raw[i, k].copy()
-        return {
-            "time": k * self.dt,
-            "q": true[TRUE_Q:TRUE_Q + 3],
-            "q_measured": row[kernel.Q_MEASURED:kernel.Q_MEASURED + 3],
-            "encoder_counts": row[kernel.COUNTS:kernel.COUNTS + 3].astype(np.int64),
-            "q_ref": raw[REF_Q:REF_Q + 3],
-            "pose": true[TRUE_POSE:TRUE_POSE + 3],
-            "pose_ref": raw[REF_POSE:REF_POSE + 3],
-            "voltage_desired": row[kernel.DESIRED:kernel.DESIRED + 3],
-            "voltage_applied": row[kernel.APPLIED:kernel.APPLIED + 3],
-            "current": true[TRUE_CURRENT:TRUE_CURRENT + 3],
-            "constraint_violation": float(row[kernel.GAP]),
-            "failure": self.failures[i],
-            **{name: float(row[kernel.TERMS + j]) for j, name in enumerate(REWARD_TERMS)},
-            "metrics": self._metrics(self.floats[i:i + 1], np.array([k]), 0),
-        }
+        return self._info(i)
+
+    def _info(self, rows: int | slice) -> dict[str, Any]:
+        """The information of environment ``rows`` (an int: its values, floats for scalars)
+        or of every environment (``slice(None)``: arrays over the environments, fresh, views
+        of one copy of the batch's rows): the time, every place of :data:`INFO_ROWS` with an
+        ``info`` key (:data:`INFO_ENTRIES`), the failure, the episode's metrics."""
+        k = self.ints[rows, INT.k]
+        if isinstance(rows, int):  # one environment: its rows, floats for scalars
+            sources = (self.true[rows].copy(), self.out[rows].copy(),
+                       self.ref_raw[rows, k].copy())
+            info: dict[str, Any] = {"time": k * self.dt}
+            for key, source, at in _INFO_BY_KIND["array"]:
+                info[key] = sources[source][at]
+            for key, source, at in _INFO_BY_KIND["integer"]:
+                info[key] = sources[source][at].astype(np.int64)
+            for key, source, at in _INFO_BY_KIND["scalar"]:
+                info[key] = float(sources[source][at])
+        else:
+            sources = (self.true.copy(), self.out.copy(), self.ref_raw[np.arange(self.n), k])
+            info = {"time": k * self.dt}
+            for key, source, at in _INFO_BY_KIND["array"]:
+                info[key] = sources[source][:, at]
+            for key, source, at in _INFO_BY_KIND["integer"]:
+                info[key] = sources[source][:, at].astype(np.int64)
+            for key, source, at in _INFO_BY_KIND["scalar"]:
+                info[key] = sources[source][:, at]
+        info["failure"] = (self.failures[rows] if isinstance(rows, int)
+                           else np.array(self.failures, dtype=object))
+        info["metrics"] = (self._metrics(self.floats[rows:rows + 1], np.array([k]), 0)
+                           if isinstance(rows, int)
+                           else self._metrics(self.floats, k, slice(None)))
+        return info
 
     @staticmethod
     def _metrics(floats: NDArray[np.float64], k: NDArray[np.int64],
@@ -545,8 +584,8 @@ class EnvBatch:
         steps with a DAC-saturated component (``|V| >= dac_range - dac_lsb``, as
         ``experiments/harness.py`` counts it), the steps."""
         steps = np.maximum(k, 1)[:, None]
-        rms = np.sqrt(floats[:, kernel.SQUARED_ERROR:kernel.SQUARED_ERROR + 3] / steps)
-        saturation = floats[:, kernel.SATURATED] / steps[:, 0]
+        rms = np.sqrt(floats[:, FLOATS.slice("squared_error")] / steps)
+        saturation = floats[:, FLOAT.saturated] / steps[:, 0]
         if isinstance(row, int):
             return {"tracking_rms_m": rms[row], "saturation_fraction": float(saturation[row]),
                     "steps": int(k[row])}
@@ -556,25 +595,7 @@ class EnvBatch:
     def infos(self) -> dict[str, Any]:
         """Every environment's information after the last step, as arrays (first axis: the
         environment; fresh arrays, views of one copy of the batch's rows)."""
-        k = self.ints[:, kernel.K]
-        out, true = self.out.copy(), self.true.copy()
-        raw = self.ref_raw[np.arange(self.n), k]
-        return {
-            "time": k * self.dt,
-            "q": true[:, TRUE_Q:TRUE_Q + 3],
-            "q_measured": out[:, kernel.Q_MEASURED:kernel.Q_MEASURED + 3],
-            "encoder_counts": out[:, kernel.COUNTS:kernel.COUNTS + 3].astype(np.int64),
-            "q_ref": raw[:, REF_Q:REF_Q + 3],
-            "pose": true[:, TRUE_POSE:TRUE_POSE + 3],
-            "pose_ref": raw[:, REF_POSE:REF_POSE + 3],
-            "voltage_desired": out[:, kernel.DESIRED:kernel.DESIRED + 3],
-            "voltage_applied": out[:, kernel.APPLIED:kernel.APPLIED + 3],
-            "current": true[:, TRUE_CURRENT:TRUE_CURRENT + 3],
-            "constraint_violation": out[:, kernel.GAP],
-            "failure": np.array(self.failures, dtype=object),
-            **{name: out[:, kernel.TERMS + j] for j, name in enumerate(REWARD_TERMS)},
-            "metrics": self._metrics(self.floats, k, slice(None)),
-        }
+        return self._info(slice(None))
 
     def frame_skip(self, i: int) -> int:
         """Physics steps per control period of environment i."""

@@ -141,14 +141,14 @@ class RewardOptions:
 
     @property
     def constants(self) -> NDArray[np.float64]:
-        """The options at the places of :mod:`prs3_env.envs.kernel` (``REWARD_CONSTANTS``)."""
-        c = np.zeros(kernel.REWARD_CONSTANTS)
-        c[kernel.HEALTHY_REWARD] = self.healthy_reward
-        c[kernel.TRACKING_WEIGHT] = self.tracking_weight
-        c[kernel.EFFORT_WEIGHT] = self.effort_weight
-        c[kernel.FAILURE_COST] = self.failure_cost
-        c[kernel.SCALE_COUNT] = len(self.tracking_scales)
-        c[kernel.SCALES:kernel.SCALES + len(self.tracking_scales)] = self.tracking_scales
+        """The options at their places of :data:`prs3_env.envs.kernel.REWARD_ROW`."""
+        row = kernel.REWARD_ROW
+        c = row.zeros()
+        for name in ("healthy_reward", "tracking_weight", "effort_weight", "failure_cost"):
+            c[row.offset(name)] = getattr(self, name)
+        c[row.offset("scale_count")] = len(self.tracking_scales)
+        c[row.offset("scales"):row.offset("scales") + len(self.tracking_scales)] = \
+            self.tracking_scales
         return c
 
     def terms(self, error: ArrayLike, volts: ArrayLike, dac_range: float,
@@ -156,14 +156,14 @@ class RewardOptions:
         """The step's reward and its terms as ``info`` holds them (``reward``,
         ``reward_healthy``, ``reward_tracking``, ``reward_effort``, ``reward_failure``) for
         slider errors [m] (3,), applied volts [V] (3,) and the DAC's range [V]."""
-        out = np.zeros(4)
+        out = kernel.TERMS_ROW.zeros()
         reward = kernel.reward_terms(self.constants, np.asarray(error, dtype=float),
                                      np.asarray(volts, dtype=float), float(dac_range),
                                      bool(failed), out)
-        return {"reward": float(reward), "reward_healthy": float(out[kernel.TERM_HEALTHY]),
-                "reward_tracking": float(out[kernel.TERM_TRACKING]),
-                "reward_effort": float(out[kernel.TERM_EFFORT]),
-                "reward_failure": float(out[kernel.TERM_FAILURE])}
+        keys = kernel.OUT_ROW.place("terms").info
+        assert isinstance(keys, tuple)  # one info key per term
+        return {"reward": float(reward),
+                **{key: float(value) for key, value in zip(keys, out, strict=True)}}
 
     def tracking_cost(self, error: ArrayLike) -> float:
         """The tracking cost of slider errors ``error`` [m] (3,); in ``[0, tracking_weight]``."""

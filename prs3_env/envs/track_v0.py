@@ -128,8 +128,8 @@ class PRS3TrackEnv(PRS3BaseEnv):
     s). ``step()`` after either raises ``RuntimeError``: call ``reset()``.
 
     ## Information
-    ``info`` (SI units, fresh arrays): ``time`` [s], ``q`` (true slider positions),
-    ``q_measured``, ``q_ref``, ``pose`` (true task pose of the simulated platform),
+    ``info`` (SI units, fresh arrays): ``time`` [s], ``q`` (true slider positions), ``qdd``
+    (true slider accelerations [m/s^2]), ``q_measured``, ``encoder_counts``, ``q_ref``, ``pose`` (true task pose of the simulated platform),
     ``pose_ref``, ``voltage_desired``, ``voltage_applied``, ``current`` [A],
     ``constraint_violation`` (worst loop-closure gap over the control step [m]),
     ``reward_healthy``, ``reward_tracking``, ``reward_effort``, ``reward_failure``,

@@ -317,9 +317,9 @@ class PRS3VectorEnv(gym.vector.VectorEnv[NDArray[np.float32], NDArray[np.float32
         batch = self.batch
         batch.step(desired, None if stepping.all() else stepping)
         out = batch.out
-        rewards = np.where(stepping, out[:, kernel.REWARD], 0.0)
-        terminated = stepping & (out[:, kernel.TERMINATED] != 0.0)
-        truncated = stepping & (out[:, kernel.TRUNCATED] != 0.0)
+        rewards = np.where(stepping, out[:, kernel.OUTPUT.reward], 0.0)
+        terminated = stepping & (out[:, kernel.OUTPUT.terminated] != 0.0)
+        truncated = stepping & (out[:, kernel.OUTPUT.truncated] != 0.0)
         self._elapsed[stepping] += 1
         if self.max_episode_steps is not None:
             truncated |= stepping & (self._elapsed >= self.max_episode_steps)

@@ -29,6 +29,7 @@ import numba as nb
 #: The modules whose functions are compiled with :func:`jit` (paths inside ``prs3_env``).
 KERNEL_MODULES = (
     "robot/compiled.py",
+    "robot/rows.py",
     "robot/kinematics/forward.py",
     "robot/kinematics/trajectory.py",
     "robot/sensors.py",

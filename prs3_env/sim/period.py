@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prs3_env.robot.compiled import jit
+from prs3_env.robot.rows import Place, Row
 from prs3_env.sim.drive import DRIVE_STATE, drive_substep
 from prs3_env.sim.native import (
     array_address,
@@ -58,9 +59,19 @@ CHARGE = ACCEL + 3             # 3: the amplifiers' charge over the current peri
 CHARGE_TIME = CHARGE + 3       # the time that charge covers [s]
 PLANT_STATE = CHARGE_TIME + 1
 
-# Places in a true-state record (:func:`read_true_state`).
-TRUE_Q, TRUE_QD, TRUE_PSI, TRUE_QDD, TRUE_POSE, TRUE_CURRENT = 0, 3, 6, 9, 12, 15
-TRUE_STATE = 18
+#: A true-state record (:func:`read_true_state`), and what an environment's info reports of it.
+TRUE_ROW = Row(
+    "the true state after a period",
+    Place("q", 3, "m", "slider positions", info="q"),
+    Place("qd", 3, "m/s", "slider velocities"),
+    Place("psi", 3, "rad", "rod elevations"),
+    Place("qdd", 3, "m/s^2", "slider accelerations (MuJoCo's qacc)", info="qdd"),
+    Place("pose", 3, "m, rad, rad", "the platform's task pose (z, roll, pitch)", info="pose"),
+    Place("current", 3, "A", "the amplifiers' currents of the last physics step",
+          info="current"),
+)
+TRUE = TRUE_ROW.at
+TRUE_STATE = TRUE_ROW.size
 
 # What advance_part / advance_period report besides the worst squared gap.
 OK, DIVERGED = 0, 1
@@ -179,7 +190,7 @@ def advance_period(addr, drive, state, volts, previous, first, n_first, second,
 
 @jit
 def read_true_state(addr, out):  # pragma: no cover
-    """The true state after a period into ``out`` (:data:`TRUE_STATE` values): slider positions
+    """The true state after a period into ``out`` (:data:`TRUE_ROW`): slider positions
     [m], velocities [m/s], rod elevations [rad], slider accelerations [m/s^2] (MuJoCo's
     ``qacc``), the platform's task pose (z [m], roll, pitch [rad]) and the amplifiers' currents
     of the last physics step [A]."""
@@ -190,14 +201,14 @@ def read_true_state(addr, out):  # pragma: no cover
     r = nb.carray(f64_at(addr[PLATFORM_XMAT]), 9)
     force = nb.carray(f64_at(addr[ACTUATOR_FORCE]), 3)
     for i in range(3):
-        out[TRUE_Q + i] = qpos[2 * i]
-        out[TRUE_QD + i] = qvel[2 * i]
-        out[TRUE_PSI + i] = qpos[2 * i + 1]
-        out[TRUE_QDD + i] = qacc[2 * i]
-        out[TRUE_CURRENT + i] = force[i]
-    out[TRUE_POSE] = xpos[2]
-    out[TRUE_POSE + 1] = math.atan2(r[7], r[8])
-    out[TRUE_POSE + 2] = math.atan2(-r[6], math.hypot(r[7], r[8]))
+        out[TRUE.q + i] = qpos[2 * i]
+        out[TRUE.qd + i] = qvel[2 * i]
+        out[TRUE.psi + i] = qpos[2 * i + 1]
+        out[TRUE.qdd + i] = qacc[2 * i]
+        out[TRUE.current + i] = force[i]
+    out[TRUE.pose] = xpos[2]
+    out[TRUE.pose + 1] = math.atan2(r[7], r[8])
+    out[TRUE.pose + 2] = math.atan2(-r[6], math.hypot(r[7], r[8]))
 
 
 @jit
