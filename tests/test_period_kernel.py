@@ -46,7 +46,7 @@ def test_a_copy_steps_on_exactly_and_alone(robot):
     copies = [copy.deepcopy(plant), pickle.loads(pickle.dumps(plant))]
     q_before = plant.q
     for other in copies:
-        assert other.addresses[kernel.DATA] != plant.addresses[kernel.DATA]
+        assert other.addresses[kernel.ADDR.data] != plant.addresses[kernel.ADDR.data]
         for _ in range(30):
             other.step(hold - 1.0, hold, 0.005)
         np.testing.assert_array_equal(plant.q, q_before)

@@ -11,10 +11,12 @@ import prs3_env  # noqa: F401  (registers the environments)
 from prs3_env.envs import batch, kernel
 from prs3_env.observation import REF_RAW_ROW
 from prs3_env.robot.rows import Place, Row
-from prs3_env.sim.period import TRUE_ROW
+from prs3_env.sim.drive import DRIVE_ROW, DRIVE_STATE_ROW, DriveConstants
+from prs3_env.sim.period import ADDRESS_ROW, PLANT_ROW, TRUE_ROW
 
 ROWS = (kernel.CONSTS_ROW, kernel.INTS_ROW, kernel.FLOATS_ROW, kernel.OUT_ROW,
-        kernel.REWARD_ROW, kernel.TERMS_ROW, TRUE_ROW, REF_RAW_ROW)
+        kernel.REWARD_ROW, kernel.TERMS_ROW, TRUE_ROW, REF_RAW_ROW, DRIVE_ROW, DRIVE_STATE_ROW,
+        ADDRESS_ROW, PLANT_ROW)
 
 
 def test_a_row_lays_its_places_end_to_end_and_names_them():
@@ -94,12 +96,25 @@ def test_info_reports_every_place_with_a_key_and_the_slider_acceleration():
     assert vinfo["qdd"].shape == (2, 3) and vinfo["_qdd"].all()
 
 
+def test_the_drives_constants_are_packed_by_name():
+    """Each place of the drives' packed constants holds the field of DriveConstants of its
+    name (the friction model's flag aside)."""
+    from prs3_env.robot.params import RobotParams
+
+    constants = DriveConstants.from_params(RobotParams.default())
+    for friction, flag in (("stribeck", 1.0), ("coulomb", 0.0)):
+        packed = constants.packed(friction)
+        for place in DRIVE_ROW.places:
+            want = flag if place.name == "stribeck_on" else getattr(constants, place.name)
+            np.testing.assert_array_equal(DRIVE_ROW.get(packed, place.name), want)
+
+
 def test_the_rows_are_listed_for_the_kernel_cache():
     """A declaration's change must recompile the kernels that froze its offsets."""
     from prs3_env.robot.compiled import KERNEL_MODULES
 
     assert "robot/rows.py" in KERNEL_MODULES
-    for module in ("envs/kernel.py", "sim/period.py", "observation.py"):
+    for module in ("envs/kernel.py", "sim/period.py", "sim/drive.py", "observation.py"):
         assert module in KERNEL_MODULES
     for row in ROWS:
         assert row.size == sum(p.size for p in row.places)

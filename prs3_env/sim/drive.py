@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.params import RobotParams
+from prs3_env.robot.rows import Place, Row
 
 FRICTION_MODELS = ("coulomb", "stribeck")
 
@@ -96,25 +97,15 @@ class DriveConstants:
             stribeck_velocity=params.stribeck_velocity)
 
     def packed(self, friction: str = "stribeck") -> NDArray[np.float64]:
-        """The constants as the compiled drive reads them: :data:`DRIVE_CONSTANTS` float64
-        values in the order of the module's place names, with the friction model
+        """The constants as the compiled drive reads them: :data:`DRIVE_ROW`, each place the
+        field of its name, with the friction model
         (``"stribeck"`` or ``"coulomb"``) as a flag."""
         if friction not in FRICTION_MODELS:
             raise ValueError(f"friction must be one of {FRICTION_MODELS}, got {friction!r}")
-        out = np.empty(DRIVE_CONSTANTS)
-        for place, values in ((GAIN, self.gain), (FORCE_PER_AMP, self.force_per_amp),
-                              (EMF_PER_SPEED, self.emf_per_speed),
-                              (REFLECTED_INERTIA, self.reflected_inertia),
-                              (EFFECTIVE_MASS, self.effective_mass), (COULOMB, self.coulomb),
-                              (STATIC, self.static)):
-            out[place:place + 3] = values
-        for place, value in ((PEAK_CURRENT, self.peak_current),
-                             (CONTINUOUS_CURRENT, self.continuous_current),
-                             (I2T_BUDGET, self.i2t_budget), (BUS_VOLTAGE, self.bus_voltage),
-                             (RESISTANCE, self.resistance), (SCREW_LOSS, self.screw_loss),
-                             (STRIBECK_VELOCITY, self.stribeck_velocity),
-                             (STRIBECK_ON, 1.0 if friction == "stribeck" else 0.0)):
-            out[place] = value
+        out = DRIVE_ROW.zeros()
+        for place in DRIVE_ROW.places:
+            out[DRIVE_ROW.slice(place.name)] = (1.0 if friction == "stribeck" else 0.0) \
+                if place.name == "stribeck_on" else getattr(self, place.name)
         return out
 
 
@@ -154,12 +145,12 @@ class Drive:
     @property
     def i2t(self) -> list[float]:
         """The spent I^2 t budgets [A^2 s] of the three amplifiers."""
-        return self.state[I2T:I2T + 3].tolist()
+        return self.state[DRIVE_STATE_ROW.slice("i2t")].tolist()
 
     @property
     def current(self) -> list[float]:
         """The amplifiers' output currents of the last sub-step [A]."""
-        return self.state[CURRENT:CURRENT + 3].tolist()
+        return self.state[DRIVE_STATE_ROW.slice("current")].tolist()
 
     @property
     def folded_back(self) -> list[bool]:
@@ -187,17 +178,37 @@ class Drive:
 
 
 # --- the compiled arithmetic ------------------------------------------------------------------
-# Places in the packed constants (DriveConstants.packed): three per-leg values from each of the
-# per-leg names, one value from each of the others.
-GAIN, FORCE_PER_AMP, EMF_PER_SPEED, REFLECTED_INERTIA, EFFECTIVE_MASS, COULOMB, STATIC = (
-    0, 3, 6, 9, 12, 15, 18)
-PEAK_CURRENT, CONTINUOUS_CURRENT, I2T_BUDGET, BUS_VOLTAGE, RESISTANCE, SCREW_LOSS = (
-    21, 22, 23, 24, 25, 26)
-STRIBECK_VELOCITY, STRIBECK_ON = 27, 28
-DRIVE_CONSTANTS = 29
-# Places in a drive's state: the spent I^2 t budgets [A^2 s], the last sub-step's currents [A].
-I2T, CURRENT = 0, 3
-DRIVE_STATE = 6
+#: The drives' constants as the compiled drive reads them (:meth:`DriveConstants.packed`): the
+#: per-leg values (three each), then the shared ones, each the field of DriveConstants of its
+#: name, and the friction model's flag.
+DRIVE_ROW = Row(
+    "the drives' packed constants",
+    Place("gain", 3, "A/V", "the amplifiers' transconductance"),
+    Place("force_per_amp", 3, "N/A", "k_t (2 pi / lead)"),
+    Place("emf_per_speed", 3, "V s/m", "K_e (2 pi / lead)"),
+    Place("reflected_inertia", 3, "kg", "J (2 pi / lead)^2"),
+    Place("effective_mass", 3, "kg", "reflected inertia plus the moving mass"),
+    Place("coulomb", 3, "N", "Coulomb friction"),
+    Place("static", 3, "N", "static friction"),
+    Place("peak_current", 1, "A", "the amplifiers' peak current"),
+    Place("continuous_current", 1, "A", "the amplifiers' continuous current"),
+    Place("i2t_budget", 1, "A^2 s", "the I^2 t the amplifiers allow above continuous"),
+    Place("bus_voltage", 1, "V", "the amplifiers' bus voltage"),
+    Place("resistance", 1, "ohm", "the motor winding's resistance"),
+    Place("screw_loss", 1, "", "1 - the screw's efficiency"),
+    Place("stribeck_velocity", 1, "m/s", "the Stribeck curve's velocity"),
+    Place("stribeck_on", 1, "", "1: Stribeck friction, 0: Coulomb"),
+)
+DRIVE = DRIVE_ROW.at
+DRIVE_CONSTANTS = DRIVE_ROW.size
+#: A drive's state.
+DRIVE_STATE_ROW = Row(
+    "the drives' state",
+    Place("i2t", 3, "A^2 s", "the spent I^2 t budgets"),
+    Place("current", 3, "A", "the last sub-step's currents"),
+)
+STATE = DRIVE_STATE_ROW.at
+DRIVE_STATE = DRIVE_STATE_ROW.size
 
 
 @jit
@@ -209,24 +220,27 @@ def drive_substep(c, state, volts, speed, accel, dt, current_out, level_out):  #
     last sub-step; writes the sub-step's currents [A] and dry-friction levels [N].
     """
     for i in range(3):
-        limit = c[CONTINUOUS_CURRENT] if state[I2T + i] >= c[I2T_BUDGET] else c[PEAK_CURRENT]
-        i_amp = min(max(c[GAIN + i] * volts[i], -limit), limit)
+        limit = (c[DRIVE.continuous_current] if state[STATE.i2t + i] >= c[DRIVE.i2t_budget]
+                 else c[DRIVE.peak_current])
+        i_amp = min(max(c[DRIVE.gain + i] * volts[i], -limit), limit)
         # every force on the slider but the motor's, as the last step realised it
-        load = c[FORCE_PER_AMP + i] * state[CURRENT + i] - c[EFFECTIVE_MASS + i] * accel[i]
+        load = (c[DRIVE.force_per_amp + i] * state[STATE.current + i]
+                - c[DRIVE.effective_mass + i] * accel[i])
         current = _average_current(c, i, i_amp, speed[i], load, dt)
-        cont = c[CONTINUOUS_CURRENT]
-        state[I2T + i] = max(state[I2T + i] + (current * current - cont * cont) * dt, 0.0)
+        cont = c[DRIVE.continuous_current]
+        state[STATE.i2t + i] = max(state[STATE.i2t + i] + (current * current - cont * cont) * dt,
+                                   0.0)
         # the screw carries the motor's force less what accelerates the rotor itself
-        rate = (c[FORCE_PER_AMP + i] * current - load) / c[EFFECTIVE_MASS + i]
-        transmitted = c[FORCE_PER_AMP + i] * current - c[REFLECTED_INERTIA + i] * rate
-        dry = c[COULOMB + i]
-        if c[STRIBECK_ON] != 0.0:
-            x = speed[i] / c[STRIBECK_VELOCITY]
-            dry += (c[STATIC + i] - c[COULOMB + i]) * math.exp(-(x * x))
+        rate = (c[DRIVE.force_per_amp + i] * current - load) / c[DRIVE.effective_mass + i]
+        transmitted = c[DRIVE.force_per_amp + i] * current - c[DRIVE.reflected_inertia + i] * rate
+        dry = c[DRIVE.coulomb + i]
+        if c[DRIVE.stribeck_on] != 0.0:
+            x = speed[i] / c[DRIVE.stribeck_velocity]
+            dry += (c[DRIVE.static + i] - c[DRIVE.coulomb + i]) * math.exp(-(x * x))
         current_out[i] = current
-        level_out[i] = dry + c[SCREW_LOSS] * abs(transmitted)
+        level_out[i] = dry + c[DRIVE.screw_loss] * abs(transmitted)
     for i in range(3):
-        state[CURRENT + i] = current_out[i]
+        state[STATE.current + i] = current_out[i]
 
 
 @jit
@@ -240,12 +254,12 @@ def _average_current(c, i, i_amp, speed, load, dt):  # pragma: no cover
     its limit speed (time constant ``m R / (k_f K_e)``). The average over both parts makes
     the step's end exact for the slider alone with a constant ``load`` [N].
     """
-    kf, ke, res, mass = (c[FORCE_PER_AMP + i], c[EMF_PER_SPEED + i], c[RESISTANCE],
-                         c[EFFECTIVE_MASS + i])
+    kf, ke, res, mass = (c[DRIVE.force_per_amp + i], c[DRIVE.emf_per_speed + i],
+                         c[DRIVE.resistance], c[DRIVE.effective_mass + i])
     if i_amp == 0.0:
         return 0.0
     sign = 1.0 if i_amp > 0.0 else -1.0
-    v_knee = (sign * c[BUS_VOLTAGE] - res * i_amp) / ke  # headroom ends here
+    v_knee = (sign * c[DRIVE.bus_voltage] - res * i_amp) / ke  # headroom ends here
     if sign * (speed - v_knee) < 0.0:                   # below the knee: current mode
         rate = (kf * i_amp - load) / mass
         if sign * rate <= 0.0 or sign * (speed + rate * dt - v_knee) <= 0.0:
@@ -261,14 +275,14 @@ def _average_current(c, i, i_amp, speed, load, dt):  # pragma: no cover
 def _at_bus_voltage(c, i, sign, speed, load, dt, i_amp):  # pragma: no cover
     """The average current over ``dt`` seconds with the amplifier at ``sign`` times its bus
     voltage, the slider starting at ``speed`` [m/s] against a constant ``load`` [N]."""
-    kf, ke, res, mass = (c[FORCE_PER_AMP + i], c[EMF_PER_SPEED + i], c[RESISTANCE],
-                         c[EFFECTIVE_MASS + i])
+    kf, ke, res, mass = (c[DRIVE.force_per_amp + i], c[DRIVE.emf_per_speed + i],
+                         c[DRIVE.resistance], c[DRIVE.effective_mass + i])
     damping = kf * ke / res                                    # N s/m
-    v_limit = (kf * sign * c[BUS_VOLTAGE] / res - load) / damping
+    v_limit = (kf * sign * c[DRIVE.bus_voltage] / res - load) / damping
     x = dt * damping / mass                                    # dt / time constant
     average = (1.0 - math.exp(-x)) / x if x > 1e-9 else 1.0 - 0.5 * x
     v_mean = v_limit + (speed - v_limit) * average
-    current = (sign * c[BUS_VOLTAGE] - ke * v_mean) / res
+    current = (sign * c[DRIVE.bus_voltage] - ke * v_mean) / res
     # the amplifier never exceeds its command: once the motor slows, current mode resumes
     return min(current, i_amp) if sign > 0 else max(current, i_amp)
 

@@ -13,10 +13,10 @@ threads step many at once. :class:`~prs3_env.sim.plant.Plant` is the Python face
 
 What the compiled code needs of a plant is three rows of numbers:
 
-* its **addresses** (:func:`plant_addresses`, int64, the places named ``MODEL`` ...
-  ``ACTUATOR_FORCE``): the C model and data and the buffers read or written;
+* its **addresses** (:func:`plant_addresses`, int64, the places of :data:`ADDRESS_ROW`): the
+  C model and data and the buffers read or written;
 * its drives' **constants** (:meth:`prs3_env.sim.drive.DriveConstants.packed`);
-* its running **state** (float64, :data:`PLANT_STATE` values): the drives' state (spent I^2 t
+* its running **state** (float64, :data:`PLANT_ROW`): the drives' state (spent I^2 t
   budgets, last currents), the sliders' mean acceleration over the last physics step
   [m/s^2], and the amplifiers' charge [A s] over the current period with the time it covers
   [s] (their ratio is the period's mean current).
@@ -47,17 +47,37 @@ from prs3_env.sim.native import (
     timestep_address,
 )
 
-# Places in a plant's address row.
-(MODEL, DATA, TIMESTEP, QPOS, QVEL, QACC, CTRL, FRICTIONLOSS, ROD_ENDS, SPHERES, WARNINGS,
- WARNING_STRIDE, N_WARNINGS, PLATFORM_XPOS, PLATFORM_XMAT, ACTUATOR_FORCE) = range(16)
-ADDRESSES = 16
+#: A plant's address row (:func:`plant_addresses`): where its C model and data and the buffers
+#: the period reads and writes are.
+ADDRESS_ROW = Row(
+    "a plant's addresses",
+    Place("model", doc="the mjModel"), Place("data", doc="the mjData"),
+    Place("timestep", doc="the model's timestep [s]"),
+    Place("qpos", doc="joint positions"), Place("qvel", doc="joint velocities"),
+    Place("qacc", doc="joint accelerations"), Place("ctrl", doc="the actuators' controls"),
+    Place("frictionloss", doc="the joints' dry-friction levels"),
+    Place("rod_ends", doc="the rods' end sites' positions"),
+    Place("spheres", doc="the spherical joints' sites' positions"),
+    Place("warnings", doc="MuJoCo's warning counters"),
+    Place("warning_stride", doc="the warning records' stride [int32]"),
+    Place("n_warnings", doc="how many warning records"),
+    Place("platform_xpos", doc="the platform's position"),
+    Place("platform_xmat", doc="the platform's orientation"),
+    Place("actuator_force", doc="the actuators' forces (the amplifiers' currents)"),
+)
+ADDR = ADDRESS_ROW.at
+ADDRESSES = ADDRESS_ROW.size
 
-# Places in a plant's running state.
-DRIVE = 0                      # the drives' state (DRIVE_STATE values)
-ACCEL = DRIVE + DRIVE_STATE    # 3: the sliders' mean acceleration over the last step [m/s^2]
-CHARGE = ACCEL + 3             # 3: the amplifiers' charge over the current period [A s]
-CHARGE_TIME = CHARGE + 3       # the time that charge covers [s]
-PLANT_STATE = CHARGE_TIME + 1
+#: A plant's running state.
+PLANT_ROW = Row(
+    "a plant's running state",
+    Place("drive", DRIVE_STATE, doc="the drives' state (prs3_env.sim.drive.DRIVE_STATE_ROW)"),
+    Place("accel", 3, "m/s^2", "the sliders' mean acceleration over the last step"),
+    Place("charge", 3, "A s", "the amplifiers' charge over the current period"),
+    Place("charge_time", 1, "s", "the time that charge covers"),
+)
+PLANT = PLANT_ROW.at
+PLANT_STATE = PLANT_ROW.size
 
 #: A true-state record (:func:`read_true_state`), and what an environment's info reports of it.
 TRUE_ROW = Row(
@@ -86,20 +106,20 @@ def plant_addresses(model: mujoco.MjModel, data: mujoco.MjData, platform_body: i
     """
     warnings = data.warning.number
     out = np.empty(ADDRESSES, dtype=np.int64)
-    out[MODEL], out[DATA] = model._address, data._address
-    out[TIMESTEP] = timestep_address(model)
-    out[QPOS], out[QVEL], out[QACC] = (array_address(a) for a in (data.qpos, data.qvel,
-                                                                   data.qacc))
-    out[CTRL] = array_address(data.ctrl)
-    out[FRICTIONLOSS] = array_address(model.dof_frictionloss)
-    out[ROD_ENDS] = array_address(data.site_xpos[rod_end_site])
-    out[SPHERES] = array_address(data.site_xpos[sphere_site])
-    out[WARNINGS] = array_address(warnings)
-    out[WARNING_STRIDE] = warnings.strides[0] // 4
-    out[N_WARNINGS] = len(warnings)
-    out[PLATFORM_XPOS] = array_address(data.xpos[platform_body])
-    out[PLATFORM_XMAT] = array_address(data.xmat[platform_body])
-    out[ACTUATOR_FORCE] = array_address(data.actuator_force)
+    out[ADDR.model], out[ADDR.data] = model._address, data._address
+    out[ADDR.timestep] = timestep_address(model)
+    out[ADDR.qpos], out[ADDR.qvel], out[ADDR.qacc] = (array_address(a) for a in (
+        data.qpos, data.qvel, data.qacc))
+    out[ADDR.ctrl] = array_address(data.ctrl)
+    out[ADDR.frictionloss] = array_address(model.dof_frictionloss)
+    out[ADDR.rod_ends] = array_address(data.site_xpos[rod_end_site])
+    out[ADDR.spheres] = array_address(data.site_xpos[sphere_site])
+    out[ADDR.warnings] = array_address(warnings)
+    out[ADDR.warning_stride] = warnings.strides[0] // 4
+    out[ADDR.n_warnings] = len(warnings)
+    out[ADDR.platform_xpos] = array_address(data.xpos[platform_body])
+    out[ADDR.platform_xmat] = array_address(data.xmat[platform_body])
+    out[ADDR.actuator_force] = array_address(data.actuator_force)
     return out
 
 
@@ -107,19 +127,19 @@ def plant_addresses(model: mujoco.MjModel, data: mujoco.MjData, platform_body: i
 def advance_part(addr, drive, state, volts, duration, n):  # pragma: no cover
     """Hold ``volts`` [V] for ``duration`` seconds in ``n`` equal physics steps (n >= 1).
 
-    Adds the part's charge to the period's (``state[CHARGE:]``, ``state[CHARGE_TIME]``).
+    Adds the part's charge to the period's (the state's ``charge`` and ``charge_time``).
     Returns the worst squared loop-closure gap over the part [m^2] and :data:`OK` or
     :data:`DIVERGED` (MuJoCo counted a warning since its last reset).
     """
-    model, data = addr[MODEL], addr[DATA]
-    qvel = nb.carray(f64_at(addr[QVEL]), 6)
-    ctrl = nb.carray(f64_at(addr[CTRL]), 3)
-    friction = nb.carray(f64_at(addr[FRICTIONLOSS]), 6)
-    timestep = nb.carray(f64_at(addr[TIMESTEP]), 1)
-    ends = nb.carray(f64_at(addr[ROD_ENDS]), 9)
-    spheres = nb.carray(f64_at(addr[SPHERES]), 9)
-    drive_state = state[DRIVE:DRIVE + DRIVE_STATE]
-    accel = state[ACCEL:ACCEL + 3]
+    model, data = addr[ADDR.model], addr[ADDR.data]
+    qvel = nb.carray(f64_at(addr[ADDR.qvel]), 6)
+    ctrl = nb.carray(f64_at(addr[ADDR.ctrl]), 3)
+    friction = nb.carray(f64_at(addr[ADDR.frictionloss]), 6)
+    timestep = nb.carray(f64_at(addr[ADDR.timestep]), 1)
+    ends = nb.carray(f64_at(addr[ADDR.rod_ends]), 9)
+    spheres = nb.carray(f64_at(addr[ADDR.spheres]), 9)
+    drive_state = state[PLANT.drive:PLANT.drive + DRIVE_STATE]
+    accel = state[PLANT.accel:PLANT.accel + 3]
     before = np.empty(3)
     current = np.empty(3)
     level = np.empty(3)
@@ -151,13 +171,14 @@ def advance_part(addr, drive, state, volts, duration, n):  # pragma: no cover
                 sq = d
         if sq > worst:
             worst = sq
-    state[CHARGE] = state[CHARGE] + c0
-    state[CHARGE + 1] = state[CHARGE + 1] + c1
-    state[CHARGE + 2] = state[CHARGE + 2] + c2
-    state[CHARGE_TIME] += duration
-    warnings = nb.carray(i32_at(addr[WARNINGS]), addr[N_WARNINGS] * addr[WARNING_STRIDE])
-    for w in range(addr[N_WARNINGS]):
-        if warnings[w * addr[WARNING_STRIDE]] != 0:
+    state[PLANT.charge] = state[PLANT.charge] + c0
+    state[PLANT.charge + 1] = state[PLANT.charge + 1] + c1
+    state[PLANT.charge + 2] = state[PLANT.charge + 2] + c2
+    state[PLANT.charge_time] += duration
+    warnings = nb.carray(i32_at(addr[ADDR.warnings]),
+                         addr[ADDR.n_warnings] * addr[ADDR.warning_stride])
+    for w in range(addr[ADDR.n_warnings]):
+        if warnings[w * addr[ADDR.warning_stride]] != 0:
             return worst, DIVERGED
     return worst, OK
 
@@ -172,8 +193,8 @@ def advance_period(addr, drive, state, volts, previous, first, n_first, second,
     Returns the worst loop-closure gap over the period [m] and :data:`OK` or :data:`DIVERGED`.
     """
     for i in range(3):
-        state[CHARGE + i] = 0.0
-    state[CHARGE_TIME] = 0.0
+        state[PLANT.charge + i] = 0.0
+    state[PLANT.charge_time] = 0.0
     worst = 0.0
     if n_first > 0:
         worst, status = advance_part(addr, drive, state, previous, first, n_first)
@@ -194,12 +215,12 @@ def read_true_state(addr, out):  # pragma: no cover
     [m], velocities [m/s], rod elevations [rad], slider accelerations [m/s^2] (MuJoCo's
     ``qacc``), the platform's task pose (z [m], roll, pitch [rad]) and the amplifiers' currents
     of the last physics step [A]."""
-    qpos = nb.carray(f64_at(addr[QPOS]), 6)
-    qvel = nb.carray(f64_at(addr[QVEL]), 6)
-    qacc = nb.carray(f64_at(addr[QACC]), 6)
-    xpos = nb.carray(f64_at(addr[PLATFORM_XPOS]), 3)
-    r = nb.carray(f64_at(addr[PLATFORM_XMAT]), 9)
-    force = nb.carray(f64_at(addr[ACTUATOR_FORCE]), 3)
+    qpos = nb.carray(f64_at(addr[ADDR.qpos]), 6)
+    qvel = nb.carray(f64_at(addr[ADDR.qvel]), 6)
+    qacc = nb.carray(f64_at(addr[ADDR.qacc]), 6)
+    xpos = nb.carray(f64_at(addr[ADDR.platform_xpos]), 3)
+    r = nb.carray(f64_at(addr[ADDR.platform_xmat]), 9)
+    force = nb.carray(f64_at(addr[ADDR.actuator_force]), 3)
     for i in range(3):
         out[TRUE.q + i] = qpos[2 * i]
         out[TRUE.qd + i] = qvel[2 * i]

@@ -28,7 +28,7 @@ from prs3_env.robot.dynamics.parameters import BODIES, leg_frame
 from prs3_env.robot.params import RobotParams
 from prs3_env.sim import period as kernel
 from prs3_env.sim.assembly import assemble
-from prs3_env.sim.drive import DRIVE_STATE, Drive, DriveConstants
+from prs3_env.sim.drive import Drive, DriveConstants
 from prs3_env.sim.mjcf import (
     PLATFORM_BODY,
     PLATFORM_JOINT,
@@ -178,7 +178,7 @@ class Plant:
         self._q_view = self.data.qpos[0:6:2]
         self._qd_view = self.data.qvel[0:6:2]
         self._psi_view = self.data.qpos[1:6:2]
-        self.drive.state = self.kernel_state[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE]
+        self.drive.state = self.kernel_state[kernel.PLANT_ROW.slice("drive")]
         self._addresses: NDArray[np.int64] | None = None
 
     def bind_state(self, row: NDArray[np.float64]) -> None:
@@ -190,12 +190,12 @@ class Plant:
                              f"{row.shape} {row.dtype}")
         row[:] = self.kernel_state
         self.kernel_state = row
-        self.drive.state = row[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE]
+        self.drive.state = row[kernel.PLANT_ROW.slice("drive")]
 
     def _new_drive(self, constants: DriveConstants) -> Drive:
         """Drives of these constants whose state is this plant's (cold)."""
         return Drive(constants, self.options.friction,
-                     self.kernel_state[kernel.DRIVE:kernel.DRIVE + DRIVE_STATE])
+                     self.kernel_state[kernel.PLANT_ROW.slice("drive")])
 
     @property
     def addresses(self) -> NDArray[np.int64]:
@@ -325,8 +325,8 @@ class Plant:
         """Amplifier output currents [A] averaged over the last :meth:`step` (the period, both
         DAC values and every limit included; zeros before the first step)."""
         state = self.kernel_state
-        t = float(state[kernel.CHARGE_TIME])
-        return state[kernel.CHARGE:kernel.CHARGE + 3] / t if t > 0.0 else np.zeros(3)
+        t = float(state[kernel.PLANT.charge_time])
+        return state[kernel.PLANT_ROW.slice("charge")] / t if t > 0.0 else np.zeros(3)
 
     @property
     def current(self) -> NDArray:
