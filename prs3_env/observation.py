@@ -67,6 +67,18 @@ QDD_REF_SCALE = 1.0
 #: where its measurement is described); the scale of ``last_action`` in ``"unit"`` layouts.
 DEFAULT_ACTION_SPAN = 0.4
 
+#: The fields computed per observation, in the order of the raw values (their ``offset``,
+#: ``scale`` and ``compression`` in the builder's constants): the measured ones first.
+COMPUTED_ROW = Row(
+    "the fields an observation computes",
+    Place("q", 3, "m"), Place("qd", 3, "m/s"), Place("pose", 3, "m, rad, rad"),
+    Place("q_error", 3, "m"), Place("qd_error", 3, "m/s"), Place("pose_error", 3, "m, rad, rad"),
+    Place("last_action", 3, "V"),
+)
+COMPUTED = COMPUTED_ROW.at
+N_COMPUTED = COMPUTED_ROW.size
+N_MEASURED = COMPUTED.q_error  # q, qd and pose come before the reference's fields
+
 
 class VelocityEstimator:
     """Slider velocities [m/s] from encoder positions: first-order low-pass of differences.
@@ -98,18 +110,18 @@ class VelocityEstimator:
 
     def reset(self, q: ArrayLike, qd: ArrayLike | None = None) -> None:
         """Start from positions q [m] (and a known velocity, default rest)."""
-        self.state[VEL_Q:VEL_Q + 3] = np.asarray(q, dtype=float)
-        self.state[VEL_V:VEL_V + 3] = 0.0 if qd is None else np.asarray(qd, dtype=float)
+        self.state[VELOCITY_ROW.slice("q")] = np.asarray(q, dtype=float)
+        self.state[VELOCITY_ROW.slice("v")] = 0.0 if qd is None else np.asarray(qd, dtype=float)
 
     @property
     def position(self) -> NDArray:
         """The last positions given [m]."""
-        return self.state[VEL_Q:VEL_Q + 3].copy()
+        return self.state[VELOCITY_ROW.slice("q")].copy()
 
     @property
     def estimate(self) -> NDArray:
         """The velocity estimate [m/s]."""
-        return self.state[VEL_V:VEL_V + 3].copy()
+        return self.state[VELOCITY_ROW.slice("v")].copy()
 
     def update(self, q: ArrayLike) -> NDArray:
         """New positions q [m] one period later; returns the velocity estimate [m/s]."""
@@ -388,9 +400,9 @@ class ObservationBuilder:
     sampled reference arrives); preview rows beyond the end repeat the last row.
     """
 
-    _MEASURED = ("q", "qd", "pose")
+    _MEASURED = tuple(p.name for p in COMPUTED_ROW.places[:3])  # q, qd, pose
     _REFERENCE = ("q_ref", "qd_ref", "qdd_ref", "pose_ref", "q_ref_preview", "pose_ref_preview")
-    _TAIL = ("q_error", "qd_error", "pose_error", "last_action")
+    _TAIL = tuple(p.name for p in COMPUTED_ROW.places[3:])  # the errors, the last action
 
     def __init__(self, params: RobotParams, layout: ObsLayout | None = None,
                  velocity_cutoff_hz: float = 20.0,
@@ -407,16 +419,16 @@ class ObservationBuilder:
             raise ValueError(f"an observation builder's state is {OBS_STATE} values, got "
                              f"shape {self.state.shape}")
         self.velocity = VelocityEstimator(params.control_period, velocity_cutoff_hz,
-                                          self.state[VEL:VEL + VELOCITY_STATE])
+                                          self.state[OBS_STATE_ROW.slice("velocity")])
         self.forward = kinematics.ForwardSolver(params,
-                                                elevations=self.state[FK:FK + ELEVATION_STATE])
+                                                elevations=self.state[OBS_STATE_ROW.slice("elevations")])
         self.constants = builder_constants(lay, self.velocity, self.forward)
         self._ref_slice = slice(lay.field("q_ref").start,
                                 lay.field("pose_ref_preview").slice.stop)
         self.ref_scaled = np.zeros((0, self._ref_slice.stop - self._ref_slice.start))
         self.ref_raw = np.zeros((0, REF_RAW))
         self.rows = 0  # reference rows written
-        self.state[POSE:POSE + 3] = params.home_pose
+        self.state[OBS_STATE_ROW.slice("pose")] = params.home_pose
         self._out = np.empty(lay.size, dtype=np.float32)
 
     def bind(self, state: NDArray[np.float64], ref_scaled: NDArray[np.float64],
@@ -434,18 +446,18 @@ class ObservationBuilder:
         ref_scaled[:self.rows] = self.ref_scaled[:self.rows]
         ref_raw[:self.rows] = self.ref_raw[:self.rows]
         self.state, self.ref_scaled, self.ref_raw = state, ref_scaled, ref_raw
-        self.velocity.state = state[VEL:VEL + VELOCITY_STATE]
-        self.forward.elevations = state[FK:FK + ELEVATION_STATE]
+        self.velocity.state = state[OBS_STATE_ROW.slice("velocity")]
+        self.forward.elevations = state[OBS_STATE_ROW.slice("elevations")]
 
     @property
     def pose(self) -> NDArray:
         """The task pose of the last observation (z [m], roll, pitch [rad])."""
-        return self.state[POSE:POSE + 3].copy()
+        return self.state[OBS_STATE_ROW.slice("pose")].copy()
 
     @property
     def qd(self) -> NDArray:
         """The slider velocities of the last observation [m/s]."""
-        return self.state[QD:QD + 3].copy()
+        return self.state[OBS_STATE_ROW.slice("qd")].copy()
 
     def set_reference(self, q_ref: ArrayLike, qd_ref: ArrayLike, qdd_ref: ArrayLike,
                       pose_ref: ArrayLike) -> None:
@@ -491,8 +503,8 @@ class ObservationBuilder:
         q = np.array(q_measured, dtype=float)
         self.forward.reset(pose_guess)
         self.velocity.reset(q, qd)
-        self.state[POSE:POSE + 3] = self.forward.solve(q)
-        self.state[QD:QD + 3] = 0.0 if qd is None else np.asarray(qd, dtype=float)
+        self.state[OBS_STATE_ROW.slice("pose")] = self.forward.solve(q)
+        self.state[OBS_STATE_ROW.slice("qd")] = 0.0 if qd is None else np.asarray(qd, dtype=float)
 
     def observe(self, q_measured: NDArray, k: int, last_action: NDArray,
                 first: bool = False) -> NDArray[np.float32]:
@@ -517,25 +529,39 @@ class ObservationBuilder:
 
 
 # --- the compiled arithmetic ------------------------------------------------------------------
-# Places in a builder's state: the velocity estimator's (the last positions [m], the estimate
-# [m/s]), the forward solver's (rod elevations [rad]), the last pose and velocity observed.
-VEL_Q, VEL_V = 0, 3
-VELOCITY_STATE = 6
-VEL = 0
-FK = VEL + VELOCITY_STATE
-POSE = FK + ELEVATION_STATE
-QD = POSE + 3
-OBS_STATE = QD + 3
-# Places in a builder's constants: the estimator's coefficient and gain [1/s], the forward
-# solver's tolerance [rad] and iteration limit, its geometry, then the offsets, the inverse
-# scales and the compressions (0 linear, 1 asinh) of the fields computed per observation (q, qd,
-# pose, q_error, qd_error, pose_error, last_action: 21 values each).
-ALPHA, VEL_GAIN, FK_TOL, FK_MAX_ITER = 0, 1, 2, 3
-FK_GEOMETRY = 4
-HEAD = FK_GEOMETRY + TRACKING_GEOMETRY
-N_HEAD = 21
-N_MEASURED = 9
-OBS_CONSTANTS = HEAD + 3 * N_HEAD
+#: The velocity estimator's state (:class:`VelocityEstimator`).
+VELOCITY_ROW = Row(
+    "the velocity estimator's state",
+    Place("q", 3, "m", "the last measured slider positions"),
+    Place("v", 3, "m/s", "the velocity estimate"),
+)
+VELOCITY = VELOCITY_ROW.at
+VELOCITY_STATE = VELOCITY_ROW.size
+#: A builder's state: the velocity estimator's, the forward solver's, the last pose and
+#: velocity observed.
+OBS_STATE_ROW = Row(
+    "an observation builder's state",
+    Place("velocity", VELOCITY_STATE, doc="the velocity estimator's state (VELOCITY_ROW)"),
+    Place("elevations", ELEVATION_STATE, "rad", "the forward solver's rod elevations"),
+    Place("pose", 3, "m, rad, rad", "the last pose observed"),
+    Place("qd", 3, "m/s", "the last slider velocity observed"),
+)
+STATE = OBS_STATE_ROW.at
+OBS_STATE = OBS_STATE_ROW.size
+#: A builder's constants.
+OBS_CONSTANTS_ROW = Row(
+    "an observation builder's constants",
+    Place("alpha", doc="the velocity estimator's coefficient"),
+    Place("velocity_gain", unit="1/s", doc="the velocity estimator's gain"),
+    Place("fk_tol", unit="rad", doc="the forward solver's tolerance"),
+    Place("fk_max_iter", doc="the forward solver's iteration limit"),
+    Place("fk_geometry", TRACKING_GEOMETRY, doc="the forward solver's geometry"),
+    Place("offset", N_COMPUTED, doc="the computed fields' offsets (COMPUTED_ROW)"),
+    Place("inverse_scale", N_COMPUTED, doc="1 / the computed fields' scales"),
+    Place("asinh", N_COMPUTED, doc="1: the field is asinh-compressed, 0: linear"),
+)
+OBS_CONST = OBS_CONSTANTS_ROW.at
+OBS_CONSTANTS = OBS_CONSTANTS_ROW.size
 #: A builder's raw reference row, per control period (and what ``info`` reports of it).
 REF_RAW_ROW = Row(
     "the reference's raw values at a control period",
@@ -550,14 +576,15 @@ REF_RAW = REF_RAW_ROW.size
 def builder_constants(layout: ObsLayout, velocity: VelocityEstimator,
                       forward: kinematics.ForwardSolver) -> NDArray[np.float64]:
     """The constants :func:`observe_into` reads for a layout, an estimator and a solver."""
-    head = [layout.field(n) for n in (*ObservationBuilder._MEASURED, *ObservationBuilder._TAIL)]
-    out = np.empty(OBS_CONSTANTS)
-    out[ALPHA], out[VEL_GAIN] = velocity.alpha, velocity.gain
-    out[FK_TOL], out[FK_MAX_ITER] = forward.tol, forward.max_iter
-    out[FK_GEOMETRY:FK_GEOMETRY + TRACKING_GEOMETRY] = forward.geometry
-    out[HEAD:HEAD + N_HEAD] = np.concatenate([f.offset for f in head])
-    out[HEAD + N_HEAD:HEAD + 2 * N_HEAD] = 1.0 / np.concatenate([f.scale for f in head])
-    out[HEAD + 2 * N_HEAD:] = np.concatenate([np.full(f.size, float(f.compression == "asinh"))
+    head = [layout.field(p.name) for p in COMPUTED_ROW.places]
+    row = OBS_CONSTANTS_ROW
+    out = row.zeros()
+    out[OBS_CONST.alpha], out[OBS_CONST.velocity_gain] = velocity.alpha, velocity.gain
+    out[OBS_CONST.fk_tol], out[OBS_CONST.fk_max_iter] = forward.tol, forward.max_iter
+    out[row.slice("fk_geometry")] = forward.geometry
+    out[row.slice("offset")] = np.concatenate([f.offset for f in head])
+    out[row.slice("inverse_scale")] = 1.0 / np.concatenate([f.scale for f in head])
+    out[row.slice("asinh")] = np.concatenate([np.full(f.size, float(f.compression == "asinh"))
                                               for f in head])
     return out
 
@@ -566,8 +593,9 @@ def builder_constants(layout: ObsLayout, velocity: VelocityEstimator,
 def velocity_update(alpha, gain, state, q):  # pragma: no cover
     """One step of the velocity estimator (:class:`VelocityEstimator`) on its state."""
     for i in range(3):
-        state[VEL_V + i] = alpha * state[VEL_V + i] + gain * (q[i] - state[VEL_Q + i])
-        state[VEL_Q + i] = q[i]
+        state[VELOCITY.v + i] = (alpha * state[VELOCITY.v + i]
+                                 + gain * (q[i] - state[VELOCITY.q + i]))
+        state[VELOCITY.q + i] = q[i]
 
 
 @jit
@@ -582,30 +610,32 @@ def observe_into(constants, state, ref_scaled, ref_raw, k, q, last_action, first
     """
     status, residual = SOLVED, 0.0
     if not first:
-        velocity_update(constants[ALPHA], constants[VEL_GAIN], state[VEL:VEL + VELOCITY_STATE],
-                        q)
+        velocity_update(constants[OBS_CONST.alpha], constants[OBS_CONST.velocity_gain],
+                        state[STATE.velocity:STATE.velocity + VELOCITY_STATE], q)
         for i in range(3):
-            state[QD + i] = state[VEL + VEL_V + i]
+            state[STATE.qd + i] = state[STATE.velocity + VELOCITY.v + i]
         pose = np.empty(3)
         status, _, residual = tracking_solve(
-            constants[FK_GEOMETRY:FK_GEOMETRY + TRACKING_GEOMETRY], q,
-            state[FK:FK + ELEVATION_STATE], constants[FK_TOL], int(constants[FK_MAX_ITER]), pose)
+            constants[OBS_CONST.fk_geometry:OBS_CONST.fk_geometry + TRACKING_GEOMETRY], q,
+            state[STATE.elevations:STATE.elevations + ELEVATION_STATE],
+            constants[OBS_CONST.fk_tol], int(constants[OBS_CONST.fk_max_iter]), pose)
         if status == SOLVED:
             for i in range(3):
-                state[POSE + i] = pose[i]
-    raw = np.empty(N_HEAD)
+                state[STATE.pose + i] = pose[i]
+    raw = np.empty(N_COMPUTED)
     for i in range(3):
-        raw[i] = q[i]
-        raw[3 + i] = state[QD + i]
-        raw[6 + i] = state[POSE + i]
-        raw[9 + i] = q[i] - ref_raw[k, REF.q + i]
-        raw[12 + i] = state[QD + i] - ref_raw[k, REF.qd + i]
-        raw[15 + i] = state[POSE + i] - ref_raw[k, REF.pose + i]
-        raw[18 + i] = last_action[i]
+        raw[COMPUTED.q + i] = q[i]
+        raw[COMPUTED.qd + i] = state[STATE.qd + i]
+        raw[COMPUTED.pose + i] = state[STATE.pose + i]
+        raw[COMPUTED.q_error + i] = q[i] - ref_raw[k, REF.q + i]
+        raw[COMPUTED.qd_error + i] = state[STATE.qd + i] - ref_raw[k, REF.qd + i]
+        raw[COMPUTED.pose_error + i] = state[STATE.pose + i] - ref_raw[k, REF.pose + i]
+        raw[COMPUTED.last_action + i] = last_action[i]
     n_ref = ref_scaled.shape[1]
-    for j in range(N_HEAD):
-        x = (raw[j] - constants[HEAD + j]) * constants[HEAD + N_HEAD + j]
-        if constants[HEAD + 2 * N_HEAD + j] != 0.0:
+    for j in range(N_COMPUTED):
+        x = ((raw[j] - constants[OBS_CONST.offset + j])
+             * constants[OBS_CONST.inverse_scale + j])
+        if constants[OBS_CONST.asinh + j] != 0.0:
             x = np.arcsinh(x)
         out[j if j < N_MEASURED else n_ref + j] = x
     for j in range(n_ref):

@@ -9,14 +9,20 @@ import pytest
 
 import prs3_env  # noqa: F401  (registers the environments)
 from prs3_env.envs import batch, kernel
-from prs3_env.observation import REF_RAW_ROW
+from prs3_env.observation import (
+    COMPUTED_ROW,
+    OBS_CONSTANTS_ROW,
+    OBS_STATE_ROW,
+    REF_RAW_ROW,
+    VELOCITY_ROW,
+)
 from prs3_env.robot.rows import Place, Row
 from prs3_env.sim.drive import DRIVE_ROW, DRIVE_STATE_ROW, DriveConstants
 from prs3_env.sim.period import ADDRESS_ROW, PLANT_ROW, TRUE_ROW
 
 ROWS = (kernel.CONSTS_ROW, kernel.INTS_ROW, kernel.FLOATS_ROW, kernel.OUT_ROW,
         kernel.REWARD_ROW, kernel.TERMS_ROW, TRUE_ROW, REF_RAW_ROW, DRIVE_ROW, DRIVE_STATE_ROW,
-        ADDRESS_ROW, PLANT_ROW)
+        ADDRESS_ROW, PLANT_ROW, VELOCITY_ROW, OBS_STATE_ROW, COMPUTED_ROW, OBS_CONSTANTS_ROW)
 
 
 def test_a_row_lays_its_places_end_to_end_and_names_them():

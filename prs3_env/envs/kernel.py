@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from prs3_env.action import normalized_volts_into
-from prs3_env.observation import REF, VEL, VEL_Q, observe_into
+from prs3_env.observation import REF, STATE, VELOCITY, observe_into
 from prs3_env.robot.compiled import jit
 from prs3_env.robot.kinematics.forward import SOLVED
 from prs3_env.robot.rows import Place, Row
@@ -306,7 +306,7 @@ def _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw,
         floats[i, FLOAT.saturated] += 1.0
     if failure != NONE:  # diverged: the encoders' last positions stand
         for j in range(3):
-            q_meas[j] = obs_state[i, VEL + VEL_Q + j]
+            q_meas[j] = obs_state[i, STATE.velocity + VELOCITY.q + j]
     else:
         q = np.empty(3)
         for j in range(3):
