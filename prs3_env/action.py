@@ -27,6 +27,7 @@ from prs3_env.robot.compiled import jit
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.dynamics.kernel import KernelConstants, terms_kernel
 from prs3_env.robot.params import RobotParams
+from prs3_env.robot.rows import Place, Row
 
 ACTION_SCALES = ("volts", "normalized")
 
@@ -83,14 +84,13 @@ class NormalizedAction:
         if pose.compression != "linear":
             raise ValueError("NormalizedAction reads the pose field linearly; this layout "
                              f"stores it as {pose.compression!r}")
-        #: what :func:`normalized_volts_into` reads: the constants (:data:`MAP_CONSTANTS`
-        #: values) and the dynamic model's kernel constants
-        self.constants = np.empty(MAP_CONSTANTS)
-        self.constants[POSE_START] = pose.start
-        self.constants[POSE_SCALE:POSE_SCALE + 3] = pose.scale
-        self.constants[POSE_OFFSET:POSE_OFFSET + 3] = pose.offset
-        self.constants[FORCE_PER_VOLT] = params.force_per_volt
-        self.constants[SPAN] = self.span
+        #: what :func:`normalized_volts_into` reads: the constants (:data:`MAP_ROW`) and the
+        #: dynamic model's kernel constants
+        self.constants = MAP_ROW.zeros()
+        for name, value in (("pose_start", pose.start), ("pose_scale", pose.scale),
+                            ("pose_offset", pose.offset),
+                            ("force_per_volt", params.force_per_volt), ("span", self.span)):
+            self.constants[MAP_ROW.slice(name)] = value
         self.dynamics: KernelConstants = self.model._constants()
 
     def hold(self, observation: ArrayLike) -> NDArray[np.float64]:
@@ -122,10 +122,17 @@ class NormalizedAction:
 
 
 # --- the compiled map ----------------------------------------------------------------------------
-# Places in NormalizedAction.constants: where the pose field starts in an observation, its scale
-# and offset, the robot's force per volt [N/V], the span [V].
-POSE_START, POSE_SCALE, POSE_OFFSET, FORCE_PER_VOLT, SPAN = 0, 1, 4, 7, 8
-MAP_CONSTANTS = 9
+#: The map's constants (NormalizedAction.constants).
+MAP_ROW = Row(
+    "the normalised action's constants",
+    Place("pose_start", doc="where the pose field starts in an observation"),
+    Place("pose_scale", 3, doc="the pose field's scale (stored value to m, rad, rad)"),
+    Place("pose_offset", 3, "m, rad, rad", "the pose field's offset"),
+    Place("force_per_volt", unit="N/V", doc="the robot's force per volt"),
+    Place("span", unit="V", doc="volts of one unit of action"),
+)
+MAP = MAP_ROW.at
+MAP_CONSTANTS = MAP_ROW.size
 
 
 @jit
@@ -134,13 +141,13 @@ def normalized_volts_into(constants, geometry, leg_cs, tvec, legs, rod_h, bodies
     """``G(pose) / force_per_volt + span * clip(a, -1, 1)`` [V] into ``out`` for one action and
     the observation it is taken on (its pose decoded as :meth:`ObsLayout.get` decodes it; G
     by the dynamic model's compiled kernel, as :meth:`DynamicModel.gravity` computes it)."""
-    start = int(constants[POSE_START])
+    start = int(constants[MAP.pose_start])
     pose = np.empty(3)
     for j in range(3):
-        pose[j] = (np.float64(observation[start + j]) * constants[POSE_SCALE + j]
-                   + constants[POSE_OFFSET + j])
+        pose[j] = (np.float64(observation[start + j]) * constants[MAP.pose_scale + j]
+                   + constants[MAP.pose_offset + j])
     _, _, g, _ = terms_kernel(geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h,
                               platform_i, pose, np.zeros(3), np.empty((0, 3)), False)
     for j in range(3):
         a = min(max(action[j], -1.0), 1.0)
-        out[j] = g[j] / constants[FORCE_PER_VOLT] + constants[SPAN] * a
+        out[j] = g[j] / constants[MAP.force_per_volt] + constants[MAP.span] * a

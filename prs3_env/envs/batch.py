@@ -26,7 +26,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prs3_env.action import (
-    MAP_CONSTANTS,
     NORMALIZED_SPAN,
     NormalizedAction,
     check_action_scale,
@@ -222,13 +221,20 @@ class EnvBatch:
             self.schedule[i] = plant.schedule(s.compute_delay)
             self.ints[i, INT.latency] = s.action_latency
         self._rows_written = np.zeros(n, dtype=np.int64)
-        na = self.normalized_action
-        # the normalised action's constants, or placeholders of their shapes (never read)
-        self._action_map: tuple[Any, ...] = (
-            (na.constants, *na.dynamics) if na is not None else
-            (np.zeros(MAP_CONSTANTS), np.zeros(8), np.zeros((3, 2)), np.zeros((3, 3)),
-             np.zeros((3, 3, 3)), np.zeros((3, 3)), np.zeros((3, 4)), np.zeros(3),
-             np.zeros((3, 3))))
+        # the normalised action's map: the environments' own, or for volts the same map of
+        # this robot and layout, which the step reads only when the actions are normalised
+        gravity_map = self.normalized_action or NormalizedAction(self.params, self.layout,
+                                                                 self.action_span)
+        self._action_map = kernel.ActionMap(gravity_map.constants, gravity_map.dynamics)
+
+    def arrays(self) -> Any:
+        """The arrays the step reads and writes, by name (:data:`~prs3_env.envs.kernel.
+        StepArrays`): made at each call, so that it always holds the arrays the batch has now
+        (the reference rows grow)."""
+        return kernel.StepArrays(self.consts, self.ints, self.floats, self.addr, self.drive,
+                                 self.pstate, self.schedule, self.pending, self.obs_const,
+                                 self.obs_state, self.ref_scaled, self.ref_raw, self.true,
+                                 self.obs, self.out)
 
     def set_plant(self, i: int, plant: Plant, setting: EnvSettings) -> None:
         """Environment i runs on ``plant`` (another robot as built of the same drawing, or
@@ -434,22 +440,16 @@ class EnvBatch:
             self._write_reference(i)
         self.out[:, _ACTION] = actions
         if self._noisy:
-            self._run(kernel.physics_rows, self.consts, ints, self.floats, self.addr, self.drive,
-                      self.pstate, self.schedule, self.pending, self.true, self.obs, self.out,
-                      *self._action_map)
+            arrays = self.arrays()
+            self._run(kernel.physics_rows, arrays, self._action_map)
             res = self.params.encoder_resolution
             for i in self._noisy:  # the encoders are read only after a period that held
                 if ints[i, INT.active] and ints[i, INT.failure] == kernel.NONE:
                     self.floats[i, _NOISE] = self.rng(i).normal(
                         0.0, self.settings[i].sensor_noise, 3) * res
-            self._run(kernel.measure_rows, self.consts, ints, self.floats, self.obs_const,
-                      self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs,
-                      self.out)
+            self._run(kernel.measure_rows, arrays)
         else:
-            self._run(kernel.step_rows, self.consts, ints, self.floats, self.addr, self.drive,
-                      self.pstate, self.schedule, self.pending, self.obs_const, self.obs_state,
-                      self.ref_scaled, self.ref_raw, self.true, self.obs, self.out,
-                      *self._action_map)
+            self._run(kernel.step_rows, self.arrays(), self._action_map)
         failures = self.failures
         for i in np.flatnonzero(ints[:, INT.failure] * ints[:, INT.active]).tolist():
             failures[i] = self._failure_message(i)
@@ -474,10 +474,7 @@ class EnvBatch:
         if self._noisy:
             self.step(out[:, _ACTION].copy())
             return
-        kernel.step_rows(0, 1, self.consts, ints, self.floats, self.addr, self.drive,
-                         self.pstate, self.schedule, self.pending, self.obs_const,
-                         self.obs_state, self.ref_scaled, self.ref_raw, self.true, self.obs, out,
-                         *self._action_map)
+        kernel.step_rows(0, 1, self.arrays(), self._action_map)
         self.failures[0] = self._failure_message(0) if ints[0, INT.failure] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:

@@ -38,6 +38,7 @@ action queue ``pending`` (N, latency, 3), and the outputs ``true`` (N,
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 
@@ -179,49 +180,55 @@ def reward_terms(rc, error, volts, dac_range, failed, terms):  # pragma: no cove
 
 
 
+#: The arrays of a batch the step reads and writes (:meth:`~prs3_env.envs.batch.EnvBatch.arrays`):
+#: the shared constants, the environments' rows, the plants' rows, the action queue, the
+#: observation builders' constants, state and reference rows, and the outputs.
+StepArrays = namedtuple("StepArrays", (
+    "consts", "ints", "floats", "addr", "drive", "pstate", "schedule", "pending", "obs_const",
+    "obs_state", "ref_scaled", "ref_raw", "true", "obs", "out"))
+#: The normalised action's map (:class:`~prs3_env.action.NormalizedAction`): its constants and
+#: the dynamic model's (a :class:`~prs3_env.robot.dynamics.kernel.KernelConstants`).
+ActionMap = namedtuple("ActionMap", ("constants", "dynamics"))
+
+
 @jit
-def physics_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, true,
-                 obs, out, amap, geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h,
-                 platform_i):  # pragma: no cover
-    """Steps 1-2 for rows lo to hi - 1: ``out[i]``'s ``action`` holds the action (``amap`` and
-    the dynamic model's constants: those of :class:`~prs3_env.action.NormalizedAction`)."""
+def physics_rows(lo, hi, a, action_map):  # pragma: no cover
+    """Steps 1-2 for rows lo to hi - 1 of the arrays ``a`` (:data:`StepArrays`): each row's
+    ``action`` output holds its action (``action_map``: :data:`ActionMap`)."""
     applied = np.empty(3)
+    out, d = a.out, action_map.dynamics
     for i in range(lo, hi):
-        if ints[i, INT.active]:
-            if consts[CONST.normalized] != 0.0:
-                normalized_volts_into(amap, geometry, leg_cs, tvec, legs, rod_h, bodies,
-                                      platform_h, platform_i,
-                                      out[i, OUTPUT.action:OUTPUT.action + 3], obs[i],
+        if a.ints[i, INT.active]:
+            if a.consts[CONST.normalized] != 0.0:
+                normalized_volts_into(action_map.constants, d.geometry, d.leg_cs, d.tvec, d.legs,
+                                      d.rod_h, d.bodies, d.platform_h, d.platform_i,
+                                      out[i, OUTPUT.action:OUTPUT.action + 3], a.obs[i],
                                       out[i, OUTPUT.desired:OUTPUT.desired + 3])
             else:
                 for j in range(3):
                     out[i, OUTPUT.desired + j] = out[i, OUTPUT.action + j]
-            _physics(i, consts, ints, floats, addr, drive, pstate, schedule, pending, true, out,
-                     applied)
+            _physics(i, a.consts, a.ints, a.floats, a.addr, a.drive, a.pstate, a.schedule,
+                     a.pending, a.true, out, applied)
 
 
 @jit
-def measure_rows(lo, hi, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
-                 obs, out):  # pragma: no cover
-    """Steps 3-5 for rows lo to hi - 1, after :func:`physics_rows`."""
+def measure_rows(lo, hi, a):  # pragma: no cover
+    """Steps 3-5 for rows lo to hi - 1 of the arrays ``a``, after :func:`physics_rows`."""
     for i in range(lo, hi):
-        if ints[i, INT.active]:
-            _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
-                     obs, out)
+        if a.ints[i, INT.active]:
+            _measure(i, a.consts, a.ints, a.floats, a.obs_const, a.obs_state, a.ref_scaled,
+                     a.ref_raw, a.true, a.obs, a.out)
 
 
 @jit
-def step_rows(lo, hi, consts, ints, floats, addr, drive, pstate, schedule, pending, obs_const,
-              obs_state, ref_scaled, ref_raw, true, obs, out, amap, geometry, leg_cs, tvec,
-              legs, rod_h, bodies, platform_h, platform_i):  # pragma: no cover
-    """Steps 1-5 for rows lo to hi - 1 (no sensor noise, or noise drawn in advance)."""
+def step_rows(lo, hi, a, action_map):  # pragma: no cover
+    """Steps 1-5 for rows lo to hi - 1 of the arrays ``a`` (no sensor noise, or noise drawn in
+    advance)."""
     for i in range(lo, hi):
-        if ints[i, INT.active]:
-            physics_rows(i, i + 1, consts, ints, floats, addr, drive, pstate, schedule, pending,
-                         true, obs, out, amap, geometry, leg_cs, tvec, legs, rod_h, bodies,
-                         platform_h, platform_i)
-            _measure(i, consts, ints, floats, obs_const, obs_state, ref_scaled, ref_raw, true,
-                     obs, out)
+        if a.ints[i, INT.active]:
+            physics_rows(i, i + 1, a, action_map)
+            _measure(i, a.consts, a.ints, a.floats, a.obs_const, a.obs_state, a.ref_scaled,
+                     a.ref_raw, a.true, a.obs, a.out)
 
 
 @jit
