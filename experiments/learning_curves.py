@@ -69,6 +69,7 @@ FORMAT = 2
 EVAL_SEED_BASE = 3_000_000     # held-out references: far from training and other evaluations
 GOAL_RMS = 1e-3                # m: the goal, under 1 mm RMS slider error with no failure
 GOAL_SEED_FRACTION = 2 / 3     # the goal is met when this share of the seeds reach it
+GOAL_MIN_SEEDS = 3             # ... of at least this many seeds; fewer are not judged
 ALGOS = ("ppo", "sac", "td3")
 BUDGETS = {"ppo": 200_000, "sac": 100_000, "td3": 100_000}   # training steps
 #: The runs by default: every algorithm on tracking, PPO on point to point.
@@ -501,7 +502,8 @@ def summarize(doc: dict[str, Any]) -> dict[str, Any]:
             entry.update({
                 "seeds": [p["seed"] for p in mine], "timesteps": mine[0]["timesteps"],
                 "seeds_reaching_goal": reached,
-                "goal_met": bool(reached >= math.ceil(GOAL_SEED_FRACTION * len(mine) - 1e-9)),
+                "goal_met": (None if len(mine) < GOAL_MIN_SEEDS else
+                             bool(reached >= math.ceil(GOAL_SEED_FRACTION * len(mine) - 1e-9))),
                 "steps_to_goal": [p["steps_to_goal"] for p in mine],
                 "curve": {"timesteps": [c["timesteps"] for c in mine[0]["curve"][:n]],
                           "median_m": np.median(rms, axis=0).tolist(),
@@ -532,6 +534,14 @@ def _interval(entry: dict[str, Any]) -> str:
     return f"{_mm(entry['iqm_rms_m'])} [{_mm(ci['low'])}, {_mm(ci['high'])}]"
 
 
+def _verdict(goal_met: bool | None, n_runs: int) -> str:
+    """The goal's verdict as the page writes it; fewer than GOAL_MIN_SEEDS seeds are not
+    judged."""
+    if goal_met is None:
+        return f"not judged ({n_runs} of {GOAL_MIN_SEEDS} seeds run)"
+    return "yes" if goal_met else "no"
+
+
 def markdown(doc: dict[str, Any]) -> str:
     """The page: per task, a table per run, the aggregate per algorithm and the reference
     lines; every number from :func:`summarize` of the document."""
@@ -546,7 +556,8 @@ def markdown(doc: dict[str, Any]) -> str:
         f"on), {s['eval_episodes']} every {s['eval_every']} steps, "
         f"{s['final_episodes']} at the end; RMS slider error of the true positions over "
         "each episode's steps. Goal: under 1 mm with no failure; met when at least two "
-        "thirds of the seeds (2 of 3) reach it in the final evaluation. Figure: "
+        "thirds of the seeds (2 of 3) reach it in the final evaluation; with fewer than "
+        f"{GOAL_MIN_SEEDS} seeds it is not judged. Figure: "
         "[learning_curves.png](learning_curves.png).\n"]
     for task, entry in summary.items():
         ids = TASKS[task]
@@ -570,7 +581,7 @@ def markdown(doc: dict[str, Any]) -> str:
                          f"{a['n_episodes'] // a['n_runs']} | {_interval(a)} | "
                          f"{_mm(a['median_rms_m'])} | {a['failures']} | "
                          f"{a['seeds_reaching_goal']} / {a['n_runs']} | "
-                         f"{'yes' if a['goal_met'] else 'no'} |")
+                         f"{_verdict(a['goal_met'], a['n_runs'])} |")
         for policy, r in entry["references"].items():
             parts.append(f"| {REFERENCE_LABELS[policy]} (`{r['env_id']}`) | - | 1 x "
                          f"{r['n_episodes']} | {_interval(r)} | {_mm(r['median_rms_m'])} | "

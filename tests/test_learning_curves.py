@@ -139,6 +139,18 @@ def check_page(doc: dict, md: str) -> None:
     assert lc.markdown(doc) == md
 
 
+def test_fewer_than_three_seeds_are_not_judged():
+    """One seed that reaches the goal is not "2 of 3": the page says the goal is not judged."""
+    whole = synthetic_document()
+    one = [r for r in whole["runs"] if r["spec"]["task"] == "tracking"
+           and r["spec"]["algo"] == "ppo"][:1]
+    doc = lc.document(one + whole["references"], list(lc.TASKS), "one seed", whole["settings"],
+                      60.0)
+    ppo = doc["summary"]["tracking"]["algorithms"]["ppo"]
+    assert ppo["seeds_reaching_goal"] == 1 and ppo["goal_met"] is None
+    assert "| 1 / 1 | not judged (1 of 3 seeds run) |" in lc.markdown(doc)
+
+
 def test_the_page_is_rendered_from_the_json_alone(tmp_path):
     paths = lc.save(synthetic_document(), tmp_path)
     doc = json.loads(paths["json"].read_text())
