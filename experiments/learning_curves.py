@@ -624,7 +624,8 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
             ax.fill_between(c["timesteps"], 1e3 * np.array(c["min_m"]),
                             1e3 * np.array(c["max_m"]), color=colour, alpha=0.15, lw=0)
             ax.plot(c["timesteps"], 1e3 * np.array(c["median_m"]), color=colour, lw=2,
-                    label=f"{algo.upper()} (median of {a['n_runs']} seeds; final IQM "
+                    label=f"{algo.upper()} (median of {a['n_runs']} "
+                          f"seed{'s' if a['n_runs'] != 1 else ''}; final IQM "
                           + (f"{_mm(a['iqm_rms_m'], 2)} mm)" if a["iqm_rms_m"] != "inf"
                              else "infinite: failures)"))
         for policy, r in entry["references"].items():
@@ -707,7 +708,7 @@ def merge(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     workers = [doc["settings"].get("workers") for doc in docs]
     merged = {**first, "command": "; ".join(dict.fromkeys(doc["command"] for doc in docs)),
               "settings": {**first["settings"],
-                           "workers": " and ".join(str(w) for w in dict.fromkeys(workers))},
+                           "workers": " and ".join(dict.fromkeys(str(w) for w in workers))},
               "tasks": tasks,
               "task_ids": {t: d["task_ids"][t] for d in docs for t in d["tasks"]},
               "wall_time_s": sum(doc["wall_time_s"] for doc in docs),

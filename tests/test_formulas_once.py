@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ast
 from collections.abc import Callable
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -110,23 +111,30 @@ FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
 }
 
 
+@cache
+def trees() -> tuple[tuple[str, ast.Module], ...]:
+    """Every module of the kit, parsed once: (path from the repository's root, syntax tree)."""
+    out = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            out.append((rel, ast.parse(path.read_text(), filename=rel)))
+    return tuple(out)
+
+
 def where(pattern: Callable[[ast.AST], bool]) -> set[str]:
     """``path:function`` of every function of the kit that contains ``pattern`` (``path:`` for
     module level)."""
     found: set[str] = set()
-    for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            rel = path.relative_to(ROOT).as_posix()
-            tree = ast.parse(path.read_text(), filename=rel)
-
-            stack: list[tuple[ast.AST, str]] = [(tree, "")]
-            while stack:
-                node, function = stack.pop()
-                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-                    function = node.name
-                if pattern(node):
-                    found.add(f"{rel}:{function}")
-                stack.extend((child, function) for child in ast.iter_child_nodes(node))
+    for rel, tree in trees():
+        stack: list[tuple[ast.AST, str]] = [(tree, "")]
+        while stack:
+            node, function = stack.pop()
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                function = node.name
+            if pattern(node):
+                found.add(f"{rel}:{function}")
+            stack.extend((child, function) for child in ast.iter_child_nodes(node))
     return found
 
 
