@@ -62,8 +62,10 @@ TEST_WORKERS ?= 2
 test: venv
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
+# The fast tier: pure functions and contracts (tests/conftest.py's FAST_MODULES), under a
+# minute; `make test` runs everything.
 test-fast: venv
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "fast and not slow"
 
 lint: venv
 	$(BIN)/ruff check .

@@ -1,6 +1,8 @@
-"""Shared test set-up: headless rendering must be chosen before mujoco is imported."""
+"""Shared test set-up: headless rendering must be chosen before mujoco is imported, and the
+fast tier (``make test-fast``) is marked here."""
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -13,3 +15,35 @@ from prs3_env.robot.params import RobotParams  # noqa: E402
 def robot() -> RobotParams:
     """The bundled robot file."""
     return RobotParams.default()
+
+
+#: The fast tier (``make test-fast``: ``-m "fast and not slow"``): the modules of pure
+#: functions and contracts whose tests take a few seconds each file (junit timings of a
+#: fresh-clone CI run, 2026-12-18). A module joins when its tests are quick and need no long
+#: simulation; ``make test`` runs every test either way.
+FAST_MODULES = frozenset({
+    "test_agent_files", "test_as_built", "test_baselines", "test_divergence", "test_drive",
+    "test_env_options", "test_formulas_once", "test_hw_cards", "test_hw_realtime",
+    "test_hw_safety", "test_identification_reliability", "test_kinematics", "test_laws",
+    "test_observation", "test_paper_prose", "test_params", "test_period_kernel", "test_plant",
+    "test_protocol", "test_readme", "test_references", "test_rows", "test_run_log",
+    "test_security", "test_sensors", "test_signals", "test_statistics", "test_tuning",
+    "test_wait_for",
+})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of :data:`FAST_MODULES` ``fast``."""
+    for item in items:
+        module = getattr(item, "module", None)
+        if module is not None and module.__name__.rsplit(".", 1)[-1] in FAST_MODULES:
+            item.add_marker(pytest.mark.fast)
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """A run of the fast tier (a ``-m`` expression that names ``fast``) collects only its
+    modules: importing the others (torch, stable-baselines3) costs seconds."""
+    if ("fast" in (config.getoption("markexpr") or "") and collection_path.suffix == ".py"
+            and collection_path.name.startswith("test_")):
+        return collection_path.stem not in FAST_MODULES
+    return None
