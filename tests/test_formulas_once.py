@@ -152,7 +152,7 @@ def test_the_recogniser_finds_a_second_copy():
               count_centre: "off + (n.astype(np.float64) + 0.5) * params.encoder_resolution",
               dac_rounding: "round(x / lsb)",
               reward_kernel: "x / (1.0 + x)",
-              residual_sum: "volts = volts + base if False else base + to_volts(action, b)"}
+              residual_sum: "base + to_volts(action, bound)"}
     for pattern, text in copies.items():
         assert any(pattern(n) for n in ast.walk(ast.parse(text))), text
 

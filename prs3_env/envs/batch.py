@@ -54,7 +54,7 @@ from prs3_env.sim.plant import Plant, PlantPerturbation
 
 ReferenceSource = Reference | Callable[[RobotParams, np.random.Generator], Reference]
 RESET_OPTIONS = ("reference", "initial_pose", "perturbation")
-#: The reward's terms in ``info``, in :data:`~prs3_env.envs.OUTPUT.terms`' order: they sum to
+#: The reward's terms in ``info``, in the order of the output row's ``terms`` place: they sum to
 #: the reward exactly.
 REWARD_TERMS = cast(tuple[str, ...], kernel.OUT_ROW.place("terms").info)
 #: The rows whose places with an ``info`` key ``info`` reports, in its order: the true state,
