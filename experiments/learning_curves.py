@@ -3,14 +3,18 @@ PPO, SAC and TD3 at their default hyperparameters, several seeds each, learning 
 rliable-style aggregates, with holding still and Paden-Panja measured beside them.
 
     python -m experiments.learning_curves [--tasks tracking point_to_point]
-        [--algos ppo sac td3] [--seeds 0 1 2] [--ppo-steps 200000] [--sac-steps 100000]
-        [--td3-steps 100000] [--eval-every 10000] [--eval-episodes 3] [--final-episodes 10]
+        [--algos ppo sac td3 td3_noise] [--seeds 0 1 2] [--ppo-steps 200000]
+        [--sac-steps 100000] [--td3-steps 100000] [--td3-noise-steps 100000]
+        [--eval-every 10000] [--eval-episodes 3] [--final-episodes 10]
         [--episode-steps N] [--workers 2] [--out docs/results]
 
 Each run is what an RL researcher would try first: ``PPO("MlpPolicy", env)`` (or SAC, TD3) on
 ``Monitor(gym.make(id))`` with whatever defaults the id has (no observation or reward
-normalisation, no tuning; ``device="cpu"``, one torch thread per run). The runs (by default:
-PPO, SAC and TD3 on ``PRS3-TrackNormalized-v0``, PPO on ``PRS3-PointToPointNormalized-v0``;
+normalisation, no tuning; ``device="cpu"``, one torch thread per run). One more learner,
+``td3_noise``, is TD3 with the exploration noise its authors publish, N(0, 0.1)
+(:data:`TD3_EXPLORATION_STD`), labelled so on the page: stable-baselines3's TD3 explores with
+no noise by default. The runs (by default: PPO, SAC, TD3 and ``td3_noise`` on
+``PRS3-TrackNormalized-v0``, PPO on ``PRS3-PointToPointNormalized-v0``;
 ``--algos`` runs the algorithms it names on every task of ``--tasks``) go in ``--workers``
 parallel processes, one core each.
 
@@ -70,10 +74,36 @@ EVAL_SEED_BASE = 3_000_000     # held-out references: far from training and othe
 GOAL_RMS = 1e-3                # m: the goal, under 1 mm RMS slider error with no failure
 GOAL_SEED_FRACTION = 2 / 3     # the goal is met when this share of the seeds reach it
 GOAL_MIN_SEEDS = 3             # ... of at least this many seeds; fewer are not judged
-ALGOS = ("ppo", "sac", "td3")
-BUDGETS = {"ppo": 200_000, "sac": 100_000, "td3": 100_000}   # training steps
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """A learner of the benchmark: its stable-baselines3 class, its label on the page, its
+    training budget [steps] and its exploration noise's std in normalised action units (None:
+    the class's own default, which for TD3 is no noise at all)."""
+
+    sb3_class: str
+    label: str
+    budget: int
+    action_noise_std: float | None = None
+
+
+#: TD3's exploration noise as its authors publish it (Fujimoto et al. 2018, N(0, 0.1) on an
+#: action in [-1, 1]) and as the RL Zoo and stable-baselines3's docs set it: SB3's class
+#: default is no noise, with which the deterministic actor saturates within 1000 steps here
+#: (docs/agents.md), so the page shows both.
+TD3_EXPLORATION_STD = 0.1
+ALGORITHMS = {
+    "ppo": Algorithm("PPO", "PPO", 200_000),
+    "sac": Algorithm("SAC", "SAC", 100_000),
+    "td3": Algorithm("TD3", "TD3", 100_000),
+    "td3_noise": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}) exploration", 100_000,
+                           TD3_EXPLORATION_STD),
+}
+ALGOS = tuple(ALGORITHMS)
+BUDGETS = {name: a.budget for name, a in ALGORITHMS.items()}   # training steps
 #: The runs by default: every algorithm on tracking, PPO on point to point.
-DEFAULT_PLAN = {"tracking": ("ppo", "sac", "td3"), "point_to_point": ("ppo",)}
+DEFAULT_PLAN = {"tracking": ("ppo", "sac", "td3", "td3_noise"), "point_to_point": ("ppo",)}
 BOOTSTRAP_RESAMPLES = 9999
 LEVEL = 0.95
 IQM_CUT = 0.25                 # the interquartile mean trims a quarter from each end
@@ -264,6 +294,22 @@ def progress_line(spec: RunSpec, record: dict[str, Any], elapsed_s: float) -> st
             f"failed, {elapsed_s / 60:.1f} min")
 
 
+def make_model(algo: str, env: gym.Env, seed: int) -> Any:
+    """``algo``'s stable-baselines3 model on ``env`` with its class's defaults, plus the
+    exploration noise the algorithm names (:class:`Algorithm`); ``device="cpu"``."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    algorithm = ALGORITHMS[algo]
+    extra: dict[str, Any] = {}
+    if algorithm.action_noise_std is not None:
+        n = int(np.prod(env.action_space.shape))
+        extra["action_noise"] = NormalActionNoise(np.zeros(n),
+                                                  np.full(n, algorithm.action_noise_std))
+    return getattr(sb3, algorithm.sb3_class)("MlpPolicy", env, seed=seed, device="cpu",
+                                             verbose=0, **extra)
+
+
 def train_and_evaluate(spec: RunSpec, progress: Callable[[str], None] | None = None
                        ) -> dict[str, Any]:
     """One run with stable-baselines3's defaults: its curve, final evaluation, wall times;
@@ -271,14 +317,11 @@ def train_and_evaluate(spec: RunSpec, progress: Callable[[str], None] | None = N
     from agents.training import set_torch_threads
 
     set_torch_threads(1)  # before torch loads: one core per run, subnormals flushed
-    import stable_baselines3 as sb3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.monitor import Monitor
-
-    classes = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
     env = Monitor(make_env(spec.env_id, spec.episode_steps))
     eval_env = make_env(spec.env_id, spec.episode_steps)
-    model = classes[spec.algo]("MlpPolicy", env, seed=spec.seed, device="cpu", verbose=0)
+    model = make_model(spec.algo, env, spec.seed)
     failed: list[str] = []
     curve: list[dict[str, Any]] = []
     eval_time = [0.0]
@@ -529,6 +572,11 @@ def _mm(v: float | str | None, digits: int = 3) -> str:
     return "fail" if not math.isfinite(value) else f"{1e3 * value:.{digits}f}"
 
 
+def _label(algo: str) -> str:
+    """An algorithm's name on the page (a key unknown to this version: itself, upper case)."""
+    return ALGORITHMS[algo].label if algo in ALGORITHMS else algo.upper()
+
+
 def _interval(entry: dict[str, Any]) -> str:
     ci = entry["iqm_interval_m"]
     return f"{_mm(entry['iqm_rms_m'])} [{_mm(ci['low'])}, {_mm(ci['high'])}]"
@@ -567,7 +615,7 @@ def markdown(doc: dict[str, Any]) -> str:
                      "steps/s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for p in entry["runs"]:
             f = p["final"]
-            parts.append(f"| {p['algo'].upper()} | {p['seed']} | {p['trained_steps']} | "
+            parts.append(f"| {_label(p['algo'])} | {p['seed']} | {p['trained_steps']} | "
                          f"{_mm(f['rms_error_m'])} | {f['failures']} / {f['episodes']} | "
                          f"{p['steps_to_goal'] if p['steps_to_goal'] is not None else 'never'}"
                          f" | {p['training_episodes']} ({p['training_failures']}) | "
@@ -577,7 +625,7 @@ def markdown(doc: dict[str, Any]) -> str:
                      "| median [mm] | failures | seeds reaching the goal | goal met |\n"
                      "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
         for algo, a in entry["algorithms"].items():
-            parts.append(f"| {algo.upper()} | {a['timesteps']} | {a['n_runs']} x "
+            parts.append(f"| {_label(algo)} | {a['timesteps']} | {a['n_runs']} x "
                          f"{a['n_episodes'] // a['n_runs']} | {_interval(a)} | "
                          f"{_mm(a['median_rms_m'])} | {a['failures']} | "
                          f"{a['seeds_reaching_goal']} / {a['n_runs']} | "
@@ -607,7 +655,8 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     summary = summarize(doc)
-    colours = {"ppo": "tab:blue", "sac": "tab:orange", "td3": "tab:green"}
+    colours = {"ppo": "tab:blue", "sac": "tab:orange", "td3": "tab:green",
+               "td3_noise": "tab:purple"}
     styles = {ZERO_ACTION: ("0.45", ":"), PADEN_PANJA: ("k", "-.")}
     fig, axes = plt.subplots(1, len(summary), figsize=(6.2 * len(summary), 4.4), squeeze=False)
     for ax, (task, entry) in zip(axes[0], summary.items(), strict=True):
@@ -624,7 +673,7 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
             ax.fill_between(c["timesteps"], 1e3 * np.array(c["min_m"]),
                             1e3 * np.array(c["max_m"]), color=colour, alpha=0.15, lw=0)
             ax.plot(c["timesteps"], 1e3 * np.array(c["median_m"]), color=colour, lw=2,
-                    label=f"{algo.upper()} (median of {a['n_runs']} "
+                    label=f"{_label(algo)} (median of {a['n_runs']} "
                           f"seed{'s' if a['n_runs'] != 1 else ''}; final IQM "
                           + (f"{_mm(a['iqm_rms_m'], 2)} mm)" if a["iqm_rms_m"] != "inf"
                              else "infinite: failures)"))
@@ -764,12 +813,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
     parser.add_argument("--algos", nargs="+", choices=ALGOS, default=None,
-                        help="run these on every task (default: PPO, SAC and TD3 on tracking, "
+                        help="run these on every task (default: PPO, SAC, TD3 and td3_noise on "
+                             "tracking, "
                              "PPO on point to point)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     for algo in ALGOS:
-        parser.add_argument(f"--{algo}-steps", type=int, default=BUDGETS[algo],
-                            help=f"{algo.upper()}'s training steps (default {BUDGETS[algo]})")
+        parser.add_argument(f"--{algo.replace('_', '-')}-steps", type=int, default=BUDGETS[algo],
+                            help=f"{ALGORITHMS[algo].label}'s training steps (default "
+                                 f"{BUDGETS[algo]})")
     parser.add_argument("--eval-every", type=int, default=10_000, help="training steps")
     parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--final-episodes", type=int, default=10)

@@ -180,8 +180,24 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
     env.close()
 
 
+def test_td3_noise_is_td3_with_the_published_exploration_and_td3_has_none():
+    import gymnasium as gym
+
+    env = gym.make(lc.TASKS["tracking"].normalized)
+    plain, noisy = (lc.make_model(a, env, seed=0) for a in ("td3", "td3_noise"))
+    env.close()
+    assert type(plain).__name__ == type(noisy).__name__ == "TD3"
+    assert plain.action_noise is None   # stable-baselines3's default: no exploration at all
+    assert np.array_equal(noisy.action_noise._mu, np.zeros(3))
+    assert np.array_equal(noisy.action_noise._sigma, np.full(3, 0.1))  # normalised units
+    assert lc.ALGORITHMS["td3_noise"].label == "TD3 + N(0, 0.1) exploration"
+    # everything else is the class's default
+    assert (noisy.learning_rate, noisy.batch_size, noisy.learning_starts) == \
+        (plain.learning_rate, plain.batch_size, plain.learning_starts)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", lc.ALGOS)
+@pytest.mark.parametrize("algo", sorted({a.sb3_class.lower() for a in lc.ALGORITHMS.values()}))
 def test_the_evaluation_acts_as_the_models_own_deterministic_predict(algo):
     import gymnasium as gym
     import stable_baselines3 as sb3
