@@ -43,6 +43,7 @@ many register writes and how much simulated time it lasted.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -158,6 +159,7 @@ class CardEmulator(PortIO):
         self._frozen: list[int | None] = [None, None, None]
         self._reset_held = 0
         self._latch = [0, 0, 0]
+        self._registers_of: tuple[tuple[Any, ...], NDArray[np.int64]] | None = None
         self.pcl_registers: dict[int, int] = {}
         self._check_unsafe()
         # what the amplifiers have been given since the present period began
@@ -306,9 +308,21 @@ class CardEmulator(PortIO):
                 c[ch] = live
         return c
 
+    def _encoder_state(self) -> tuple[Any, ...]:
+        """Everything the registers are a function of: the sliders' positions, the wiring and
+        the counters' own state."""
+        return (self.plant.q.tobytes(), self.q_home.tobytes(), tuple(self.encoder_sign),
+                tuple(self.encoder_map), tuple(self.encoder_scale), tuple(self._acc),
+                tuple(self._ref), tuple(self._mode), tuple(self._frozen), self._reset_held)
+
     def registers(self) -> NDArray[np.int64]:
-        """The 24-bit register values now (wrapped counts)."""
-        return sensors.wrap_counts(self.params, self.counts())
+        """The 24-bit register values now (wrapped counts), a new array. A driver reads them
+        a byte at a time, a dozen reads per sample with the plant still: they are computed
+        once per state (:meth:`_encoder_state`)."""
+        state = self._encoder_state()
+        if self._registers_of is None or self._registers_of[0] != state:
+            self._registers_of = (state, sensors.wrap_counts(self.params, self.counts()))
+        return self._registers_of[1].copy()
 
     def _rebase(self, ch: int) -> None:
         """Keep channel ch's count where it is from now on (before its mode or origin changes)."""

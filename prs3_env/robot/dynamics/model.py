@@ -74,13 +74,16 @@ class DynamicModel:
     source: str = "ground truth"
     metadata: dict[str, Any] | None = None
     _kernel: KernelConstants | None = field(init=False, repr=False, compare=False)
+    _drives: dict[str, NDArray[np.float64]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        values = np.asarray(self.values, dtype=float)
+        values = np.array(self.values, dtype=float)  # its own copy, read-only: the caches
         if values.shape != (self.base.rank,) or not np.all(np.isfinite(values)):
             raise ValueError(f"DynamicModel.values must be {self.base.rank} finite numbers")
+        values.flags.writeable = False  # below are functions of it
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "_kernel", None)
+        object.__setattr__(self, "_drives", {})
 
     @classmethod
     def from_params(cls, params: RobotParams) -> DynamicModel:
@@ -161,14 +164,19 @@ class DynamicModel:
         return fv * qd + fc * np.sign(qd)
 
     def _drive(self, kind: str) -> NDArray:
-        """Per-axis drive parameter from the base parameters (0 if it was not identifiable)."""
-        names = standard_parameter_names()
-        out = np.zeros(3)
-        for i in range(3):
-            j = names.index(f"drive{i}.{kind}")
-            hit = np.flatnonzero(self.base.independent == j)
-            if len(hit):
-                out[i] = self.values[hit[0]]
+        """Per-axis drive parameter from the base parameters (0 if it was not identifiable),
+        found once per model (a read-only array)."""
+        out = self._drives.get(kind)
+        if out is None:
+            names = standard_parameter_names()
+            out = np.zeros(3)
+            for i in range(3):
+                j = names.index(f"drive{i}.{kind}")
+                hit = np.flatnonzero(self.base.independent == j)
+                if len(hit):
+                    out[i] = self.values[hit[0]]
+            out.flags.writeable = False
+            self._drives[kind] = out
         return out
 
     # --- volts -----------------------------------------------------------------------------

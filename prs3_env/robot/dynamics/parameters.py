@@ -16,6 +16,7 @@ from the robot file's values; the simulator builds its bodies from the same valu
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -35,6 +36,7 @@ N_STANDARD = len(BODIES) * len(INERTIAL) + 3 * len(DRIVE)
 CARRIAGE_HALF_EXTENTS = (0.025, 0.04, 0.03)
 
 
+@functools.cache
 def standard_parameter_names() -> tuple[str, ...]:
     """Names of the 79 standard parameters, in regressor column order (``body.param``)."""
     names = [f"{b}.{p}" for b in BODIES for p in INERTIAL]
@@ -42,6 +44,7 @@ def standard_parameter_names() -> tuple[str, ...]:
     return tuple(names)
 
 
+@functools.cache
 def standard_parameter_units() -> tuple[str, ...]:
     """SI units of the 79 standard parameters, in regressor column order."""
     units = [u for _ in BODIES for u in INERTIAL_UNITS]
