@@ -55,17 +55,18 @@ agents-compare: venv
 simulate: venv
 	$(BIN)/prs3 simulate
 
-# The suite runs in two processes (pytest-xdist), a test file per process at a time: the
+# The suite runs in two processes (pytest-xdist), a test at a time, the tests of a module
+# that shares a module-scoped fixture together (tests/conftest.py): the
 # tests inject their clocks, so sharing the cores changes no verdict, only the wall time.
 TEST_WORKERS ?= 2
 
 test: venv
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # The fast tier: pure functions and contracts (tests/conftest.py's FAST_MODULES), under a
 # minute; `make test` runs everything.
 test-fast: venv
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "fast and not slow"
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "fast and not slow"
 
 lint: venv
 	$(BIN)/ruff check .

@@ -32,12 +32,25 @@ FAST_MODULES = frozenset({
 })
 
 
+def _shares_a_module_fixture(item: pytest.Item) -> bool:
+    """Whether ``item`` uses a module-scoped fixture (an identification, a trained agent)."""
+    info = getattr(item, "_fixtureinfo", None)
+    return info is not None and any(d.scope == "module" for defs in
+                                    info.name2fixturedefs.values() for d in defs)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark the tests of :data:`FAST_MODULES` ``fast``."""
+    """Mark the tests of :data:`FAST_MODULES` ``fast``; keep the tests of a module that
+    shares a module-scoped fixture in one ``xdist_group`` (``--dist loadgroup`` then builds
+    the fixture once, in one process, and hands out every other test on its own)."""
     for item in items:
         module = getattr(item, "module", None)
-        if module is not None and module.__name__.rsplit(".", 1)[-1] in FAST_MODULES:
+        if module is None:
+            continue
+        if module.__name__.rsplit(".", 1)[-1] in FAST_MODULES:
             item.add_marker(pytest.mark.fast)
+        if _shares_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(module.__name__))
 
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
