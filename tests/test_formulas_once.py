@@ -14,7 +14,13 @@ The formulas and how each is recognised in the syntax tree:
   :func:`prs3_env.envs.kernel.reward_terms`;
 * residual RL's command, a baseline's volts plus ``to_volts`` of the learned action: only in
   :func:`agents.policy.residual_volts` (training's wrapper, the batched vector environment and
-  a trained agent call it).
+  a trained agent call it);
+* the kinematics (:mod:`prs3_env.robot.kinematics.motion`, compiled): the parasitic yaw
+  ``atan2(sin pitch sin roll, cos pitch + cos roll)`` only in ``parasitic_yaw_of``; a rod's
+  reach ``l^2 - w^2`` only in ``reach_of``, and in the two places of the dynamics kernel that
+  still write the velocity map and the velocity-product term in their own arrays (``_bias``,
+  ``terms_kernel``: the next step, named here so that no third copy appears); the generic
+  one-pose-or-many helpers that wrote the rates a second time are gone.
 
 A second test checks the homes behave as the formulas say, so that the check is not met by
 a home that computes something else.
@@ -99,6 +105,20 @@ def residual_sum(node: ast.AST) -> bool:
                     for t in (node.left, node.right)))
 
 
+def parasitic_yaw(node: ast.AST) -> bool:
+    """``atan2(a, b + c)`` (``arctan2`` too): the yaw the leg planes force."""
+    return (isinstance(node, ast.Call) and _name(node.func) in ("atan2", "arctan2")
+            and len(node.args) == 2 and isinstance(node.args[1], ast.BinOp)
+            and isinstance(node.args[1].op, ast.Add))
+
+
+def rod_reach(node: ast.AST) -> bool:
+    """``... - w * w``: a rod's reach at its sphere's offset w from the guide."""
+    return (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Sub)
+            and isinstance(node.right, ast.BinOp) and isinstance(node.right.op, ast.Mult)
+            and _name(node.right.left) == _name(node.right.right) == "w")
+
+
 FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
     "a floor with a guard (an encoder count, a run's periods)":
         (floor_with_guard, {"prs3_env/robot/sensors.py:count_of",
@@ -108,7 +128,21 @@ FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
     "the tracking reward's kernel": (reward_kernel, {"prs3_env/envs/kernel.py:reward_terms"}),
     "residual RL's baseline plus correction":
         (residual_sum, {"agents/policy.py:residual_volts"}),
+    "the parasitic yaw": (parasitic_yaw, {"prs3_env/robot/kinematics/motion.py:parasitic_yaw_of"}),
+    "a rod's reach": (rod_reach, {"prs3_env/robot/kinematics/motion.py:reach_of",
+                                  "prs3_env/robot/dynamics/kernel.py:_bias",
+                                  "prs3_env/robot/dynamics/kernel.py:terms_kernel"}),
 }
+
+#: The second copies of the kinematics that are gone (module, name), and a module that is gone.
+GONE = (("prs3_env/robot/kinematics/geometry.py", "platform_frame"),
+        ("prs3_env/robot/kinematics/geometry.py", "rotation_entries"),
+        ("prs3_env/robot/kinematics/geometry.py", "sphere_points"),
+        ("prs3_env/robot/kinematics/rates.py", "_rate_setup"),
+        ("prs3_env/robot/kinematics/rates.py", "_motion"),
+        ("prs3_env/robot/kinematics/rates.py", "_velocity_map"),
+        ("prs3_env/robot/kinematics/trajectory.py", "_motion"),
+        ("prs3_env/robot/kinematics/trajectory.py", "_row"))
 
 
 @cache
@@ -146,13 +180,22 @@ def test_each_formula_is_written_once(formula):
         f"{sorted(homes)}; call the home instead")
 
 
+def test_the_second_copies_of_the_kinematics_are_gone():
+    defined = {(rel, n.name) for rel, tree in trees() for n in ast.walk(tree)
+               if isinstance(n, ast.FunctionDef)}
+    assert sorted(set(GONE) & defined) == []
+    assert not (ROOT / "prs3_env/robot/kinematics/_backend.py").exists()
+
+
 def test_the_recogniser_finds_a_second_copy():
     """Each recogniser matches the copies that were there before they were made one."""
     copies = {floor_with_guard: "int(np.floor(x + 1e-9))",
               count_centre: "off + (n.astype(np.float64) + 0.5) * params.encoder_resolution",
               dac_rounding: "round(x / lsb)",
               reward_kernel: "x / (1.0 + x)",
-              residual_sum: "base + to_volts(action, bound)"}
+              residual_sum: "base + to_volts(action, bound)",
+              parasitic_yaw: "m.atan2(m.sin(pitch) * m.sin(roll), m.cos(pitch) + m.cos(roll))",
+              rod_reach: "disc = l2 - w * w"}
     for pattern, text in copies.items():
         assert any(pattern(n) for n in ast.walk(ast.parse(text))), text
 
@@ -183,3 +226,28 @@ def test_the_homes_compute_their_formulas():
     assert codes[-3] == zero and sensors.dac_output(p, volts[-3:-2])[0] == 0.0
     assert periods_in(3.0, 0.01) == 300 and periods_in(3.004, 0.01) == 300
     assert periods_in(0.3, 0.1) == 3  # 0.3 / 0.1 is 2.9999999999999996 in floating point
+
+
+def test_the_kinematics_homes_compute_their_formulas():
+    """The compiled kinematics against the formulas written out here in numpy: the parasitic
+    yaw (eq. 7), the slider positions of the corrected eqs. 8-10, and the conditioning as the
+    ratio of the extreme singular values of ``J diag(1, 1/h, 1/h)`` (numpy's SVD)."""
+    from prs3_env.robot import kinematics as kin
+
+    p = RobotParams.default()
+    rng = np.random.default_rng(11)
+    pose = np.array(p.home_pose) + rng.uniform(-1, 1, (200, 3)) * [0.03, 0.2, 0.2]
+    roll, pitch = pose[:, 1], pose[:, 2]
+    yaw = np.arctan2(np.sin(pitch) * np.sin(roll), np.cos(pitch) + np.cos(roll))
+    np.testing.assert_allclose(kin.parasitic_yaw(roll, pitch), yaw, rtol=0, atol=1e-15)
+    fp = kin.full_pose(p, pose)
+    u, _ = kin.leg_frames(p)
+    spheres = fp.position[:, None, :] + p.platform_radius * np.einsum("nij,kj->nki",
+                                                                       fp.rotation, u)
+    w = np.einsum("nkj,kj->nk", spheres, u) - p.base_radius
+    q = spheres[:, :, 2] - np.sqrt(p.rod_length ** 2 - w * w)
+    np.testing.assert_allclose(kin.inverse(p, pose, check_stroke=False), q, rtol=0, atol=1e-14)
+    hinv = 1.0 / p.platform_radius
+    sv = np.linalg.svd(kin.jacobian(p, pose) * [1.0, hinv, hinv], compute_uv=False)
+    ev = kin.evaluate_workspace(p, pose)
+    np.testing.assert_allclose(ev.conditioning, sv[:, -1] / sv[:, 0], rtol=1e-12)

@@ -31,6 +31,7 @@ KERNEL_MODULES = (
     "robot/compiled.py",
     "robot/rows.py",
     "robot/kinematics/forward.py",
+    "robot/kinematics/motion.py",
     "robot/kinematics/trajectory.py",
     "robot/sensors.py",
     "robot/dynamics/kernel.py",

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from prs3_env.robot.dynamics.parameters import leg_frame
-from prs3_env.robot.kinematics import leg_angles, leg_frames
+from prs3_env.robot.kinematics import leg_angles, leg_frames, motion
+from prs3_env.robot.kinematics.motion import BASE_RADIUS, ROD_LENGTH
 from prs3_env.robot.params import RobotParams
 
 
@@ -36,15 +37,15 @@ class _JitOptions(TypedDict):
 
 _JIT: _JitOptions = {"cache": True, "nogil": True, "fastmath": False}
 
-# Entries of the kernel's ``geometry`` vector (constants at compile time).
-BASE_RADIUS, PLATFORM_RADIUS, ROD_LENGTH, COS_3TH0, SIN_3TH0, GRAVITY, PSI_HOME, PLATFORM_MASS = (
-    range(8))
+# Entries of the kernel's ``geometry`` vector: the kinematics' (motion.motion_geometry), then
+# gravity [m/s^2], the rods' home elevation [rad] and the platform's mass [kg].
+GRAVITY, PSI_HOME, PLATFORM_MASS = range(motion.GEOMETRY, motion.GEOMETRY + 3)
 
 
 class KernelConstants(NamedTuple):
     """What the kernel needs of a robot and its parameters, as contiguous float64 arrays.
 
-    geometry (8,): entries named by the module's index constants; leg_cs (3, 2): cos, sin of
+    geometry (GEOMETRY + 3,): entries named by the index constants; leg_cs (3, 2): cos, sin of
     the leg angles; tvec (3, 3): revolute axes t_i; legs (3, 3, 3): leg frames; rod_h (3, 3):
     rods' first moments (leg frames) [kg m]; bodies (3, 4): per leg armature [kg], carriage mass
     [kg], rod mass [kg], rod inertia about its revolute axis [kg m^2]; platform_h (3,) [kg m],
@@ -95,35 +96,21 @@ def _inv3(a):
 @nb.njit(**_JIT)
 def _setup(geometry, leg_cs, pose):
     """Rotation (3, 3), origin (3,), sphere offsets r_i (3, 3), c_i = r_i x t_i (3, 3), the
-    adjugate/determinant of the leg-plane constraint matrix, a_pitch, a_roll."""
-    base_r, h = geometry[BASE_RADIUS], geometry[PLATFORM_RADIUS]
-    c3, s3 = geometry[COS_3TH0], geometry[SIN_3TH0]
-    z, roll, pitch = pose[0], pose[1], pose[2]
-    cg, sg = math.cos(roll), math.sin(roll)
-    cb, sb = math.cos(pitch), math.sin(pitch)
-    yaw = math.atan2(sb * sg, cb + cg)
-    ca, sa = math.cos(yaw), math.sin(yaw)
-    r = np.empty((3, 3))
-    r[0, 0], r[0, 1], r[0, 2] = ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg
-    r[1, 0], r[1, 1], r[1, 2] = sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg
-    r[2, 0], r[2, 1], r[2, 2] = -sb, cb * sg, cb * cg
-    half = 0.5 * (r[1, 1] - r[0, 0])
-    p = np.array([h * (-half * c3 + r[1, 0] * s3), -h * (half * s3 + r[1, 0] * c3), z])
-    ri = np.empty((3, 3))
-    ri_x_t = np.empty((3, 3))
+    inverse of the leg-plane constraint matrix, a_pitch, a_roll: the pose's frame
+    (:func:`~prs3_env.robot.kinematics.motion.frame_into`) as this kernel's arrays."""
+    fr = np.empty(motion.FRAME)
+    motion.frame_into(geometry, pose, fr)
+    r = fr[motion.ROT:motion.ROT + 9].reshape((3, 3)).copy()
+    p = fr[motion.ORIGIN:motion.ORIGIN + 3].copy()
+    ri = fr[motion.OFFSETS:motion.OFFSETS + 9].reshape((3, 3)).copy()
+    ri_x_t = fr[motion.CVEC:motion.CVEC + 9].reshape((3, 3)).copy()
     amat = np.empty((3, 3))
     for i in range(3):
-        c, s = leg_cs[i, 0], leg_cs[i, 1]
-        for j in range(3):
-            ri[i, j] = h * (r[j, 0] * c + r[j, 1] * s)
-        ri_x_t[i, 0] = -ri[i, 2] * c
-        ri_x_t[i, 1] = -ri[i, 2] * s
-        ri_x_t[i, 2] = ri[i, 0] * c + ri[i, 1] * s
-        amat[i, 0], amat[i, 1], amat[i, 2] = -s, c, ri_x_t[i, 2]
+        amat[i, 0], amat[i, 1], amat[i, 2] = -leg_cs[i, 1], leg_cs[i, 0], ri_x_t[i, 2]
     ainv, _ = _inv3(amat)
-    a_pitch = np.array([-sa, ca, 0.0])
-    a_roll = np.array([r[0, 0], r[1, 0], r[2, 0]])
-    return r, p, ri, ri_x_t, ainv, a_pitch, a_roll, base_r
+    a_pitch = fr[motion.A_PITCH:motion.A_PITCH + 3].copy()
+    a_roll = fr[motion.A_ROLL:motion.A_ROLL + 3].copy()
+    return r, p, ri, ri_x_t, ainv, a_pitch, a_roll, geometry[BASE_RADIUS]
 
 
 @nb.njit(**_JIT)
@@ -301,10 +288,8 @@ def kernel_constants(params: RobotParams, phi: NDArray) -> KernelConstants:
     th = leg_angles(params)
     _, t = leg_frames(params)
     ixx, ixy, ixz, iyy, iyz, izz = body[6, 4:]
-    geometry = np.array([params.base_radius, params.platform_radius, params.rod_length,
-                         math.cos(3 * params.first_leg_angle),
-                         math.sin(3 * params.first_leg_angle), params.gravity,
-                         params.home_rod_elevation, body[6, 0]])
+    geometry = np.concatenate([motion.motion_geometry(params),
+                               [params.gravity, params.home_rod_elevation, body[6, 0]]])
     leg_cs = np.stack([np.cos(th), np.sin(th)], axis=1)
     legs = np.array([leg_frame(a) for a in th])
     bodies = np.stack([phi[70:73], body[:3, 0], body[3:6, 0], body[3:6, 7]], axis=1)

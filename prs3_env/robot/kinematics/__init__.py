@@ -2,8 +2,9 @@
 
 Conventions in ``docs/conventions.md``; the corrected equations of the paper in
 ``docs/kinematics.md``. Every function takes one pose, shape (3,), or many, shape (N, 3), and
-returns matching shapes; single poses take a pure-``math`` path (a few microseconds), batches
-are vectorised in numpy.
+returns matching shapes. The formulas are written once, compiled on floats, in
+:mod:`~prs3_env.robot.kinematics.motion`; the modules below call its row kernels, one pose or
+many (a single pose in about 10 microseconds, a thousand in about one millisecond).
 
 * :mod:`~prs3_env.robot.kinematics.geometry`: legs, orientation, parasitic motion;
 * :mod:`~prs3_env.robot.kinematics.inverse`: slider positions for task poses;

@@ -15,7 +15,6 @@ Conventions (``docs/conventions.md``; the corrected equations of ``docs/kinemati
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import cast
@@ -23,12 +22,12 @@ from typing import cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.robot.kinematics._backend import MATH, NUMPY
+from prs3_env.robot.kinematics import motion
+from prs3_env.robot.kinematics.motion import TWO_PI_3, leg_cos_sin_of
 from prs3_env.robot.params import RobotParams
 
 POSE_NAMES = ("heave", "roll", "pitch")
 POSE_UNITS = ("m", "rad", "rad")
-TWO_PI_3 = 2.0 * math.pi / 3.0
 
 
 class KinematicsError(ValueError):
@@ -51,56 +50,27 @@ def leg_frames(params: RobotParams) -> tuple[NDArray[np.float64], NDArray[np.flo
 
 def leg_cos_sin(params: RobotParams) -> tuple[tuple[float, float], ...]:
     """(cos th_i, sin th_i) of the three legs, as plain floats for the scalar paths."""
-    return _leg_cos_sin_of(params.first_leg_angle)
-
-
-@functools.lru_cache(maxsize=64)
-def _leg_cos_sin_of(th0: float) -> tuple[tuple[float, float], ...]:
-    return tuple((math.cos(th0 + i * TWO_PI_3), math.sin(th0 + i * TWO_PI_3)) for i in range(3))
+    return leg_cos_sin_of(params.first_leg_angle)
 
 
 def rotation_matrix(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> NDArray[np.float64]:
-    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (X-Y-Z fixed angles, eq. 6 corrected), (..., 3, 3)."""
-    g, b, a = np.asarray(roll, float), np.asarray(pitch, float), np.asarray(yaw, float)
-    return np.stack(rotation_entries(NUMPY, g, b, a), axis=-1).reshape(*np.shape(g), 3, 3)
-
-
-def rotation_entries(m, roll, pitch, yaw):
-    cg, sg = m.cos(roll), m.sin(roll)
-    cb, sb = m.cos(pitch), m.sin(pitch)
-    ca, sa = m.cos(yaw), m.sin(yaw)
-    return (ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg,
-            sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg,
-            -sb, cb * sg, cb * cg)
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (X-Y-Z fixed angles, eq. 6 corrected), (..., 3, 3)
+    (:func:`~.motion.rotation_into`)."""
+    g, b, a = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (roll, pitch, yaw)))
+    out = np.empty((g.size, 9))
+    motion.rotation_rows(np.ascontiguousarray(g).ravel(), np.ascontiguousarray(b).ravel(),
+                         np.ascontiguousarray(a).ravel(), out)
+    return out.reshape(*g.shape, 3, 3)
 
 
 def parasitic_yaw(roll: ArrayLike, pitch: ArrayLike) -> NDArray[np.float64] | float:
-    """Yaw forced by the three leg planes, ``atan2(s_b s_g, c_b + c_g)`` (eq. 7) [rad]."""
-    return np.arctan2(np.sin(pitch) * np.sin(roll), np.cos(pitch) + np.cos(roll))
-
-
-def platform_frame(m, params: RobotParams, z, roll, pitch):
-    """Yaw, rotation entries and origin of the platform for a task pose (generic backend)."""
-    yaw = m.atan2(m.sin(pitch) * m.sin(roll), m.cos(pitch) + m.cos(roll))
-    r = rotation_entries(m, roll, pitch, yaw)
-    h = params.platform_radius
-    c3, s3 = math.cos(3.0 * params.first_leg_angle), math.sin(3.0 * params.first_leg_angle)
-    half_diff = 0.5 * (r[4] - r[0])
-    x = h * (-half_diff * c3 + r[3] * s3)
-    y = -h * (half_diff * s3 + r[3] * c3)
-    return yaw, r, (x, y, z)
-
-
-def sphere_points(params: RobotParams, r, p):
-    """Sphere centres P_i (base frame) from rotation entries and platform origin."""
-    h = params.platform_radius
-    out = []
-    for c, s in leg_cos_sin(params):
-        out.append((p[0] + h * (r[0] * c + r[1] * s),
-                    p[1] + h * (r[3] * c + r[4] * s),
-                    p[2] + h * (r[6] * c + r[7] * s)))
-    return out
-
+    """Yaw forced by the three leg planes, ``atan2(s_b s_g, c_b + c_g)`` (eq. 7) [rad]
+    (:func:`~.motion.parasitic_yaw_of`); a float for scalar angles."""
+    g, b = np.broadcast_arrays(np.asarray(roll, dtype=float), np.asarray(pitch, dtype=float))
+    out = np.empty(g.size)
+    motion.parasitic_yaw_rows(np.ascontiguousarray(g).ravel(), np.ascontiguousarray(b).ravel(),
+                              out)
+    return float(out[0]) if g.ndim == 0 else out.reshape(g.shape)
 
 
 # --- input checking -----------------------------------------------------------------------------
@@ -154,41 +124,57 @@ class PlatformPose:
     yaw: NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class PoseGeometry:
+    """What a pose fixes of the robot, base frame, shapes (N, ...): the platform origin
+    ``position`` [m], ``rotation``, parasitic ``yaw`` [rad]; per leg the sphere centres
+    ``spheres`` (N, 3 legs, 3 xyz) [m], their horizontal ``offset`` w from the guide [m], the
+    rod ``elevation`` [rad] and the ``spherical`` joint angle [rad] (out of reach, ``|w| >= l``:
+    as for a rod lying flat)."""
+
+    position: NDArray[np.float64]
+    rotation: NDArray[np.float64]
+    yaw: NDArray[np.float64]
+    spheres: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    elevation: NDArray[np.float64]
+    spherical: NDArray[np.float64]
+
+
+def pose_geometry(params: RobotParams, pose: ArrayLike) -> PoseGeometry:
+    """:class:`PoseGeometry` of task poses (3,) or (N, 3), batched (:func:`~.motion.pose_rows`)."""
+    arr, _ = as_pose(pose)
+    rows = np.ascontiguousarray(arr.reshape(-1, 3))
+    n = len(rows)
+    out = PoseGeometry(np.empty((n, 3)), np.empty((n, 9)), np.empty(n), np.empty((n, 3, 3)),
+                       np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
+    motion.pose_rows(motion.geometry_of(params), rows, out.position, out.rotation, out.yaw,
+                     out.spheres, out.offset, out.elevation, out.spherical)
+    return PoseGeometry(out.position, out.rotation.reshape(n, 3, 3), out.yaw, out.spheres,
+                        out.offset, out.elevation, out.spherical)
+
+
 def full_pose(params: RobotParams, pose: ArrayLike) -> PlatformPose:
     """Platform position, rotation and parasitic yaw for task pose(s) (errata formulas)."""
-    arr, single = as_pose(pose)
-    a = arr[None] if single else arr
-    yaw, r, p = platform_frame(NUMPY, params, a[:, 0], a[:, 1], a[:, 2])
-    position = np.stack(p, axis=-1)
-    rotation = np.stack(r, axis=-1).reshape(-1, 3, 3)
+    single = np.ndim(pose) == 1
+    geo = pose_geometry(params, pose)
     if single:
-        return PlatformPose(position[0], rotation[0], yaw[0])
-    return PlatformPose(position, rotation, yaw)
+        return PlatformPose(geo.position[0], geo.rotation[0], geo.yaw[0])
+    return PlatformPose(geo.position, geo.rotation, geo.yaw)
 
 
 def sphere_centres(params: RobotParams, pose: ArrayLike) -> NDArray[np.float64]:
     """Sphere centres P_i in the base frame [m], shape (..., 3 legs, 3 xyz)."""
-    fp = full_pose(params, pose)
-    u, _ = leg_frames(params)
-    return fp.position[..., None, :] + params.platform_radius * np.einsum(
-        "...jk,ik->...ij", fp.rotation, u)
+    spheres = pose_geometry(params, pose).spheres
+    return spheres[0] if np.ndim(pose) == 1 else spheres
 
 
 def rod_elevations(params: RobotParams, pose: ArrayLike) -> NDArray[np.float64]:
     """Rod elevations psi_i above the base plane [rad] for task pose(s), shape (..., 3)."""
-    spheres = sphere_centres(params, pose)
-    u, _ = leg_frames(params)
-    w = np.einsum("...ij,ij->...i", spheres, u) - params.base_radius
-    return np.arctan2(np.sqrt(np.maximum(params.rod_length**2 - w * w, 0.0)), -w)
+    psi = pose_geometry(params, pose).elevation
+    return psi[0] if np.ndim(pose) == 1 else psi
 
 
 def elevations_of_pose(params: RobotParams, pose: tuple[float, float, float]) -> list[float]:
-    """Rod elevations for one task pose (pure math): the warm start of :func:`forward`."""
-    _, r, p = platform_frame(MATH, params, *pose)
-    g, l2 = params.base_radius, params.rod_length**2
-    out = []
-    for (c, s), sphere in zip(leg_cos_sin(params), sphere_points(params, r, p), strict=True):
-        w = c * sphere[0] + s * sphere[1] - g
-        out.append(math.atan2(math.sqrt(max(l2 - w * w, 0.0)), -w))
-    return out
-
+    """Rod elevations for one task pose: the warm start of :func:`forward`."""
+    return [float(x) for x in pose_geometry(params, pose).elevation[0]]

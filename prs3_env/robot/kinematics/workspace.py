@@ -21,16 +21,8 @@ from typing import cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from prs3_env.robot.kinematics.geometry import (
-    KinematicsError,
-    as_pose,
-    full_pose,
-    leg_frames,
-    rod_elevations,
-    sphere_centres,
-)
-from prs3_env.robot.kinematics.inverse import inverse
-from prs3_env.robot.kinematics.rates import jacobian
+from prs3_env.robot.kinematics import motion
+from prs3_env.robot.kinematics.geometry import KinematicsError, as_pose, pose_geometry
 from prs3_env.robot.params import RobotParams
 
 #: The limits in order of precedence (an unreachable pose has no slider positions to check).
@@ -94,6 +86,15 @@ class WorkspaceEvaluation:
                 f"{self.min_conditioning:g}")
 
 
+def conditioning(params: RobotParams, poses: ArrayLike) -> NDArray[np.float64]:
+    """``1 / cond(J diag(1, 1/h, 1/h))`` of poses (N, 3), in (0, 1] (0: singular), by
+    :func:`~.motion.conditioning_of`."""
+    rows = np.ascontiguousarray(np.asarray(poses, dtype=float).reshape(-1, 3))
+    out = np.empty(len(rows))
+    motion.conditioning_rows(motion.geometry_of(params), rows, out)
+    return out
+
+
 def evaluate_workspace(params: RobotParams, poses: ArrayLike,
                        min_conditioning: float = DEFAULT_MIN_CONDITIONING) -> WorkspaceEvaluation:
     """Every workspace limit for poses of shape (N, 3) (z [m], roll [rad], pitch [rad]).
@@ -102,27 +103,20 @@ def evaluate_workspace(params: RobotParams, poses: ArrayLike,
     """
     pose = np.asarray(poses, dtype=float).reshape(-1, 3)
     n = len(pose)
-    u, _ = leg_frames(params)
-    spheres = sphere_centres(params, pose)                                  # (N, 3, 3)
-    w = np.einsum("nij,ij->ni", spheres, u) - params.base_radius
+    geo = pose_geometry(params, pose)
+    q = np.empty((n, 3))
+    motion.inverse_rows(motion.geometry_of(params), np.ascontiguousarray(pose), q)
     violated = np.zeros((n, len(LIMITS), 3), dtype=bool)
-    violated[:, 0] = params.rod_length**2 - w * w <= 0.0
+    violated[:, 0] = np.isnan(q)   # the rod cannot reach its sphere: no slider position
     ok = ~violated[:, 0].any(axis=1)
+    q[~ok] = np.nan
     nan = np.full((n, 3), np.nan)
-    q, psi, sph = nan.copy(), nan.copy(), nan.copy()
+    psi, sph = nan.copy(), nan.copy()
     cond = np.zeros(n)
     idx = np.flatnonzero(ok)
     if idx.size:
-        p = pose[idx]
-        q[idx] = inverse(params, p, check_stroke=False)
-        psi[idx] = rod_elevations(params, p)
-        normal = full_pose(params, p).rotation[:, :, 2]                     # (n, 3)
-        cos_angle = -np.cos(psi[idx]) * (normal @ u.T) + np.sin(psi[idx]) * normal[:, 2:3]
-        sph[idx] = np.arccos(np.clip(cos_angle, -1.0, 1.0))
-        hinv = 1.0 / params.platform_radius
-        jac = jacobian(params, p) * np.array([1.0, hinv, hinv])
-        sv = np.linalg.svd(jac.reshape(-1, 3, 3), compute_uv=False)
-        cond[idx] = np.divide(sv[:, -1], sv[:, 0], out=np.zeros(len(p)), where=sv[:, 0] > 0)
+        psi[idx], sph[idx] = geo.elevation[idx], geo.spherical[idx]
+        cond[idx] = conditioning(params, pose[idx])
     with np.errstate(invalid="ignore"):
         violated[:, 1] = q < params.slider_min
         violated[:, 2] = q > params.slider_max
@@ -133,7 +127,7 @@ def evaluate_workspace(params: RobotParams, poses: ArrayLike,
         violated[:, 6, 0] = ok & (cond < min_conditioning)
     margin = np.minimum(q - params.slider_min, params.slider_max - q)
     rod_margin = np.minimum(psi - params.rod_elevation_min, params.rod_elevation_max - psi)
-    return WorkspaceEvaluation(q, margin, psi, rod_margin, sph, cond, w, violated,
+    return WorkspaceEvaluation(q, margin, psi, rod_margin, sph, cond, geo.offset, violated,
                                float(min_conditioning))
 
 
