@@ -17,10 +17,9 @@ The formulas and how each is recognised in the syntax tree:
   a trained agent call it);
 * the kinematics (:mod:`prs3_env.robot.kinematics.motion`, compiled): the parasitic yaw
   ``atan2(sin pitch sin roll, cos pitch + cos roll)`` only in ``parasitic_yaw_of``; a rod's
-  reach ``l^2 - w^2`` only in ``reach_of``, and in the two places of the dynamics kernel that
-  still write the velocity map and the velocity-product term in their own arrays (``_bias``,
-  ``terms_kernel``: the next step, named here so that no third copy appears); the generic
-  one-pose-or-many helpers that wrote the rates a second time are gone.
+  reach ``l^2 - w^2`` only in ``reach_of`` (the dynamics kernel takes its frame, velocity map
+  and velocity-product motion from there); the generic one-pose-or-many helpers that wrote the
+  rates a second time, and the dynamics kernel's own set-up and leg solves, are gone.
 
 A second test checks the homes behave as the formulas say, so that the check is not met by
 a home that computes something else.
@@ -129,9 +128,7 @@ FORMULAS: dict[str, tuple[Callable[[ast.AST], bool], set[str]]] = {
     "residual RL's baseline plus correction":
         (residual_sum, {"agents/policy.py:residual_volts"}),
     "the parasitic yaw": (parasitic_yaw, {"prs3_env/robot/kinematics/motion.py:parasitic_yaw_of"}),
-    "a rod's reach": (rod_reach, {"prs3_env/robot/kinematics/motion.py:reach_of",
-                                  "prs3_env/robot/dynamics/kernel.py:_bias",
-                                  "prs3_env/robot/dynamics/kernel.py:terms_kernel"}),
+    "a rod's reach": (rod_reach, {"prs3_env/robot/kinematics/motion.py:reach_of"}),
 }
 
 #: The second copies of the kinematics that are gone (module, name), and a module that is gone.
@@ -142,7 +139,9 @@ GONE = (("prs3_env/robot/kinematics/geometry.py", "platform_frame"),
         ("prs3_env/robot/kinematics/rates.py", "_motion"),
         ("prs3_env/robot/kinematics/rates.py", "_velocity_map"),
         ("prs3_env/robot/kinematics/trajectory.py", "_motion"),
-        ("prs3_env/robot/kinematics/trajectory.py", "_row"))
+        ("prs3_env/robot/kinematics/trajectory.py", "_row"),
+        ("prs3_env/robot/dynamics/kernel.py", "_setup"),
+        ("prs3_env/robot/dynamics/kernel.py", "_solve_legs"))
 
 
 @cache

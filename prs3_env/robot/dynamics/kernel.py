@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from prs3_env.robot.dynamics.parameters import leg_frame
 from prs3_env.robot.kinematics import leg_angles, leg_frames, motion
-from prs3_env.robot.kinematics.motion import BASE_RADIUS, ROD_LENGTH
+from prs3_env.robot.kinematics.motion import ROD_LENGTH
 from prs3_env.robot.params import RobotParams
 
 
@@ -94,72 +94,22 @@ def _inv3(a):
 
 
 @nb.njit(**_JIT)
-def _setup(geometry, leg_cs, pose):
-    """Rotation (3, 3), origin (3,), sphere offsets r_i (3, 3), c_i = r_i x t_i (3, 3), the
-    inverse of the leg-plane constraint matrix, a_pitch, a_roll: the pose's frame
-    (:func:`~prs3_env.robot.kinematics.motion.frame_into`) as this kernel's arrays."""
-    fr = np.empty(motion.FRAME)
-    motion.frame_into(geometry, pose, fr)
-    r = fr[motion.ROT:motion.ROT + 9].reshape((3, 3)).copy()
-    p = fr[motion.ORIGIN:motion.ORIGIN + 3].copy()
-    ri = fr[motion.OFFSETS:motion.OFFSETS + 9].reshape((3, 3)).copy()
-    ri_x_t = fr[motion.CVEC:motion.CVEC + 9].reshape((3, 3)).copy()
-    amat = np.empty((3, 3))
-    for i in range(3):
-        amat[i, 0], amat[i, 1], amat[i, 2] = -leg_cs[i, 1], leg_cs[i, 0], ri_x_t[i, 2]
-    ainv, _ = _inv3(amat)
-    a_pitch = fr[motion.A_PITCH:motion.A_PITCH + 3].copy()
-    a_roll = fr[motion.A_ROLL:motion.A_ROLL + 3].copy()
-    return r, p, ri, ri_x_t, ainv, a_pitch, a_roll, geometry[BASE_RADIUS]
-
-
-@nb.njit(**_JIT)
-def _solve_legs(ainv, ri_x_t, vec, extra):
-    """Parasitic (x, y, yaw) rates or accelerations from the differentiated constraints."""
-    rhs = np.empty(3)
-    for i in range(3):
-        rhs[i] = -_dot(vec, ri_x_t[i]) - extra[i]
-    return ainv @ rhs
-
-
-@nb.njit(**_JIT)
-def _bias(geometry, leg_cs, rot, origin, ri, ri_x_t, ainv, a_pitch, a_roll, jinv, v_pose, w_pose,
-          rod_scalars, rod_vectors, mp, platform_h, platform_i, qd):
-    """c(q, qd): slider forces at zero slider acceleration, less gravity (one velocity)."""
-    base_r, la = geometry[BASE_RADIUS], geometry[ROD_LENGTH]
+def _bias(geometry, fr, leg_cs, jinv, v_pose, w_pose, rod_scalars, rod_vectors, mp, platform_h,
+          platform_i, qd):
+    """c(q, qd): slider forces at zero slider acceleration, less gravity (one velocity), at the
+    pose of frame ``fr``; the platform's motion by
+    :func:`~prs3_env.robot.kinematics.motion.motion_into` at zero pose acceleration."""
     pd = jinv @ qd
-    zd, rolld, pitchd = pd[0], pd[1], pd[2]
-    zero3 = np.zeros(3)
-    w_known = pitchd * a_pitch + rolld * a_roll
-    sol = _solve_legs(ainv, ri_x_t, w_known, zero3)
-    yawd = sol[2]
-    omega = w_known.copy()
-    omega[2] += yawd
-    vel = np.array([sol[0], sol[1], zd])
-    omega_ab = pitchd * a_pitch
-    omega_ab[2] += yawd
-    da_pitch = np.array([-yawd * a_pitch[1], yawd * a_pitch[0], 0.0])
-    da_roll = _cross(omega_ab, a_roll)
-    k = pitchd * da_pitch + rolld * da_roll
-    cents = np.empty((3, 3))
-    extra = np.empty(3)
-    for i in range(3):
-        cents[i] = _cross(omega, _cross(omega, ri[i]))
-        extra[i] = -leg_cs[i, 1] * cents[i, 0] + leg_cs[i, 0] * cents[i, 1]
-    sol2 = _solve_legs(ainv, ri_x_t, k, extra)
-    alpha = k.copy()
-    alpha[2] += sol2[2]
-    acc = np.array([sol2[0], sol2[1], 0.0])
-    qdd0 = np.empty(3)
-    for i in range(3):
-        c, s = leg_cs[i, 0], leg_cs[i, 1]
-        sph_d = vel + _cross(omega, ri[i])
-        sph_dd = acc + _cross(alpha, ri[i]) + cents[i]
-        w = c * (origin[0] + ri[i, 0]) + s * (origin[1] + ri[i, 1]) - base_r
-        wd = c * sph_d[0] + s * sph_d[1]
-        wdd = c * sph_dd[0] + s * sph_dd[1]
-        root = math.sqrt(la * la - w * w)
-        qdd0[i] = sph_dd[2] + (wd * wd + w * wdd) / root + (w * wd) ** 2 / root ** 3
+    twist = np.empty(motion.TWIST)
+    work = np.empty(motion.WORK)
+    q_now, qd_now, qdd0 = np.empty(3), np.empty(3), np.empty(3)
+    motion.motion_into(geometry, fr, pd, np.zeros(3), twist, q_now, qd_now, qdd0, work)
+    vel = twist[motion.VEL:motion.VEL + 3]
+    omega = twist[motion.OMEGA:motion.OMEGA + 3]
+    acc = twist[motion.ACC:motion.ACC + 3]
+    alpha = twist[motion.ALPHA:motion.ALPHA + 3]
+    rot = fr[motion.ROT:motion.ROT + 9].reshape((3, 3))
+    ri = fr[motion.OFFSETS:motion.OFFSETS + 9].reshape((3, 3))
     pdd0 = -(jinv @ qdd0)
     acc_b = acc + v_pose @ pdd0
     alpha_b = alpha + w_pose @ pdd0
@@ -195,31 +145,23 @@ def terms_kernel(geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h, platfo
 
     The first eight arguments are a :class:`KernelConstants`; ``want_c`` False skips c (zeros).
     """
-    base_r, la = geometry[BASE_RADIUS], geometry[ROD_LENGTH]
+    la = geometry[ROD_LENGTH]
     g, psi0 = geometry[GRAVITY], geometry[PSI_HOME]
-    rot, origin, ri, ri_x_t, ainv, a_pitch, a_roll, _ = _setup(geometry, leg_cs, pose)
-    # velocity map: J rows and platform twist per unit pose rate
+    fr = np.empty(motion.FRAME)
+    motion.frame_into(geometry, pose, fr)
+    rot = fr[motion.ROT:motion.ROT + 9].reshape((3, 3))
+    ri = fr[motion.OFFSETS:motion.OFFSETS + 9].reshape((3, 3))
+    # the velocity map: J's rows, and the platform's twist per unit pose rate (columns)
+    jac = np.empty((3, 3))
+    cols = np.empty((2, 5))
+    motion.velocity_map_into(geometry, fr, jac, cols, np.empty(motion.WORK))
     v_pose = np.zeros((3, 3))
     w_pose = np.zeros((3, 3))
     v_pose[2, 0] = 1.0
-    zero3 = np.zeros(3)
     for col in range(2):
-        a_vec = a_roll if col == 0 else a_pitch
-        sol = _solve_legs(ainv, ri_x_t, a_vec, zero3)
-        v_pose[0, col + 1], v_pose[1, col + 1] = sol[0], sol[1]
-        w_pose[0, col + 1], w_pose[1, col + 1] = a_vec[0], a_vec[1]
-        w_pose[2, col + 1] = a_vec[2] + sol[2]
-    jac = np.empty((3, 3))
-    for i in range(3):
-        c, s = leg_cs[i, 0], leg_cs[i, 1]
-        w = c * (origin[0] + ri[i, 0]) + s * (origin[1] + ri[i, 1]) - base_r
-        ratio = w / math.sqrt(la * la - w * w)
-        jac[i, 0] = 1.0
-        for col in range(1, 3):
-            om = w_pose[:, col]
-            cr = _cross(om, ri[i])
-            jac[i, col] = (ratio * c * (v_pose[0, col] + cr[0])
-                           + ratio * s * (v_pose[1, col] + cr[1]) + cr[2])
+        v_pose[0, col + 1], v_pose[1, col + 1] = cols[col, 0], cols[col, 1]
+        for j in range(3):
+            w_pose[j, col + 1] = cols[col, 2 + j]
     jinv, _ = _inv3(jac)
     v_slider = v_pose @ jinv            # platform partial velocities, column k per slider
     w_slider = w_pose @ jinv
@@ -230,12 +172,12 @@ def terms_kernel(geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h, platfo
         grav[i] = bodies[i, 1] * g
     rod_scalars = np.empty((3, 4))
     rod_vectors = np.empty((3, 2, 3))
+    sphere = np.empty(3)
     for i in range(3):
         c, s = leg_cs[i, 0], leg_cs[i, 1]
         u = np.array([c, s, 0.0])
         t = tvec[i]
-        w = c * (origin[0] + ri[i, 0]) + s * (origin[1] + ri[i, 1]) - base_r
-        psi = math.atan2(math.sqrt(la * la - w * w), -w)
+        psi = motion.elevation_of(la, motion.sphere_into(geometry, fr, i, sphere))
         lsin, lcos = la * math.sin(psi), la * math.cos(psi)
         rxu = _cross(ri[i], u)
         pi = (u @ v_slider + rxu @ w_slider) / lsin
@@ -270,15 +212,14 @@ def terms_kernel(geometry, leg_cs, tvec, legs, rod_h, bodies, platform_h, platfo
     c_times_v = np.empty((n, 3))
     for j in range(n):
         c_times_v[j] = 0.25 * (
-            _bias(geometry, leg_cs, rot, origin, ri, ri_x_t, ainv, a_pitch, a_roll, jinv, v_pose,
-                  w_pose, rod_scalars, rod_vectors, mp, platform_h, platform_i, qd + velocities[j])
-            - _bias(geometry, leg_cs, rot, origin, ri, ri_x_t, ainv, a_pitch, a_roll, jinv, v_pose,
-                    w_pose, rod_scalars, rod_vectors, mp, platform_h, platform_i,
-                    qd - velocities[j]))
+            _bias(geometry, fr, leg_cs, jinv, v_pose, w_pose, rod_scalars, rod_vectors, mp,
+                  platform_h, platform_i, qd + velocities[j])
+            - _bias(geometry, fr, leg_cs, jinv, v_pose, w_pose, rod_scalars, rod_vectors, mp,
+                    platform_h, platform_i, qd - velocities[j]))
     cvec = np.zeros(3)
     if want_c:
-        cvec = _bias(geometry, leg_cs, rot, origin, ri, ri_x_t, ainv, a_pitch, a_roll, jinv,
-                     v_pose, w_pose, rod_scalars, rod_vectors, mp, platform_h, platform_i, qd)
+        cvec = _bias(geometry, fr, leg_cs, jinv, v_pose, w_pose, rod_scalars, rod_vectors, mp,
+                     platform_h, platform_i, qd)
     return m_mat, cvec, grav, c_times_v
 
 
