@@ -460,16 +460,26 @@ def dac_step(volts, lsb, zero_code):  # pragma: no cover
 
 
 @jit
+def count_since(q, homed, resolution):  # pragma: no cover
+    """One channel's count (:func:`count_of`) of position ``q`` [m] since homing at ``homed``
+    [m]: (True, count), or (False, 0) when it would be non-finite or beyond +-2**62."""
+    x = (q - homed) / resolution
+    if not abs(x) < _MAX_COUNT:
+        return False, 0
+    return True, count_of(x)
+
+
+@jit
 def counts_into(resolution, q, homed, counts):  # pragma: no cover
     """:func:`count_of` of positions ``q`` (N, 3) [m] since homing at ``homed`` (3,) [m] into
     ``counts`` (N, 3); -1, or the flat index of the first position whose count would be
     non-finite or beyond +-2**62 (``counts`` then unfinished)."""
     for i in range(q.shape[0]):
         for j in range(3):
-            x = (q[i, j] - homed[j]) / resolution
-            if not abs(x) < _MAX_COUNT:
+            ok, n = count_since(q[i, j], homed[j], resolution)
+            if not ok:
                 return 3 * i + j
-            counts[i, j] = count_of(x)
+            counts[i, j] = n
     return -1
 
 
@@ -501,10 +511,9 @@ def encoder_counts_into(resolution, q, homed, origin, counts, out):  # pragma: n
     (``counts``, ``out`` then unfinished; the caller reports it with
     :func:`position_to_counts`'s message)."""
     for j in range(3):
-        x = (q[j] - homed[j]) / resolution
-        if not abs(x) < _MAX_COUNT:
+        ok, n = count_since(q[j], homed[j], resolution)
+        if not ok:
             return j
-        n = count_of(x)
         counts[j] = n
         out[j] = centre_of(origin[j], n, resolution)
     return -1
