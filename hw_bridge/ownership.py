@@ -36,9 +36,17 @@ class CardsBusy(RuntimeError):
     """The cards are held by another run (the message names it)."""
 
 
+#: the environment variable that names another lock folder (every run on one PC must agree:
+#: the test suite gives each of its processes one of its own)
+LOCK_FOLDER_VARIABLE = "PRS3_LOCK_FOLDER"
+
+
 def lock_folder() -> Path:
-    """Where the lock files live: :data:`SYSTEM_LOCK_FOLDER` if writable, else the temporary
-    folder."""
+    """Where the lock files live: ``$PRS3_LOCK_FOLDER`` if set, else
+    :data:`SYSTEM_LOCK_FOLDER` if writable, else the temporary folder."""
+    chosen = os.environ.get(LOCK_FOLDER_VARIABLE)
+    if chosen:
+        return Path(chosen)
     if os.path.isdir(SYSTEM_LOCK_FOLDER) and os.access(SYSTEM_LOCK_FOLDER, os.W_OK):
         return Path(SYSTEM_LOCK_FOLDER)
     return Path(tempfile.gettempdir())

@@ -2,6 +2,8 @@
 fast tier (``make test-fast``) is marked here."""
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -30,6 +32,22 @@ FAST_MODULES = frozenset({
     "test_security", "test_sensors", "test_signals", "test_statistics", "test_tuning",
     "test_wait_for",
 })
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Each test process keeps its card locks in a folder of its own: tests that run a bridge
+    on the real cards' names (the PCL-833 at 0x300, on fake port files) would otherwise hold
+    the machine's /run/lock entries and refuse one another across processes, and those of a
+    real run. The bridge's subprocesses inherit it, so the lock tests still see each other
+    (an xdist worker inherits its controller's environment: each makes its own anyway)."""
+    os.environ["PRS3_LOCK_FOLDER"] = tempfile.mkdtemp(prefix="prs3-locks-")
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Remove this process's lock folder (:func:`pytest_configure`)."""
+    folder = os.environ.pop("PRS3_LOCK_FOLDER", "")
+    if Path(folder).name.startswith("prs3-locks-"):
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _shares_a_module_fixture(item: pytest.Item) -> bool:

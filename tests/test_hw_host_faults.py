@@ -206,6 +206,9 @@ def assert_cards_at_rest(tmp_path: Path) -> None:
     from hw_bridge.cards import last_dac_codes
     from hw_bridge.ports import journal_from_csv
 
+    # the card server writes its journal, then its final state, once it has been shut down
+    # (after the landing, and after the cards' lock is released): wait for them
+    wait_for((tmp_path / "state.json").exists, "the card server's final state")
     state = json.loads((tmp_path / "state.json").read_text())
     assert state["dac_codes"] == [0x800] * 4 and state["output_volts"] == [0.0] * 4
     assert max(state["q"]) < P.slider_min + 1e-4       # resting on the lower stops
