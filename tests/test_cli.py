@@ -58,6 +58,7 @@ def test_simulate_reaches_its_target(capsys):
     assert "settled within 1 mm" in out and "real time" in out
 
 
+@pytest.mark.slow
 def test_bench_prints_and_saves_figures(tmp_path, capsys):
     out_file = tmp_path / "bench.json"
     assert main(["bench", "--poses", "50", "--repeats", "1", "--env-steps", "200",

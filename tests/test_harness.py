@@ -40,6 +40,7 @@ def test_metrics_follow_their_definitions():
     assert m["steady_state_error_m"] == pytest.approx([0.002])
 
 
+@pytest.mark.slow
 def test_episodes_are_reproducible_and_parallel_runs_agree(tmp_path):
     short = dataclasses.replace(tracking_reference(ROBOT), duration=2.0)
     tasks = [Task("track", "PRS3-Track-v0", short, seed=3),

@@ -16,6 +16,7 @@ from prs3_env.robot.params import RobotParams
 P = RobotParams.default()
 
 
+@pytest.mark.slow
 def test_deploy_rehearsal_rises_from_the_stops_runs_and_lands(tmp_path, capsys):
     journal, log = tmp_path / "journal.csv", tmp_path / "log.csv"
     code = main(["deploy", "--policy", "paden_panja", "--backend", "emulated", "--duration",
@@ -98,6 +99,7 @@ def test_the_emulator_moves_the_robot_as_built_and_refuses_another_drawing(tmp_p
     assert emulated_robot(str(same), drawing) == drawing
 
 
+@pytest.mark.slow
 def test_deploy_plans_its_sensing_stop_on_the_commissioned_friction(tmp_path, capsys):
     """With the hardware file of `prs3 commission`, deploy plans the sensing stop on each
     slider's friction as the jog measured it on the robot as built (0.84 and 1.33 times the

@@ -77,6 +77,7 @@ def policy_for(name):
     return baselines.make(name, env=env)
 
 
+@pytest.mark.slow
 def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path):
     import agents
     from agents.policy import PRETRAINED
@@ -115,6 +116,7 @@ def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path)
         assert plot_run(tmp_path / f"{name}.csv").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_a_run_from_the_lower_stops_rises_runs_and_lands(tmp_path):
     emulator, backend = emulated(start=START_REST)
     summary = run(policy_for("paden_panja"), backend, dataclasses.replace(REF, duration=1.0),
@@ -169,6 +171,7 @@ class Faulty:
                                           ("sigterm", "signal SIGTERM"),
                                           ("sighup", "signal SIGHUP"),
                                           ("sigquit", "signal SIGQUIT")])
+@pytest.mark.slow
 def test_every_fault_lands_the_platform_then_writes_0x800(kind, reason, tmp_path):
     # an overrun is a fault only against a paced clock: pace that run by a manual clock, on
     # which the slow policy spends 8 ms (no verdict depends on how fast the host is)
@@ -200,6 +203,7 @@ def test_landings_hold_whatever_the_computation_delay(kind, reason, delay, tmp_p
     assert_landed(emulator, read_log(log), summary)
 
 
+@pytest.mark.slow
 def test_a_hung_policy_in_its_worker_cannot_block_the_loop(tmp_path):
     """The policy spins forever (holding its interpreter's lock) after 50 answers: the loop,
     in simulated time, gives up on it after the hang timeout and lands the platform."""
@@ -217,6 +221,7 @@ def test_a_hung_policy_in_its_worker_cannot_block_the_loop(tmp_path):
     assert_landed(emulator, read_log(log), summary)
 
 
+@pytest.mark.slow
 def test_a_policy_raising_in_its_worker_is_a_controlled_stop(tmp_path):
     from agents.resolve import make_policy
     from hw_bridge.policy_worker import ProcessRunner
@@ -231,6 +236,7 @@ def test_a_policy_raising_in_its_worker_is_a_controlled_stop(tmp_path):
 
 
 @pytest.mark.parametrize("delay", DELAYS)
+@pytest.mark.slow
 def test_a_runaway_policy_trips_the_soft_limit_early_enough_and_brakes_unslowed(tmp_path,
                                                                                delay):
     # without the prediction of the state at the write, the brake of a slider at 0.3 m/s
@@ -315,6 +321,7 @@ def assert_landed_open_loop(emulator, summary, rows, truth):
     assert np.abs(emulator.plant.q - q_end).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_encoder_glitch_is_a_sensing_stop_open_loop():
     emulator, summary, rows, truth = sensing_run("glitch", DELAYS[1], LOOSE)
     assert "encoder jump: slider 1" in summary.ended and summary.stop_kind == "sensing"
@@ -323,6 +330,7 @@ def test_encoder_glitch_is_a_sensing_stop_open_loop():
     assert_landed_open_loop(emulator, summary, rows, truth)
 
 
+@pytest.mark.slow
 def test_a_frozen_encoder_under_a_one_volt_clamp_is_found_within_millimetres():
     emulator, summary, rows, truth = sensing_run("freeze", DELAYS[1], SafetyConfig(max_volts=1.0))
     assert "stuck encoder: slider 0" in summary.ended and summary.stop_kind == "sensing"
@@ -403,6 +411,7 @@ class Counting(Faulty):
         return self.inner.predict(obs)
 
 
+@pytest.mark.slow
 def test_late_cycles_hold_the_last_command_then_land():
     emulator, backend = emulated()
     late_from, late_to = 60, 63  # the 60th to 63rd waits (ending cycles 59..62) come back late

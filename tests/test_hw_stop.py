@@ -219,6 +219,7 @@ def test_the_open_loop_steps_settings_are_checked_by_name():
     MotionConfig(catch_share=0.0)              # a catch that only holds is allowed
 
 
+@pytest.mark.slow
 def test_commissioned_friction_shortens_the_sensing_stop_on_the_robot_as_built(tmp_path):
     """`prs3 commission` on the emulated robot as built measures each slider's friction (its
     dry friction 1.07, 0.84 and 1.33 times the robot file's); a sensing stop planned on those

@@ -49,6 +49,7 @@ def default_robot(robot) -> idn.IdentificationReport:
     return idn.run_identification(ideal(robot), noise_counts=0.5, seed=3, sim_options=IDEAL_SIM)
 
 
+@pytest.mark.slow
 def test_noise_free_data_give_the_relevant_parameters_within_two_percent(noise_free):
     errors = identified_errors(noise_free)
     assert set(ALWAYS_RELEVANT) <= set(errors), sorted(errors)
@@ -62,6 +63,7 @@ def test_noise_free_data_give_the_relevant_parameters_within_two_percent(noise_f
     assert noise_free.result.condition < 100
 
 
+@pytest.mark.slow
 def test_quantised_noisy_encoders_give_relevant_parameters_within_five_percent(default_robot):
     errors = identified_errors(default_robot)
     assert set(ALWAYS_RELEVANT) <= set(errors)
@@ -77,6 +79,7 @@ def test_quantised_noisy_encoders_give_relevant_parameters_within_five_percent(d
                 default_robot.truth[i]), name
 
 
+@pytest.mark.slow
 def test_another_robot_with_other_masses_and_friction(robot):
     """The robot file says one thing, the 'real' (simulated) robot is heavier and stickier."""
     robot = ideal(robot)
@@ -151,6 +154,7 @@ def test_identify_command_from_a_log_and_the_bundled_model(robot, tmp_path, defa
     assert main(["identify", "--out", str(tmp_path / "x.json"), "--log", str(bad)]) == 2
 
 
+@pytest.mark.slow
 def test_bundled_model_is_reproducible_from_its_command(tmp_path):
     bundled = DynamicModel.default()
     assert bundled.metadata["command"] == (
@@ -220,6 +224,7 @@ def test_physical_fit_recovers_a_robot_file_with_feasible_values(noise_free):
     assert val.relative_rms_error_moving < 0.01
 
 
+@pytest.mark.slow
 def test_identified_robot_file_reproduces_a_held_out_run(tmp_path):
     """``prs3 identify --robot-out``'s fit, on logs of the as-built robot: the robot file it
     writes, simulated, repeats a run neither fit saw (same reference, same loop) far closer
