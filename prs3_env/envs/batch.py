@@ -88,6 +88,7 @@ _INFO_BY_KIND = {kind: tuple((key, source, at) for key, source, at, k in INFO_EN
 CONSTS, INTS, FLOATS, OUTS = kernel.CONSTS_ROW, kernel.INTS_ROW, kernel.FLOATS_ROW, kernel.OUT_ROW
 CONST, INT, FLOAT, OUTPUT = kernel.CONST, kernel.INT, kernel.FLOAT, kernel.OUTPUT
 _ACTION, _NOISE = OUTS.slice("action"), FLOATS.slice("noise")  # read every step
+_SQUARED_ERROR = FLOATS.slice("squared_error")
 
 
 @dataclass(frozen=True)
@@ -568,10 +569,18 @@ class EnvBatch:
                 info[key] = sources[source][:, at]
         info["failure"] = (self.failures[rows] if isinstance(rows, int)
                            else np.array(self.failures, dtype=object))
-        info["metrics"] = (self._metrics(self.floats[rows:rows + 1], np.array([k]), 0)
+        info["metrics"] = (self._metrics_of(self.floats[rows], int(k))
                            if isinstance(rows, int)
                            else self._metrics(self.floats, k, slice(None)))
         return info
+
+    @staticmethod
+    def _metrics_of(floats: NDArray[np.float64], k: int) -> dict[str, Any]:
+        """:meth:`_metrics` of one environment's float row after ``k`` steps, on floats (the
+        single environment's path, every step)."""
+        steps = max(k, 1)
+        return {"tracking_rms_m": np.sqrt(floats[_SQUARED_ERROR] / steps),
+                "saturation_fraction": float(floats[FLOAT.saturated]) / steps, "steps": k}
 
     @staticmethod
     def _metrics(floats: NDArray[np.float64], k: NDArray[np.int64],
@@ -581,7 +590,7 @@ class EnvBatch:
         steps with a DAC-saturated component (``|V| >= dac_range - dac_lsb``, as
         ``experiments/harness.py`` counts it), the steps."""
         steps = np.maximum(k, 1)[:, None]
-        rms = np.sqrt(floats[:, FLOATS.slice("squared_error")] / steps)
+        rms = np.sqrt(floats[:, _SQUARED_ERROR] / steps)
         saturation = floats[:, FLOAT.saturated] / steps[:, 0]
         if isinstance(row, int):
             return {"tracking_rms_m": rms[row], "saturation_fraction": float(saturation[row]),
