@@ -303,7 +303,7 @@ def make_model(algo: str, env: gym.Env, seed: int) -> Any:
     algorithm = ALGORITHMS[algo]
     extra: dict[str, Any] = {}
     if algorithm.action_noise_std is not None:
-        n = int(np.prod(env.action_space.shape))
+        n = int(np.prod(cast(gym.spaces.Box, env.action_space).shape))
         extra["action_noise"] = NormalActionNoise(np.zeros(n),
                                                   np.full(n, algorithm.action_noise_std))
     return getattr(sb3, algorithm.sb3_class)("MlpPolicy", env, seed=seed, device="cpu",
