@@ -146,12 +146,11 @@ def pose_geometry(params: RobotParams, pose: ArrayLike) -> PoseGeometry:
     arr, _ = as_pose(pose)
     rows = np.ascontiguousarray(arr.reshape(-1, 3))
     n = len(rows)
-    out = PoseGeometry(np.empty((n, 3)), np.empty((n, 9)), np.empty(n), np.empty((n, 3, 3)),
+    out = PoseGeometry(np.empty((n, 3)), np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3, 3)),
                        np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)))
-    motion.pose_rows(motion.geometry_of(params), rows, out.position, out.rotation, out.yaw,
-                     out.spheres, out.offset, out.elevation, out.spherical)
-    return PoseGeometry(out.position, out.rotation.reshape(n, 3, 3), out.yaw, out.spheres,
-                        out.offset, out.elevation, out.spherical)
+    motion.pose_rows(motion.geometry_of(params), rows, out.position, out.rotation.reshape(n, 9),
+                     out.yaw, out.spheres, out.offset, out.elevation, out.spherical)
+    return out
 
 
 def full_pose(params: RobotParams, pose: ArrayLike) -> PlatformPose:

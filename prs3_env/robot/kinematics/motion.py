@@ -187,14 +187,16 @@ def reach_of(la, w):  # pragma: no cover
 
 @jit
 def slider_into(geo, fr, i, sph):  # pragma: no cover
-    """Slider i's position ``q_i = P_iz - sqrt(l^2 - w_i^2)`` [m] for frame ``fr``'s pose, and
-    ``sqrt(l^2 - w_i^2)`` (the rod's vertical extent) [m]; both NaN where the rod cannot reach
-    its sphere. Its sphere centre goes into ``sph`` (3,)."""
-    disc = reach_of(geo[ROD_LENGTH], sphere_into(geo, fr, i, sph))
+    """Slider i's position ``q_i = P_iz - sqrt(l^2 - w_i^2)`` [m] for frame ``fr``'s pose,
+    ``sqrt(l^2 - w_i^2)`` (the rod's vertical extent) [m], both NaN where the rod cannot reach
+    its sphere, and the sphere's offset ``w_i`` [m] (:func:`sphere_into`). Its sphere centre
+    goes into ``sph`` (3,)."""
+    w = sphere_into(geo, fr, i, sph)
+    disc = reach_of(geo[ROD_LENGTH], w)
     if disc > 0.0:
         root = math.sqrt(disc)
-        return sph[2] - root, root
-    return math.nan, math.nan
+        return sph[2] - root, root, w
+    return math.nan, math.nan, w
 
 
 @jit
@@ -299,8 +301,7 @@ def motion_into(geo, fr, xd, xdd, twist, q, qd, qdd, work):  # pragma: no cover
         c, s = geo[LEG_CS + 2 * i], geo[LEG_CS + 2 * i + 1]
         _cross(omega[0], omega[1], omega[2], ri[i, 0], ri[i, 1], ri[i, 2], cr)
         _cross(alpha[0], alpha[1], alpha[2], ri[i, 0], ri[i, 1], ri[i, 2], ca_)
-        q[i], root = slider_into(geo, fr, i, sph)
-        w = sphere_into(geo, fr, i, sph)
+        q[i], root, w = slider_into(geo, fr, i, sph)
         sd0, sd1, sd2 = xd_ + cr[0], yd_ + cr[1], zd + cr[2]
         sdd0 = xdd_ + ca_[0] + cents[i, 0]
         sdd1 = ydd_ + ca_[1] + cents[i, 1]
@@ -402,7 +403,7 @@ def inverse_rows(geo, pose, q):  # pragma: no cover
     for k in range(pose.shape[0]):
         frame_into(geo, pose[k], fr)
         for i in range(3):
-            q[k, i], _ = slider_into(geo, fr, i, sph)
+            q[k, i], _, _ = slider_into(geo, fr, i, sph)
             if math.isnan(q[k, i]):
                 unreachable += 1
     return unreachable
