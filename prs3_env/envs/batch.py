@@ -569,34 +569,23 @@ class EnvBatch:
                 info[key] = sources[source][:, at]
         info["failure"] = (self.failures[rows] if isinstance(rows, int)
                            else np.array(self.failures, dtype=object))
-        info["metrics"] = (self._metrics_of(self.floats[rows], int(k))
-                           if isinstance(rows, int)
-                           else self._metrics(self.floats, k, slice(None)))
+        info["metrics"] = self._metrics(self.floats[rows], k)
         return info
 
     @staticmethod
-    def _metrics_of(floats: NDArray[np.float64], k: int) -> dict[str, Any]:
-        """:meth:`_metrics` of one environment's float row after ``k`` steps, on floats (the
-        single environment's path, every step)."""
-        steps = max(k, 1)
-        return {"tracking_rms_m": np.sqrt(floats[_SQUARED_ERROR] / steps),
-                "saturation_fraction": float(floats[FLOAT.saturated]) / steps, "steps": k}
-
-    @staticmethod
-    def _metrics(floats: NDArray[np.float64], k: NDArray[np.int64],
-                 row: int | slice) -> dict[str, Any]:
-        """``info["metrics"]``: the episode so far, over its ``k`` steps (the reset's state
-        not counted): the true sliders' RMS error against the reference [m] (3,), the share of
-        steps with a DAC-saturated component (``|V| >= dac_range - dac_lsb``, as
-        ``experiments/harness.py`` counts it), the steps."""
-        steps = np.maximum(k, 1)[:, None]
-        rms = np.sqrt(floats[:, _SQUARED_ERROR] / steps)
-        saturation = floats[:, FLOAT.saturated] / steps[:, 0]
-        if isinstance(row, int):
-            return {"tracking_rms_m": rms[row], "saturation_fraction": float(saturation[row]),
-                    "steps": int(k[row])}
-        return {"tracking_rms_m": rms[row], "saturation_fraction": saturation[row],
-                "steps": k[row].copy()}
+    def _metrics(floats: NDArray[np.float64], k: Any) -> dict[str, Any]:
+        """``info["metrics"]`` of one environment (its float row (F,), ``k`` its steps) or of
+        every environment (rows (n, F), ``k`` (n,)): the episode so far, over its ``k`` steps
+        (the reset's state not counted): the true sliders' RMS error against the reference
+        [m] (3,), the share of steps with a DAC-saturated component (``|V| >= dac_range -
+        dac_lsb``, as ``experiments/harness.py`` counts it), the steps."""
+        one = floats.ndim == 1  # the single environment's path, every step: plain numbers
+        steps: Any = max(int(k), 1) if one else np.maximum(k, 1)
+        saturation = floats[..., FLOAT.saturated] / steps
+        return {"tracking_rms_m": np.sqrt(floats[..., _SQUARED_ERROR]
+                                          / (steps if one else steps[:, None])),
+                "saturation_fraction": float(saturation) if one else saturation,
+                "steps": int(k) if one else k.copy()}
 
     def infos(self) -> dict[str, Any]:
         """Every environment's information after the last step, as arrays (first axis: the
