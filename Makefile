@@ -55,9 +55,9 @@ agents-compare: venv
 simulate: venv
 	$(BIN)/prs3 simulate
 
-# The suite runs in two processes (pytest-xdist), a test at a time, the tests of a module
-# that shares a module-scoped fixture together (tests/conftest.py): the
-# tests inject their clocks, so sharing the cores changes no verdict, only the wall time.
+# The suite runs in two processes (pytest-xdist), handed out a test at a time (the tests of
+# a module that shares a module-scoped fixture together: tests/conftest.py). The tests inject
+# their clocks, so sharing the cores changes no verdict, only the wall time.
 TEST_WORKERS ?= 2
 
 test: venv

@@ -79,12 +79,13 @@ GOAL_MIN_SEEDS = 3             # ... of at least this many seeds; fewer are not 
 @dataclass(frozen=True)
 class Algorithm:
     """A learner of the benchmark: its stable-baselines3 class, its label on the page, its
-    training budget [steps] and its exploration noise's std in normalised action units (None:
-    the class's own default, which for TD3 is no noise at all)."""
+    training budget [steps], its colour in the figure and its exploration noise's std in
+    normalised action units (None: the class's own default, which for TD3 is no noise)."""
 
     sb3_class: str
     label: str
     budget: int
+    colour: str
     action_noise_std: float | None = None
 
 
@@ -94,11 +95,11 @@ class Algorithm:
 #: (docs/agents.md), so the page shows both.
 TD3_EXPLORATION_STD = 0.1
 ALGORITHMS = {
-    "ppo": Algorithm("PPO", "PPO", 200_000),
-    "sac": Algorithm("SAC", "SAC", 100_000),
-    "td3": Algorithm("TD3", "TD3", 100_000),
+    "ppo": Algorithm("PPO", "PPO", 200_000, "tab:blue"),
+    "sac": Algorithm("SAC", "SAC", 100_000, "tab:orange"),
+    "td3": Algorithm("TD3", "TD3", 100_000, "tab:green"),
     "td3_noise": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}) exploration", 100_000,
-                           TD3_EXPLORATION_STD),
+                           "tab:purple", TD3_EXPLORATION_STD),
 }
 ALGOS = tuple(ALGORITHMS)
 BUDGETS = {name: a.budget for name, a in ALGORITHMS.items()}   # training steps
@@ -655,13 +656,11 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     summary = summarize(doc)
-    colours = {"ppo": "tab:blue", "sac": "tab:orange", "td3": "tab:green",
-               "td3_noise": "tab:purple"}
     styles = {ZERO_ACTION: ("0.45", ":"), PADEN_PANJA: ("k", "-.")}
     fig, axes = plt.subplots(1, len(summary), figsize=(6.2 * len(summary), 4.4), squeeze=False)
     for ax, (task, entry) in zip(axes[0], summary.items(), strict=True):
         for algo, a in entry["algorithms"].items():
-            colour = colours[algo]
+            colour = ALGORITHMS[algo].colour
             for p in (p for p in entry["runs"] if p["algo"] == algo):
                 steps = [c["timesteps"] for c in p["curve"]]
                 ax.plot(steps, [1e3 * c["rms_error_m"] for c in p["curve"]], color=colour,

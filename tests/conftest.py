@@ -10,6 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
+from hw_bridge.ownership import LOCK_FOLDER_VARIABLE  # noqa: E402
 from prs3_env.robot.params import RobotParams  # noqa: E402
 
 
@@ -34,19 +35,22 @@ FAST_MODULES = frozenset({
 })
 
 
+_LOCKS_PREFIX = "prs3-locks-"
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """Each test process keeps its card locks in a folder of its own: tests that run a bridge
     on the real cards' names (the PCL-833 at 0x300, on fake port files) would otherwise hold
     the machine's /run/lock entries and refuse one another across processes, and those of a
     real run. The bridge's subprocesses inherit it, so the lock tests still see each other
     (an xdist worker inherits its controller's environment: each makes its own anyway)."""
-    os.environ["PRS3_LOCK_FOLDER"] = tempfile.mkdtemp(prefix="prs3-locks-")
+    os.environ[LOCK_FOLDER_VARIABLE] = tempfile.mkdtemp(prefix=_LOCKS_PREFIX)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
     """Remove this process's lock folder (:func:`pytest_configure`)."""
-    folder = os.environ.pop("PRS3_LOCK_FOLDER", "")
-    if Path(folder).name.startswith("prs3-locks-"):
+    folder = os.environ.pop(LOCK_FOLDER_VARIABLE, "")
+    if Path(folder).name.startswith(_LOCKS_PREFIX):
         shutil.rmtree(folder, ignore_errors=True)
 
 
