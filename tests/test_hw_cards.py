@@ -285,6 +285,27 @@ def test_encoder_faults(robot, emu):
     assert c[1] > 300
 
 
+def test_the_registers_follow_every_counter_event_with_the_robot_still(robot, emu):
+    """The emulator computes its registers once per state (a dozen byte reads per sample):
+    every event that changes a count without the robot moving shows at the next read."""
+    enc = PCL833(emu, PCL, robot)
+    enc.configure()
+    enc.home(emu.plant.q)
+    assert emu.registers().tolist() == [0, 0, 0]
+    emu.glitch_encoder(1, 7)
+    assert emu.registers().tolist() == [0, 7, 0]
+    emu.freeze_encoder(2)
+    emu.glitch_encoder(2, 5)                        # a frozen count jumps too
+    assert emu.registers().tolist() == [0, 7, 5]
+    emu.write8(PCL + 7, 0b010)                      # channel 1's reset held
+    assert emu.registers().tolist() == [0, 0, 5]
+    emu.write8(PCL + 7, 0)
+    emu.write8(PCL + 0, 0)                          # channel 0 stops counting, keeps its count
+    emu.glitch_encoder(0, -3)
+    assert emu.registers().tolist() == [(1 << 24) - 3, 0, 5]
+    np.testing.assert_array_equal(enc.read_counts(), [-3, 0, 5])
+
+
 # --- driving the emulated robot ----------------------------------------------------------------
 
 def test_gravity_voltage_through_the_drivers_holds_the_robot(robot, emu):
