@@ -66,6 +66,7 @@ import scipy.stats as st
 
 import prs3_env  # noqa: F401  (registers the environments)
 from experiments.comparison_report import seed_of
+from experiments.harness import EpisodeResult, Task, metrics, trace_of, trace_row
 from prs3_env.envs.base import PRS3BaseEnv
 
 #: The JSON document's format (the benchmark of issue 23; the earlier file had none).
@@ -177,17 +178,10 @@ class ReferenceSpec:
             TASKS[self.task].normalized
 
 
-@dataclass(frozen=True)
-class Episode:
-    """One deterministic evaluation episode: its held-out reference's seed, the RMS slider
-    error [m] of the true positions over its steps, its return, length [steps] and failure
-    (``""`` if it survived)."""
-
-    seed: int
-    rms_error_m: float
-    episode_return: float
-    length: int
-    failure: str = ""
+def pooled_rms_m(result: EpisodeResult) -> float:
+    """An evaluation episode's one figure: the RMS slider error [m] of the true positions, over
+    its steps and the three sliders (``true_rms_error_m`` pooled)."""
+    return math.sqrt(float(np.mean(np.square(result.metrics["true_rms_error_m"]))))
 
 
 def make_env(env_id: str, episode_steps: int | None) -> gym.Env:
@@ -196,28 +190,38 @@ def make_env(env_id: str, episode_steps: int | None) -> gym.Env:
         gym.make(env_id, max_episode_steps=episode_steps)
 
 
-def evaluate(policy: Any, env: gym.Env, episodes: int) -> list[Episode]:
+def evaluate(policy: Any, env: gym.Env, episodes: int, name: str = "policy"
+             ) -> list[EpisodeResult]:
     """``episodes`` deterministic episodes of ``policy`` (anything with ``predict(obs,
     deterministic=True)``, and ``reset()`` if it keeps a state) on the held-out references
-    (seeds ``EVAL_SEED_BASE + i``)."""
+    (seeds ``EVAL_SEED_BASE + i``), as the harness's records (``name``: the policy's): the
+    harness's metrics over the episode's steps (the reset's row left out: what a learner
+    is scored on is what its actions did), plus its ``return`` and ``length_steps``."""
+    base = cast(PRS3BaseEnv, env.unwrapped)  # every task's id is a prs3 environment
     out = []
     for i in range(episodes):
         seed = EVAL_SEED_BASE + i
+        start = time.perf_counter()
         obs, _ = env.reset(seed=seed)
         if hasattr(policy, "reset"):
             policy.reset()
-        total, steps, squared = 0.0, 0, 0.0
+        total, rows = 0.0, []
         while True:
             action, _ = policy.predict(obs, deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
-            steps += 1
-            error = info["q"] - info["q_ref"]
-            squared += float(error @ error)
+            rows.append(trace_row(info))
             if terminated or truncated:
                 break
-        out.append(Episode(seed, math.sqrt(squared / (3 * steps)), total, steps,
-                           info["failure"] if terminated else ""))
+        reference = base.reference
+        assert reference is not None                  # set by every reset
+        task = Task(f"{env.spec.id if env.spec else 'env'} seed {seed}",
+                    env.spec.id if env.spec else "", reference, seed)
+        result = metrics(trace_of(rows), task, info["failure"] if terminated else "",
+                         base.params)
+        out.append(EpisodeResult(name, task.name, seed,
+                                 {**result, "return": total, "length_steps": len(rows)},
+                                 None, time.perf_counter() - start))
     return out
 
 
@@ -260,8 +264,19 @@ class DeterministicActor:
         self.policy.set_training_mode(self._was_training)
 
 
-def _record(timesteps: int, episodes: list[Episode], wall: float) -> dict[str, Any]:
-    return {"timesteps": timesteps, "wall_time_s": wall, "episodes": [asdict(e) for e in episodes]}
+def episode_document(result: EpisodeResult) -> dict[str, Any]:
+    """An evaluation episode as the benchmark's documents keep it: its reference's seed, its
+    pooled RMS slider error [m] (:func:`pooled_rms_m`), return, length [steps] and failure
+    (``""`` if it survived)."""
+    m = result.metrics
+    return {"seed": result.seed, "rms_error_m": pooled_rms_m(result),
+            "episode_return": m["return"], "length": m["length_steps"],
+            "failure": m["failure"]}
+
+
+def _record(timesteps: int, episodes: list[EpisodeResult], wall: float) -> dict[str, Any]:
+    return {"timesteps": timesteps, "wall_time_s": wall,
+            "episodes": [episode_document(e) for e in episodes]}
 
 
 def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
@@ -275,7 +290,7 @@ def reference_line(spec: ReferenceSpec) -> dict[str, Any]:
     else:
         policy = HoldStill()
     start = time.perf_counter()
-    episodes = evaluate(policy, env, spec.episodes)
+    episodes = evaluate(policy, env, spec.episodes, spec.policy)
     env.close()
     return {"spec": asdict(spec), "env_id": spec.env_id,
             "final": _record(0, episodes, time.perf_counter() - start)}
@@ -331,7 +346,7 @@ def train_and_evaluate(spec: RunSpec, progress: Callable[[str], None] | None = N
     def evaluate_now(timesteps: int, episodes: int) -> dict[str, Any]:
         start = time.perf_counter()
         actor = DeterministicActor(model)
-        result = evaluate(actor, eval_env, episodes)
+        result = evaluate(actor, eval_env, episodes, spec.algo)
         actor.close()
         wall = time.perf_counter() - start
         eval_time[0] += wall

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from experiments import learning_curves as lc
+from experiments.harness import EpisodeResult
 from prs3_env.references import HeaveSine
 from prs3_env.robot.params import RobotParams
 
@@ -173,10 +174,19 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
 
     reference = HeaveSine(0.01, 1.0, 2.0, ROBOT.home_pose)
     env = gym.make(lc.TASKS["tracking"].normalized, reference=reference)
-    [episode] = lc.evaluate(lc.HoldStill(), env, episodes=1)
-    assert episode.failure == "" and episode.length == 200
+    [episode] = lc.evaluate(lc.HoldStill(), env, episodes=1, name="hold still")
+    # the harness's record and metrics, over the 200 steps (2 s at 10 ms), not the reset
+    assert isinstance(episode, EpisodeResult) and episode.policy == "hold still"
+    assert episode.metrics["failure"] == "" and episode.metrics["length_steps"] == 200
     assert episode.seed == lc.EVAL_SEED_BASE
-    assert episode.rms_error_m == pytest.approx(0.01 / math.sqrt(2), rel=0.03)
+    assert lc.pooled_rms_m(episode) == pytest.approx(0.01 / math.sqrt(2), rel=0.03)
+    # a pure heave: every slider misses by the same, and the platform's heave by the sine's
+    assert np.ptp(episode.metrics["true_rms_error_m"]) < 2e-4
+    assert episode.metrics["heave_rms_mm"] == pytest.approx(10 / math.sqrt(2), rel=0.03)
+    # the benchmark's document of it: the pooled figure, the return, length and failure
+    doc = lc.episode_document(episode)
+    assert doc == {"seed": lc.EVAL_SEED_BASE, "rms_error_m": lc.pooled_rms_m(episode),
+                   "episode_return": episode.metrics["return"], "length": 200, "failure": ""}
     env.close()
 
 
