@@ -1,17 +1,19 @@
 """The figures of ``make paper`` (``experiments/paper.py``): Figs. 7-10 as PNG.
 
 Each function draws measured data it is given (episode results, or the dicts of
-``experiments/paper_runs.py``) and returns the file's path.
+``experiments/paper_runs.py``) and returns the file's path; :func:`draw_all` draws every figure
+of the page from its runs.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from experiments.harness import EpisodeResult
-from experiments.paper_runs import LABELS
+from experiments.paper_runs import LABELS, MAINS_230_BUS_VOLTAGE, PaperRuns
 
 
 def _pyplot():
@@ -109,4 +111,33 @@ def plot_fig10(panels: list[tuple[str, dict]], path: Path) -> Path:
     return path
 
 
-__all__ = ["plot_fig10", "plot_joints", "plot_task"]
+@dataclass(frozen=True)
+class PaperFigures:
+    """The page's figure files: Figs. 7 (task space), 8 (point to point), 9 (tracking) and 10
+    (error against frequency)."""
+
+    fig7: Path
+    fig8: Path
+    fig9: Path
+    fig10: Path
+
+
+def draw_all(runs: PaperRuns, out: Path) -> PaperFigures:
+    """Draw Figs. 7-10 of ``runs`` into the folder ``out``."""
+    bus = runs.params.amplifier_bus_voltage
+    large = runs.largest_amplitude
+    f8 = plot_joints(runs.table5, out / "fig8_point_to_point.png",
+                     "Fig. 8: point to point (reference green)")
+    f9 = plot_joints(runs.table6 + [runs.printed], out / "fig9_tracking.png",
+                     "Fig. 9: tracking (reference green)")
+    f7 = plot_task(next(r for r in runs.table6 if r.policy == "paden_panja"),
+                   out / "fig7_task_space.png")
+    f10 = plot_fig10([(f"{1e3 * runs.fig10['amplitude_m']:.0f} mm sines, {bus:.0f} V bus",
+                       runs.fig10),
+                      (f"{1e3 * large:.0f} mm sines, {bus:.0f} V bus", runs.sweep[large]),
+                      (f"{1e3 * large:.0f} mm sines, {MAINS_230_BUS_VOLTAGE:.0f} V bus "
+                       "(230 V mains)", runs.mains)], out / "fig10_frequency.png")
+    return PaperFigures(f7, f8, f9, f10)
+
+
+__all__ = ["PaperFigures", "draw_all", "plot_fig10", "plot_joints", "plot_task"]

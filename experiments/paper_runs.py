@@ -1,13 +1,16 @@
 """The runs behind ``make paper`` (``experiments/paper.py``): the paper's numbers, Fig. 10's sweep
-with each point's drive demand, and the paper_lab ablation (``experiments/paper_lab.py``).
+with each point's drive demand, and the paper_lab ablation (``experiments/paper_lab.py``);
+:func:`run_all` runs every one the page reports into one :class:`PaperRuns`.
 
 Everything returns plain data (dicts of SI values, episode results); the page's tables and
-sentences are made from them in ``experiments/paper_prose.py``.
+sentences are made from them in ``experiments/paper_prose.py`` and ``experiments/paper_page.py``,
+its figures in ``experiments/paper_figures.py``.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -16,8 +19,14 @@ from numpy.typing import NDArray
 
 from baselines.controllers import InverseDynamicsTracking
 from baselines.registry import resolve_model
-from experiments.harness import EpisodeResult, Task, run_comparison
-from experiments.paper_lab import LabPolicy, PaperLab, ablation_conditions, with_payload
+from experiments.harness import EpisodeResult, Task, evaluate, run_comparison
+from experiments.paper_lab import (
+    KIT_VELOCITY_CUTOFF_HZ,
+    LabPolicy,
+    PaperLab,
+    ablation_conditions,
+    with_payload,
+)
 from experiments.standard import point_to_point_reference, tracking_reference
 from prs3_env.observation import ObsLayout
 from prs3_env.references import HeaveSine, paper_fig10_periods
@@ -288,6 +297,75 @@ def ablation(params: RobotParams | None = None, workers: int | None = None,
     return rows
 
 
+# --- every run of the page ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PaperRuns:
+    """Every measurement ``make paper``'s page reports, on the robot file's drawing ``params``
+    (what the controllers know) and the as-built robot ``plant`` (what they control).
+
+    ``table5``/``table6``: the paper's laws on the standard point-to-point and tracking tasks
+    (with traces, for Figs. 7-9); ``printed``: inverse dynamics as Table 4 prints it, on the
+    tracking task; ``everything``: the nine controllers on both tasks (no traces); ``sweep``:
+    Fig. 10 (:func:`fig10`) at each of :data:`SWEEP_AMPLITUDES` [m]; ``no_limit``/``mains``:
+    the largest amplitude's sweep with the speed limit removed (a 5 kV bus) and with a 230 V
+    mains bus (:data:`MAINS_230_BUS_VOLTAGE`); ``velocity``: :func:`velocity_estimator_effect`
+    at the kit's cut-off, 50 Hz and none; ``ablation``: :func:`ablation`'s rows; ``elapsed_s``:
+    the wall time of all of it [s]."""
+
+    params: RobotParams
+    plant: RobotParams
+    table5: list[EpisodeResult]
+    table6: list[EpisodeResult]
+    printed: EpisodeResult
+    everything: list[EpisodeResult]
+    sweep: dict[float, dict[str, Any]]
+    no_limit: dict[str, Any]
+    mains: dict[str, Any]
+    velocity: list[dict[str, float]]
+    ablation: list[AblationRow]
+    elapsed_s: float
+
+    @property
+    def fig10(self) -> dict[str, Any]:
+        """Fig. 10 at the paper's scale: the 20 mm sweep."""
+        return self.sweep[0.02]
+
+    @property
+    def largest_amplitude(self) -> float:
+        return max(self.sweep)
+
+
+def run_all(workers: int | None = None) -> PaperRuns:
+    """Run every experiment of the page (:class:`PaperRuns`), ``workers`` processes at a time
+    (default: one per core)."""
+    import baselines
+
+    params = RobotParams.default()
+    plant = RobotParams.default_as_built()
+    start = time.perf_counter()
+    p2p = Task("point_to_point", "PRS3-PointToPoint-v0", point_to_point_reference(params))
+    track = Task("tracking", "PRS3-Track-v0", tracking_reference(params))
+    table5 = run_comparison(list(PAPER_TABLE5), [p2p], workers=workers, progress=False)
+    table6 = run_comparison(list(PAPER_TABLE6), [track], workers=workers, progress=False)
+    printed = evaluate(printed_inverse_dynamics, track)
+    everything = run_comparison(list(baselines.NAMES), [p2p, track], workers=workers,
+                                keep_traces=False, progress=False)
+    sweep = {a: fig10(params, amplitude=a, workers=workers) for a in SWEEP_AMPLITUDES}
+    large = max(SWEEP_AMPLITUDES)
+    bundled = (BundledModelPolicy("pid"), BundledModelPolicy("paden_panja"))
+    no_limit = fig10(params, amplitude=large, workers=workers, policies=bundled,
+                     env_kwargs={"robot": plant.replace(amplifier_bus_voltage=5000.0)})
+    mains = fig10(params, amplitude=large, workers=workers, policies=bundled,
+                  env_kwargs={"robot": plant.replace(
+                      amplifier_bus_voltage=MAINS_230_BUS_VOLTAGE)})
+    velocity = velocity_estimator_effect(params, (KIT_VELOCITY_CUTOFF_HZ, 50.0, math.inf),
+                                         workers=workers)
+    rows = ablation(params, workers)
+    return PaperRuns(params, plant, table5, table6, printed, everything, sweep, no_limit, mains,
+                     velocity, rows, time.perf_counter() - start)
+
+
 def short_reference_task(params: RobotParams, duration: float, env_kwargs: dict) -> Task:
     """The standard tracking task cut to ``duration`` [s] (for tests of the mechanism)."""
     return Task("tracking", "PRS3-Track-v0",
@@ -295,6 +373,6 @@ def short_reference_task(params: RobotParams, duration: float, env_kwargs: dict)
 
 
 __all__ = ["LABELS", "MAINS_230_BUS_VOLTAGE", "PAPER_TABLE5", "PAPER_TABLE6", "SWEEP_AMPLITUDES",
-           "AblationRow", "BundledModelPolicy", "ScaledInertiaModel", "ScaledInertiaPolicy",
-           "ablation", "drive_demand", "fig10", "printed_inverse_dynamics",
-           "velocity_estimator_effect"]
+           "AblationRow", "BundledModelPolicy", "PaperRuns", "ScaledInertiaModel",
+           "ScaledInertiaPolicy", "ablation", "drive_demand", "fig10", "printed_inverse_dynamics",
+           "run_all", "velocity_estimator_effect"]

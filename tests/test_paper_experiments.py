@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from experiments.harness import Task, evaluate
-from experiments.paper import fig10, printed_inverse_dynamics
+from experiments.paper_runs import fig10, printed_inverse_dynamics
 from experiments.standard import tracking_reference
 from prs3_env.robot.params import RobotParams
 
@@ -38,7 +38,7 @@ def test_fig10_slope_ratio_reaches_the_papers_two_only_at_the_drives_speed_limit
     """docs/results/results.md's explanation of Fig. 10: 50 mm sines ask the sliders for twice
     the motors' rated speed at 2 Hz, and the ratio falls towards the paper's 2; the same sweep
     with the bus voltage (the speed limit) removed keeps it large."""
-    from experiments.paper import BundledModelPolicy
+    from experiments.paper_runs import BundledModelPolicy
 
     large = fig10(ROBOT, amplitude=0.05, periods_run=2, workers=1)
     unlimited = RobotParams.default_as_built().replace(amplifier_bus_voltage=5000.0)
