@@ -66,7 +66,7 @@ import scipy.stats as st
 
 import prs3_env  # noqa: F401  (registers the environments)
 from experiments.comparison_report import seed_of
-from experiments.harness import EpisodeResult, Task, metrics, trace_of, trace_row
+from experiments.harness import EpisodeResult, Task, Trace, metrics, trace_of, trace_row
 from prs3_env.envs.base import PRS3BaseEnv
 
 #: The JSON document's format (the benchmark of issue 23; the earlier file had none).
@@ -178,10 +178,15 @@ class ReferenceSpec:
             TASKS[self.task].normalized
 
 
-def pooled_rms_m(result: EpisodeResult) -> float:
-    """An evaluation episode's one figure: the RMS slider error [m] of the true positions, over
-    its steps and the three sliders (``true_rms_error_m`` pooled)."""
-    return math.sqrt(float(np.mean(np.square(result.metrics["true_rms_error_m"]))))
+def pooled_rms_m(trace: Trace) -> float:
+    """An evaluation episode's one figure: the RMS slider error [m] of the true positions
+    against the reference over its steps and the three sliders (``true_rms_error_m``
+    pooled), summed step by step in the order of the benchmark's first documents, so that
+    reference lines measured by any version merge (:func:`merge` compares them exactly)."""
+    squared = 0.0
+    for error in trace.q - trace.q_ref:
+        squared += float(error @ error)
+    return math.sqrt(squared / (3 * len(trace.t)))
 
 
 def make_env(env_id: str, episode_steps: int | None) -> gym.Env:
@@ -196,7 +201,8 @@ def evaluate(policy: Any, env: gym.Env, episodes: int, name: str = "policy"
     deterministic=True)``, and ``reset()`` if it keeps a state) on the held-out references
     (seeds ``EVAL_SEED_BASE + i``), as the harness's records (``name``: the policy's): the
     harness's metrics over the episode's steps (the reset's row left out: what a learner
-    is scored on is what its actions did), plus its ``return`` and ``length_steps``."""
+    is scored on is what its actions did), plus ``rms_error_pooled_m``
+    (:func:`pooled_rms_m`), its ``return`` and ``length_steps``."""
     base = cast(PRS3BaseEnv, env.unwrapped)  # every task's id is a prs3 environment
     out = []
     for i in range(episodes):
@@ -217,10 +223,11 @@ def evaluate(policy: Any, env: gym.Env, episodes: int, name: str = "policy"
         assert reference is not None                  # set by every reset
         task = Task(f"{env.spec.id if env.spec else 'env'} seed {seed}",
                     env.spec.id if env.spec else "", reference, seed)
-        result = metrics(trace_of(rows), task, info["failure"] if terminated else "",
-                         base.params)
+        trace = trace_of(rows)
+        result = metrics(trace, task, info["failure"] if terminated else "", base.params)
         out.append(EpisodeResult(name, task.name, seed,
-                                 {**result, "return": total, "length_steps": len(rows)},
+                                 {**result, "rms_error_pooled_m": pooled_rms_m(trace),
+                                  "return": total, "length_steps": len(rows)},
                                  None, time.perf_counter() - start))
     return out
 
@@ -269,7 +276,7 @@ def episode_document(result: EpisodeResult) -> dict[str, Any]:
     pooled RMS slider error [m] (:func:`pooled_rms_m`), return, length [steps] and failure
     (``""`` if it survived)."""
     m = result.metrics
-    return {"seed": result.seed, "rms_error_m": pooled_rms_m(result),
+    return {"seed": result.seed, "rms_error_m": m["rms_error_pooled_m"],
             "episode_return": m["return"], "length": m["length_steps"],
             "failure": m["failure"]}
 

@@ -179,15 +179,33 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
     assert isinstance(episode, EpisodeResult) and episode.policy == "hold still"
     assert episode.metrics["failure"] == "" and episode.metrics["length_steps"] == 200
     assert episode.seed == lc.EVAL_SEED_BASE
-    assert lc.pooled_rms_m(episode) == pytest.approx(0.01 / math.sqrt(2), rel=0.03)
+    pooled = episode.metrics["rms_error_pooled_m"]
+    assert pooled == pytest.approx(0.01 / math.sqrt(2), rel=0.03)
+    assert pooled == pytest.approx(math.sqrt(np.mean(np.square(
+        episode.metrics["true_rms_error_m"]))), rel=1e-12)
     # a pure heave: every slider misses by the same, and the platform's heave by the sine's
     assert np.ptp(episode.metrics["true_rms_error_m"]) < 2e-4
     assert episode.metrics["heave_rms_mm"] == pytest.approx(10 / math.sqrt(2), rel=0.03)
     # the benchmark's document of it: the pooled figure, the return, length and failure
     doc = lc.episode_document(episode)
-    assert doc == {"seed": lc.EVAL_SEED_BASE, "rms_error_m": lc.pooled_rms_m(episode),
+    assert doc == {"seed": lc.EVAL_SEED_BASE, "rms_error_m": pooled,
                    "episode_return": episode.metrics["return"], "length": 200, "failure": ""}
     env.close()
+
+
+def test_the_committed_reference_line_is_measured_again_to_the_bit():
+    """:func:`merge` compares reference lines exactly: holding still on the first held-out
+    reference gives the committed document's figures bit for bit (runs of a later version
+    merge with the committed ones)."""
+    import gymnasium as gym
+
+    committed = json.loads(COMMITTED.read_text())
+    line = next(r for r in committed["references"]
+                if r["spec"]["task"] == "tracking" and r["spec"]["policy"] == lc.ZERO_ACTION)
+    env = gym.make(line["env_id"])
+    [episode] = lc.evaluate(lc.HoldStill(), env, episodes=1, name=lc.ZERO_ACTION)
+    env.close()
+    assert lc.episode_document(episode) == line["final"]["episodes"][0]
 
 
 def test_td3_noise_is_td3_with_the_published_exploration_and_td3_has_none():
