@@ -3,17 +3,20 @@ PPO, SAC and TD3 at their default hyperparameters, several seeds each, learning 
 rliable-style aggregates, with holding still and Paden-Panja measured beside them.
 
     python -m experiments.learning_curves [--tasks tracking point_to_point]
-        [--algos ppo sac td3 td3_noise] [--seeds 0 1 2] [--ppo-steps 200000]
+        [--algos ppo sac td3 td3_noise td3_zoo] [--seeds 0 1 2] [--ppo-steps 200000]
         [--sac-steps 100000] [--td3-steps 100000] [--td3-noise-steps 100000]
+        [--td3-zoo-steps 100000]
         [--eval-every 10000] [--eval-episodes 3] [--final-episodes 10]
         [--episode-steps N] [--workers 2] [--out docs/results]
 
 Each run is what an RL researcher would try first: ``PPO("MlpPolicy", env)`` (or SAC, TD3) on
 ``Monitor(gym.make(id))`` with whatever defaults the id has (no observation or reward
-normalisation, no tuning; ``device="cpu"``, one torch thread per run). One more learner,
-``td3_noise``, is TD3 with the exploration noise its authors publish, N(0, 0.1)
-(:data:`TD3_EXPLORATION_STD`), labelled so on the page: stable-baselines3's TD3 explores with
-no noise by default. The runs (by default: PPO, SAC, TD3 and ``td3_noise`` on
+normalisation, no tuning; ``device="cpu"``, one torch thread per run). Two more learners
+are TD3 as others publish it, labelled so on the page (stable-baselines3's TD3 explores with
+no noise by default): ``td3_noise`` with the exploration noise of its authors, N(0, 0.1)
+(:data:`TD3_EXPLORATION_STD`), and ``td3_zoo`` with that noise after the RL Zoo's 10,000
+uniformly random steps (:data:`RL_ZOO_TD3_LEARNING_STARTS`; the class's default is 100). The
+runs (by default: PPO, SAC and the three TD3 on
 ``PRS3-TrackNormalized-v0``, PPO on ``PRS3-PointToPointNormalized-v0``;
 ``--algos`` runs the algorithms it names on every task of ``--tasks``) go in ``--workers``
 parallel processes, one core each.
@@ -80,14 +83,16 @@ GOAL_MIN_SEEDS = 3             # ... of at least this many seeds; fewer are not 
 @dataclass(frozen=True)
 class Algorithm:
     """A learner of the benchmark: its stable-baselines3 class, its label on the page, its
-    training budget [steps], its colour in the figure and its exploration noise's std in
-    normalised action units (None: the class's own default, which for TD3 is no noise)."""
+    training budget [steps], its colour in the figure, its exploration noise's std in
+    normalised action units and the uniformly random steps before learning starts (None: the
+    class's own default, which for TD3 is no noise and 100 steps)."""
 
     sb3_class: str
     label: str
     budget: int
     colour: str
     action_noise_std: float | None = None
+    learning_starts: int | None = None
 
 
 #: TD3's exploration noise as its authors publish it (Fujimoto et al. 2018, N(0, 0.1) on an
@@ -95,17 +100,25 @@ class Algorithm:
 #: default is no noise, with which the deterministic actor saturates within 1000 steps here
 #: (docs/agents.md), so the page shows both.
 TD3_EXPLORATION_STD = 0.1
+#: The random steps the RL Zoo's TD3 settings collect before learning: every one of its
+#: continuous-control entries (rl-baselines3-zoo ``hyperparams/td3.yml``) that names a
+#: warm-up sets 10,000 with the noise above; stable-baselines3's default is 100.
+RL_ZOO_TD3_LEARNING_STARTS = 10_000
 ALGORITHMS = {
     "ppo": Algorithm("PPO", "PPO", 200_000, "tab:blue"),
     "sac": Algorithm("SAC", "SAC", 100_000, "tab:orange"),
     "td3": Algorithm("TD3", "TD3", 100_000, "tab:green"),
     "td3_noise": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}) exploration", 100_000,
                            "tab:purple", TD3_EXPLORATION_STD),
+    "td3_zoo": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}), "
+                         f"{RL_ZOO_TD3_LEARNING_STARTS // 1000}k random steps first (RL Zoo)",
+                         100_000, "tab:brown", TD3_EXPLORATION_STD, RL_ZOO_TD3_LEARNING_STARTS),
 }
 ALGOS = tuple(ALGORITHMS)
 BUDGETS = {name: a.budget for name, a in ALGORITHMS.items()}   # training steps
 #: The runs by default: every algorithm on tracking, PPO on point to point.
-DEFAULT_PLAN = {"tracking": ("ppo", "sac", "td3", "td3_noise"), "point_to_point": ("ppo",)}
+DEFAULT_PLAN = {"tracking": ("ppo", "sac", "td3", "td3_noise", "td3_zoo"),
+                "point_to_point": ("ppo",)}
 BOOTSTRAP_RESAMPLES = 9999
 LEVEL = 0.95
 IQM_CUT = 0.25                 # the interquartile mean trims a quarter from each end
@@ -319,7 +332,7 @@ def progress_line(spec: RunSpec, record: dict[str, Any], elapsed_s: float) -> st
 
 def make_model(algo: str, env: gym.Env, seed: int) -> Any:
     """``algo``'s stable-baselines3 model on ``env`` with its class's defaults, plus the
-    exploration noise the algorithm names (:class:`Algorithm`); ``device="cpu"``."""
+    exploration noise and warm-up the algorithm names (:class:`Algorithm`); ``device="cpu"``."""
     import stable_baselines3 as sb3
     from stable_baselines3.common.noise import NormalActionNoise
 
@@ -329,6 +342,8 @@ def make_model(algo: str, env: gym.Env, seed: int) -> Any:
         n = int(np.prod(cast(gym.spaces.Box, env.action_space).shape))
         extra["action_noise"] = NormalActionNoise(np.zeros(n),
                                                   np.full(n, algorithm.action_noise_std))
+    if algorithm.learning_starts is not None:
+        extra["learning_starts"] = algorithm.learning_starts
     return getattr(sb3, algorithm.sb3_class)("MlpPolicy", env, seed=seed, device="cpu",
                                              verbose=0, **extra)
 
@@ -834,9 +849,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
     parser.add_argument("--algos", nargs="+", choices=ALGOS, default=None,
-                        help="run these on every task (default: PPO, SAC, TD3 and td3_noise on "
-                             "tracking, "
-                             "PPO on point to point)")
+                        help="run these on every task (default: PPO, SAC, TD3, td3_noise and "
+                             "td3_zoo on tracking, PPO on point to point)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     for algo in ALGOS:
         parser.add_argument(f"--{algo.replace('_', '-')}-steps", type=int, default=BUDGETS[algo],

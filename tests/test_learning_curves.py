@@ -222,6 +222,14 @@ def test_td3_noise_is_td3_with_the_published_exploration_and_td3_has_none():
     # everything else is the class's default
     assert (noisy.learning_rate, noisy.batch_size, noisy.learning_starts) == \
         (plain.learning_rate, plain.batch_size, plain.learning_starts)
+    # the RL Zoo's: the same noise after 10,000 random steps instead of the class's 100
+    env = gym.make(lc.TASKS["tracking"].normalized)
+    zoo = lc.make_model("td3_zoo", env, seed=0)
+    env.close()
+    assert plain.learning_starts == 100 and zoo.learning_starts == 10_000
+    assert np.array_equal(zoo.action_noise._sigma, np.full(3, 0.1))
+    assert (zoo.learning_rate, zoo.batch_size, zoo.gamma, zoo.policy_delay) == \
+        (plain.learning_rate, plain.batch_size, plain.gamma, plain.policy_delay)
 
 
 @pytest.mark.slow
