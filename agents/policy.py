@@ -172,7 +172,8 @@ def check(agent: AgentFile) -> tuple[RobotParams, ObsLayout, ObsNormalizer]:
     if not isinstance(robot_text, str):
         raise AgentError(f"{origin}: no embedded robot file ('robot')")
     try:
-        params = RobotParams.from_toml_string(robot_text, origin=f"{origin} [robot]")
+        params = RobotParams.from_toml_string(robot_text, origin=f"{origin} [robot]",
+                                              check_ranges=False)
     except RobotParamsError as exc:
         raise AgentError(f"{origin}: the embedded robot file is invalid ({exc})") from exc
     if params.file_hash() != meta.get("robot_hash"):

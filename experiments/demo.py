@@ -40,6 +40,7 @@ class DemoResult:
     max_voltage: float               # largest DAC output [V]
     simulated_time: float            # [s]
     wall_time: float                 # [s]
+    failure: str = ""                # why the episode ended early ("": it ran its time)
 
 
 def run_demo(robot: RobotParams | None = None, seconds: float = 3.0,
@@ -105,16 +106,21 @@ def run_demo(robot: RobotParams | None = None, seconds: float = 3.0,
     wall = time.perf_counter() - start
     env.close()
     result = DemoResult(goal, info["pose"], info["q_measured"] - info["q_ref"], settled_at,
-                        worst_gap,
-                        v_max, info["time"], wall)
+                        worst_gap, v_max, info["time"], wall,
+                        info["failure"] if terminated else "")
     if verbose:
         print(f"  final slider errors: {np.array2string(result.final_error * 1e3, precision=3)} mm"
               f" (encoder resolution {params.encoder_resolution * 1e6:.2f} um)")
         print(f"  (PD+G leaves a static error from dry friction of about F_s / Kp = "
               f"{params.static_friction / kp * 1e3:.3f} mm, more on a stickier slider: the "
               "paper's dead-zone effect)")
-        print(f"  settled within 1 mm after {settled_at:.2f} s; largest DAC output "
-              f"{v_max:.3f} V; worst loop-closure gap {worst_gap * 1e6:.3f} um")
+        settled = ("never settled within 1 mm" if math.isnan(settled_at) else
+                   f"settled within 1 mm after {settled_at:.2f} s")
+        print(f"  {settled}; largest DAC output {v_max:.3f} V; worst loop-closure gap "
+              f"{worst_gap * 1e6:.3f} um")
         print(f"  simulated {info['time']:.2f} s in {wall:.2f} s of wall time "
               f"({info['time'] / wall:.1f}x real time)")
+        if result.failure:
+            print(f"  ended early at t = {info['time']:.2f} s of {seconds:g} s: "
+                  f"{result.failure}")
     return result

@@ -52,7 +52,8 @@ class EmulatorSpec:
         from hw_bridge.emulator import CardEmulator
         from prs3_env.sim.plant import Plant
 
-        plant = Plant(RobotParams.from_toml_string(self.robot_toml, origin="card server"))
+        plant = Plant(RobotParams.from_toml_string(self.robot_toml, origin="card server",
+                                                   check_ranges=False))
         plant.reset(self.pose)
         return CardEmulator(plant, **self.options)
 

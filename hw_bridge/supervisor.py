@@ -336,7 +336,8 @@ def _supervise(alive: Connection, heartbeat_file: str, access: CardAccess,
     _ignore_terminal()
     if settings.cpu is not None:
         realtime_setup(priority=85, cpu=settings.cpu)
-    params = RobotParams.from_toml_string(settings.robot_toml, origin="supervisor")
+    params = RobotParams.from_toml_string(settings.robot_toml, origin="supervisor",
+                                         check_ranges=False)
     model_for(params).gravity(np.full(3, params.home_slider_position))  # compile before need
     heartbeat = Heartbeat(heartbeat_file)
     # the cards opened before the loop needs them (nothing is written until a takeover); a

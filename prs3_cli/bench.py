@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from prs3_cli.common import load_robot
+from prs3_cli.common import add_range_option, load_robot
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     bench = sub.add_parser("bench", help="benchmark the kit; print and save the figures")
     bench.add_argument("--robot", help="robot file (TOML)")
+    add_range_option(bench)
     bench.add_argument("--poses", type=int, default=2000)
     bench.add_argument("--repeats", type=int, default=5)
     bench.add_argument("--env-steps", type=int, default=3000,
@@ -38,8 +39,9 @@ def run(args: argparse.Namespace) -> int:
         print(format_first_make(first))
         print(f"saved to {save_report(first, args.out)}")
         return 0
-    report = run_benchmarks(load_robot(args.robot), n=args.poses, repeats=args.repeats,
-                            env_steps=args.env_steps, threads=args.threads)
+    report = run_benchmarks(load_robot(args.robot, args.allow_out_of_range), n=args.poses,
+                            repeats=args.repeats, env_steps=args.env_steps,
+                            threads=args.threads)
     print(format_report(report))
     print(f"saved to {save_report(report, args.out)}")
     return 0

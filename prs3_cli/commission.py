@@ -11,7 +11,7 @@ import argparse
 import sys
 import tempfile
 
-from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
+from prs3_cli.common import EMULATED_ROBOT_HELP, add_range_option, emulated_robot, load_robot
 
 BACKENDS = ("emulated", "devport", "comedi")
 
@@ -44,6 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           f"on the real cards; emulated: {EMULATED_ROBOT_ID!r})")
     com.add_argument("--robot", help="robot file (TOML)")
     com.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
+    add_range_option(com)
     com.add_argument("--pcl-base", type=_int, default=0x300,
                      help="PCL-833 base I/O address (its switches), ISA range 0x100-0x3F0")
     com.add_argument("--pci-resource", help="devport: the PCI-1720's BAR 2 resource file "
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from hw_bridge.motion import rest_pose
     from hw_bridge.ports import PortOpenError
 
-    params = load_robot(args.robot)
+    params = load_robot(args.robot, args.allow_out_of_range)
     if args.dac_delay is not None and not 0.0 <= args.dac_delay < params.control_period:
         print(f"prs3 commission: --dac-delay must lie in [0, {params.control_period}) s (a DAC "
               f"write within the period of its sample), got {args.dac_delay}", file=sys.stderr)
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         from prs3_env.sim.plant import Plant
 
         try:
-            built = emulated_robot(args.emulated_robot, params)
+            built = emulated_robot(args.emulated_robot, params, args.allow_out_of_range)
         except ValueError as exc:
             print(f"prs3 commission: {exc}", file=sys.stderr)
             return 2

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import sys
+import warnings
 
-from prs3_env.robot.params import RobotParams
+from prs3_env.robot.params import RobotParams, RobotRangeWarning
 
 #: help text of ``--emulated-robot`` (``prs3 deploy`` and ``prs3 commission``)
 EMULATED_ROBOT_HELP = ("emulated backend: the robot file of the robot the emulated cards move "
@@ -12,12 +15,31 @@ EMULATED_ROBOT_HELP = ("emulated backend: the robot file of the robot the emulat
                        "drawing, else --robot's own file); its drawing must be --robot's")
 
 
-def load_robot(path: str | None) -> RobotParams:
-    """The bundled robot file, or the one at ``path``."""
-    return RobotParams.default() if path is None else RobotParams.from_toml(path)
+def add_range_option(parser: argparse.ArgumentParser) -> None:
+    """``--allow-out-of-range``, for a command that reads robot files."""
+    parser.add_argument("--allow-out-of-range", action="store_true",
+                        help="load robot files whose values lie outside the ranges they "
+                             "declare, with a warning naming each (default: refuse them)")
 
 
-def emulated_robot(path: str | None, params: RobotParams) -> RobotParams:
+def _read(path: str, allow_out_of_range: bool) -> RobotParams:
+    """The robot file at ``path``; each value out of its range, when allowed, a warning line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RobotRangeWarning)
+        params = RobotParams.from_toml(path, allow_out_of_range=allow_out_of_range)
+    for w in caught:
+        print(f"prs3: warning: robot file {path}: {w.message}", file=sys.stderr)
+    return params
+
+
+def load_robot(path: str | None, allow_out_of_range: bool = False) -> RobotParams:
+    """The bundled robot file, or the one at ``path`` (out-of-range values refused unless
+    ``allow_out_of_range``)."""
+    return RobotParams.default() if path is None else _read(path, allow_out_of_range)
+
+
+def emulated_robot(path: str | None, params: RobotParams,
+                   allow_out_of_range: bool = False) -> RobotParams:
     """The robot the emulated cards move, for a bridge that knows ``params``: the file at
     ``path``; by default the bundled robot as built when ``params`` is the bundled drawing (a
     built robot differs from its drawing, as the environments simulate it), else ``params``
@@ -25,7 +47,7 @@ def emulated_robot(path: str | None, params: RobotParams) -> RobotParams:
     ``params``'s: the bridge would be rehearsed on another robot."""
     if path is None:
         return RobotParams.default_as_built() if params == RobotParams.default() else params
-    built = RobotParams.from_toml(path)
+    built = _read(path, allow_out_of_range)
     mine, theirs = built.design(), params.design()
     if mine != theirs:
         for f in dataclasses.fields(RobotParams):

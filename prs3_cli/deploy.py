@@ -12,7 +12,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from prs3_cli import commission, host_timing
-from prs3_cli.common import EMULATED_ROBOT_HELP, emulated_robot, load_robot
+from prs3_cli.common import EMULATED_ROBOT_HELP, add_range_option, emulated_robot, load_robot
 from prs3_env.references import Reference
 from prs3_env.robot.params import RobotParams
 
@@ -41,6 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="emulated backend: the cards' and the plant's final state (JSON)")
     dep.add_argument("--robot", help="robot file (TOML)")
     dep.add_argument("--emulated-robot", help=EMULATED_ROBOT_HELP)
+    add_range_option(dep)
     dep.add_argument("--max-volts", type=float, default=3.0, help="command clamp [V]")
     dep.add_argument("--start", choices=("rest", "pose"), default="rest",
                      help="rest: the platform rests on its lower stops (homed there) and rises "
@@ -144,7 +145,8 @@ def settings_of(args: argparse.Namespace, params: RobotParams) -> DeploySettings
     reference that cannot be read)."""
     from hw_bridge.deploy import DeploySettings
 
-    built = emulated_robot(args.emulated_robot, params) if args.backend == "emulated" else None
+    built = (emulated_robot(args.emulated_robot, params, args.allow_out_of_range)
+             if args.backend == "emulated" else None)
     try:
         reference = reference_of(args.reference, params, args.duration)
     except (OSError, KeyError) as exc:
@@ -181,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
         return 1
-    params = load_robot(args.robot)
+    params = load_robot(args.robot, args.allow_out_of_range)
     try:
         settings = settings_of(args, params)
         if args.dry_run:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
-from prs3_cli.common import load_robot
-from prs3_env.robot.params import RobotParams
+from prs3_cli.common import add_range_option, load_robot
+from prs3_env.robot.params import RobotParams, RobotRangeWarning
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,6 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                              "'the real robot' (true parameters unknown to "
                                              "the fit); default: the bundled robot as built "
                                              "for the bundled drawing, else --robot itself")
+    add_range_option(ident)
     ident.add_argument("--noise", type=float, default=0.0,
                        help="virtual runs only: encoder noise, std in counts")
     ident.add_argument("--seed", type=int, default=0, help="excitation design seed")
@@ -39,18 +41,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ident.set_defaults(func=run)
 
 
+def out_of_range(path: Path) -> list[str]:
+    """The values of the robot file at ``path`` outside the ranges it declares, one line each
+    (field, value, range)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RobotRangeWarning)
+        RobotParams.from_toml(path, allow_out_of_range=True)
+    return [str(w.message).removesuffix(f" in {path}") for w in caught]
+
+
 def run(args: argparse.Namespace) -> int:
     from prs3_env.identification import IdentificationError, run_identification
     from prs3_env.robot.dynamics import DynamicModel
     from prs3_env.robot.run_log import RunLog, RunLogError
 
-    params = load_robot(args.robot)
+    params = load_robot(args.robot, args.allow_out_of_range)
     try:
         log = None if args.log is None else RunLog.load(args.log, params.control_period)
         val = None if args.validation_log is None else RunLog.load(args.validation_log,
                                                                    params.control_period)
         if args.plant_robot is not None:
-            plant = load_robot(args.plant_robot)
+            plant = load_robot(args.plant_robot, args.allow_out_of_range)
         elif args.robot is None:
             plant = RobotParams.default_as_built()
         else:
@@ -107,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
             " % away from reversals).\n", report.robot_fit.table() + "\n"]
         print(f"wrote {robot_out}: validation error {100 * rv.relative_rms_error_moving:.2f} % "
               "away from reversals")
+        for line in out_of_range(robot_out):
+            print(f"prs3 identify: warning: fitted {line}; the file loads only with "
+                  "--allow-out-of-range (or widen the range if the fit is right)",
+                  file=sys.stderr)
     report_md.write_text("\n".join(sections))
     print(report.table())
     print(f"condition number {res.condition:.1f}; {res.samples_used} samples; validation RMS "

@@ -6,12 +6,13 @@ from __future__ import annotations
 import argparse
 import math
 
-from prs3_cli.common import load_robot
+from prs3_cli.common import add_range_option, load_robot
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     robot = sub.add_parser("robot", help="print the robot's parameters, home pose and workspace")
     robot.add_argument("--robot", help="robot file (TOML); default: the bundled UPV robot")
+    add_range_option(robot)
     robot.add_argument("--mjcf", metavar="FILE", help="write the generated MJCF to FILE instead")
     robot.add_argument("--picture", metavar="PNG",
                        help="render the robot at a tilted pose to a PNG file instead")
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from prs3_env.robot import kinematics
     from prs3_env.robot.params import physical_fields
 
-    p = load_robot(args.robot)
+    p = load_robot(args.robot, args.allow_out_of_range)
     if args.picture:
         from prs3_env.sim.rendering import render_png
 

@@ -38,6 +38,30 @@ def test_robot_rejects_a_bad_robot_file_naming_the_field(tmp_path, capsys, robot
     assert "rod_mass" in err and "positive" in err
 
 
+def test_a_robot_file_out_of_its_ranges_is_one_line_and_exit_2_unless_allowed(
+        tmp_path, capsys, robot):
+    text = robot.to_toml_string().replace(
+        "platform_mass = { value = 4.5,", "platform_mass = { value = 45000.0,")
+    path = tmp_path / "heavy.toml"
+    path.write_text(text)
+    assert main(["robot", "--robot", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    assert err.startswith("prs3: invalid robot file: platform_mass: 45000.0 kg lies outside")
+    assert "--allow-out-of-range" in err
+    assert main(["robot", "--robot", str(path), "--allow-out-of-range"]) == 0
+    err = capsys.readouterr().err.strip()
+    assert err == (f"prs3: warning: robot file {path}: platform_mass: 45000.0 kg lies outside "
+                   f"its declared range [2, 10] kg in {path}")
+    # what prs3 identify --robot-out warns of when a fitted value leaves its range
+    from prs3_cli.identify import out_of_range
+
+    assert out_of_range(path) == ["platform_mass: 45000.0 kg lies outside its declared range "
+                                  "[2, 10] kg"]
+    robot.to_toml(tmp_path / "robot.toml")
+    assert out_of_range(tmp_path / "robot.toml") == []
+
+
 def test_robot_writes_a_loadable_mjcf(tmp_path):
     path = tmp_path / "prs3.xml"
     assert main(["robot", "--mjcf", str(path)]) == 0
@@ -56,6 +80,24 @@ def test_simulate_reaches_its_target(capsys):
     assert main(["simulate", "--seconds", "1.0"]) == 0
     out = capsys.readouterr().out
     assert "settled within 1 mm" in out and "real time" in out
+    assert result.failure == ""
+
+
+def test_a_simulation_that_ends_early_says_why_and_exits_nonzero(tmp_path, capsys):
+    """A 45 t platform (allowed past its 2-10 kg range) tears the closed chain apart within
+    a fifth of a second: the command says when and why, and exits 1."""
+    built = RobotParams.default_as_built().to_toml_string().replace(
+        "platform_mass = { value = 4.5,", "platform_mass = { value = 45000.0,")
+    path = tmp_path / "heavy.toml"
+    path.write_text(built)
+    assert main(["simulate", "--robot", str(path), "--allow-out-of-range"]) == 1
+    captured = capsys.readouterr()
+    assert "never settled within 1 mm" in captured.out
+    line = captured.err.strip().splitlines()[-1]
+    assert line.startswith("prs3 simulate: the simulation ended early at t = ")
+    assert "of 3 s: physics: loop-closure gap" in line
+    t_end = float(line.split("t = ")[1].split(" s")[0])
+    assert 0.0 < t_end < 1.0
 
 
 @pytest.mark.slow

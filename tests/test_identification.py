@@ -11,7 +11,7 @@ from prs3_cli.main import main
 from prs3_env import identification as idn
 from prs3_env.references import HeaveSine, MultiSine
 from prs3_env.robot.dynamics import DynamicModel, base_parameters, standard_parameters
-from prs3_env.robot.params import RobotParams
+from prs3_env.robot.params import RobotParams, RobotRangeWarning
 from prs3_env.robot.run_log import RunLog, RunLogError
 from prs3_env.sim import SimOptions
 
@@ -127,17 +127,29 @@ def test_poor_excitation_and_bad_logs_fail_clearly(robot, tmp_path):
         idn.prepare(robot.replace(platform_mass=5.0), log, base)
 
 
-def test_identify_command_from_a_log_and_the_bundled_model(robot, tmp_path, default_robot):
+def test_identify_command_from_a_log_and_the_bundled_model(robot, tmp_path, default_robot,
+                                                           capsys):
     log_path = tmp_path / "run.npz"
     default_robot.log.save(log_path)
     out = tmp_path / "model.json"
     robot_file = tmp_path / "ideal.toml"
     ideal(robot).to_toml(robot_file)  # the robot file the log was recorded with
     robot_out = tmp_path / "identified.toml"
-    assert main(["identify", "--robot", str(robot_file), "--out", str(out),
-                 "--log", str(log_path), "--physical", "--robot-out", str(robot_out)]) == 0
+    args = ["identify", "--robot", str(robot_file), "--out", str(out), "--log", str(log_path),
+            "--physical", "--robot-out", str(robot_out)]
+    # its lossless screw (efficiency 1) lies outside the file's range 0.8-0.95
+    assert main(args) == 2
+    assert "screw_efficiency: 1.0 lies outside its declared range [0.8, 0.95]" in \
+        capsys.readouterr().err
+    assert main([*args, "--allow-out-of-range"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith(f"prs3: warning: robot file {robot_file}: screw_efficiency: 1.0 ")
+    # the fitted file keeps the screw and says so
+    assert "prs3 identify: warning: fitted screw_efficiency: 1.0 lies outside its declared " \
+        "range [0.8, 0.95]" in "\n".join(err)
     # the physically consistent model and the identified robot file: a body's masses
-    identified = RobotParams.from_toml(robot_out)
+    with pytest.warns(RobotRangeWarning, match="screw_efficiency"):
+        identified = RobotParams.from_toml(robot_out, allow_out_of_range=True)
     assert identified.meta["platform_mass"].source == "identified"
     assert identified.platform_mass == pytest.approx(robot.platform_mass, rel=0.05)
     assert "Physically consistent fit" in out.with_suffix(".md").read_text()

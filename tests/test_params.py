@@ -12,6 +12,7 @@ from prs3_env.robot.params import (
     ParamMeta,
     RobotParams,
     RobotParamsError,
+    RobotRangeWarning,
     as_built_fields,
     physical_fields,
 )
@@ -166,6 +167,7 @@ def test_units_are_converted_on_loading() -> None:
     text = _edit(text, "first_leg_angle", 'unit = "rad"', 'unit = "deg"')
     text = _set_value(text, "first_leg_angle", "30.0")
     text = _edit(text, "rotor_inertia", 'unit = "kg m^2"', 'unit = "kg cm^2"')
+    text = _edit(text, "rotor_inertia", "range = [3e-05, 0.0005]", "range = [0.3, 5.0]")
     text = _set_value(text, "rotor_inertia", "1.0")
     text = _edit(text, "motor_max_speed", 'unit = "rad/s"', 'unit = "rpm"')
     text = _set_value(text, "motor_max_speed", "3000.0")
@@ -174,6 +176,7 @@ def test_units_are_converted_on_loading() -> None:
     assert robot.meta["stroke"].range == pytest.approx((0.2, 0.3), abs=1e-15)
     assert robot.first_leg_angle == pytest.approx(math.pi / 6.0, abs=1e-15)
     assert robot.rotor_inertia == pytest.approx(1e-4, rel=1e-14)
+    assert robot.meta["rotor_inertia"].range == pytest.approx((3e-5, 5e-4), rel=1e-14)
     assert robot.motor_max_speed == pytest.approx(314.159265, abs=1e-6)
     assert robot.slider_max == pytest.approx(0.30, abs=1e-15)
 
@@ -193,6 +196,26 @@ def test_missing_field() -> None:
     text = re.sub(r"^rod_length = .*\n", "", TEXT, flags=re.MULTILINE)
     assert "rod_length" not in text.split("[inertia]")[0]
     _check(_load_error(text), "rod_length", "missing", "[geometry]", "'m'")
+
+
+def test_a_value_outside_its_declared_range_is_refused_unless_allowed() -> None:
+    """A platform of 45 t in a file that declares 2-10 kg: refused, naming the field, the
+    value, the range and the way round; allowed, it loads with a warning saying the same."""
+    text = _set_value(TEXT, "platform_mass", "45000.0")
+    _check(_load_error(text), "platform_mass", "45000.0 kg", "[2, 10] kg",
+           "allow_out_of_range=True", "--allow-out-of-range")
+    with pytest.warns(RobotRangeWarning, match=r"platform_mass: 45000.0 kg lies outside"):
+        robot = RobotParams.from_toml_string(text, allow_out_of_range=True)
+    assert robot.platform_mass == 45000.0
+    # the bounds belong to the range, compared in SI (the file's 30-60 deg as radians)
+    assert RobotParams.from_toml_string(_set_value(TEXT, "platform_mass", "10.0")) \
+        .platform_mass == 10.0
+    low = P.meta["rod_elevation_min"].range[0]
+    assert low == pytest.approx(math.radians(30.0), abs=1e-15)
+    edge = _set_value(TEXT, "rod_elevation_min", repr(low))
+    assert RobotParams.from_toml_string(edge).rod_elevation_min == low
+    _check(_load_error(_set_value(TEXT, "rod_elevation_min", "0.5")), "rod_elevation_min",
+           "0.5 rad lies outside its declared range [0.523599, 1.0472] rad")
 
 
 def test_negative_value() -> None:

@@ -24,6 +24,7 @@ import hashlib
 import json
 import math
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
@@ -51,6 +52,11 @@ class RobotParamsError(ValueError):
     def __init__(self, field_name: str, message: str) -> None:
         super().__init__(f"{field_name}: {message}")
         self.field = field_name
+
+
+class RobotRangeWarning(UserWarning):
+    """A robot file's value lies outside the range the file declares for it, loaded anyway
+    (``allow_out_of_range=True``); the message names the field, the value and the range."""
 
 
 @dataclass(frozen=True)
@@ -253,25 +259,36 @@ class RobotParams:
         return cls.from_toml_string(text, origin="upv_3prs_as_built.toml")
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> RobotParams:
-        """Load a robot file. Raises :class:`RobotParamsError` naming the first invalid field."""
+    def from_toml(cls, path: str | Path, allow_out_of_range: bool = False) -> RobotParams:
+        """Load a robot file. Raises :class:`RobotParamsError` naming the first invalid field,
+        also for a value outside the ``range`` its entry declares, unless
+        ``allow_out_of_range``: then each such value gives a :class:`RobotRangeWarning`."""
         path = Path(path)
         try:
             text = path.read_text()
         except OSError as exc:
             raise RobotParamsError("robot file", f"cannot read {path}: {exc}") from exc
-        return cls.from_toml_string(text, origin=str(path))
+        return cls.from_toml_string(text, origin=str(path),
+                                    allow_out_of_range=allow_out_of_range)
 
     @classmethod
-    def from_toml_string(cls, text: str, origin: str = "<string>") -> RobotParams:
+    def from_toml_string(cls, text: str, origin: str = "<string>",
+                         allow_out_of_range: bool = False,
+                         check_ranges: bool = True) -> RobotParams:
+        """A robot file's text (``origin``: where it came from, for messages); as
+        :meth:`from_toml`. ``check_ranges=False`` skips the ranges: for the kit's own copies
+        of a robot a process already holds (the bridge's supervisor and card server, a model
+        or agent file's robot), whose values were judged when it was first loaded or made."""
         try:
             doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise RobotParamsError("robot file", f"{origin} is not valid TOML: {exc}") from exc
-        return _from_document(cls, doc, origin)
+        return _from_document(cls, doc, origin, allow_out_of_range, check_ranges)
 
     def to_toml(self, path: str | Path) -> None:
-        """Write this robot as a robot file (SI units) that :meth:`from_toml` reads back equal."""
+        """Write this robot as a robot file (SI units) that :meth:`from_toml` reads back equal
+        (a value set outside its declared range, e.g. by :meth:`replace`, is written as it is,
+        with its range: the file then loads with ``allow_out_of_range=True``)."""
         Path(path).write_text(self.to_toml_string())
 
     def to_toml_string(self) -> str:
@@ -446,7 +463,8 @@ def as_built_fields() -> tuple[dataclasses.Field, ...]:
 
 # --- loading ------------------------------------------------------------------------------------
 
-def _from_document(cls: type[RobotParams], doc: dict, origin: str) -> RobotParams:
+def _from_document(cls: type[RobotParams], doc: dict, origin: str,
+                   allow_out_of_range: bool = False, check_ranges: bool = True) -> RobotParams:
     specs = {f.name: f for f in physical_fields()}
     schema = doc.get("schema", SCHEMA)
     if schema != SCHEMA:
@@ -480,7 +498,31 @@ def _from_document(cls: type[RobotParams], doc: dict, origin: str) -> RobotParam
             raise RobotParamsError(
                 fname, f"missing from {origin} (expected in [{spec.metadata['section']}], "
                        f"unit {spec.metadata['unit']!r})")
-    return cls(**values, name=str(name), robot_id=robot_id, meta=meta)
+    robot = cls(**values, name=str(name), robot_id=robot_id, meta=meta)  # validates
+    for fname in values if check_ranges else ():
+        _check_range(fname, values[fname], meta[fname], specs[fname].metadata["unit"], origin,
+                     allow_out_of_range)
+    return robot
+
+
+def _check_range(fname: str, value: Any, meta: ParamMeta, unit: str, origin: str,
+                 allow: bool) -> None:
+    """A file's value against the range its entry declares (SI units, bounds included)."""
+    if meta.range is None:
+        return
+    low, high = meta.range
+    items = value if isinstance(value, tuple) else (value,)
+    if all(low <= x <= high for x in items):
+        return
+    unit = "" if unit == "1" else f" {unit}"          # a ratio has no unit to print
+    message = (f"{value!r}{unit} lies outside its declared range [{low:g}, {high:g}]{unit} "
+               f"in {origin}")
+    if allow:
+        warnings.warn(RobotRangeWarning(f"{fname}: {message}"), stacklevel=5)
+        return
+    raise RobotParamsError(fname, f"{message}: correct the value (or its range), or load it "
+                                  "anyway with allow_out_of_range=True (on the command line: "
+                                  "--allow-out-of-range)")
 
 
 def _parse_entry(fname: str, entry: Any, spec: dataclasses.Field) -> tuple[Any, ParamMeta]:

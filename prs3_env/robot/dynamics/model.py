@@ -228,7 +228,8 @@ class DynamicModel:
                              f"{doc.get('schema')!r}, expected {MODEL_SCHEMA!r})")
         if list(doc["standard_names"]) != list(standard_parameter_names()):
             raise ValueError(f"{path} was made for another parameterisation")
-        params = RobotParams.from_toml_string(doc["robot"], origin=f"{path} [robot]")
+        params = RobotParams.from_toml_string(doc["robot"], origin=f"{path} [robot]",
+                                              check_ranges=False)
         if params.file_hash() != doc["robot_hash"]:
             raise ValueError(f"{path}: the embedded robot file does not match its hash")
         entries = doc["base"]
