@@ -165,6 +165,30 @@ def resolve_vectorization(env_id: str, vectorization: str) -> str:
     return vectorization
 
 
+def check_names(algo: str, env_id: str, residual: str | None) -> None:
+    """Refuse, before anything is made, an algorithm, environment id (one of the kit's) or
+    residual baseline that does not exist: ``ValueError`` naming the argument and its closest
+    valid name."""
+    import difflib
+
+    import baselines
+
+    def unknown(what: str, name: str, valid: list[str], kind: str) -> ValueError:
+        close = difflib.get_close_matches(name, valid, n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        return ValueError(f"{what} {name!r} is not one of {kind}; {hint}choose one of "
+                          f"{', '.join(valid)}")
+
+    if algo not in ALGORITHMS:
+        raise unknown("algo", algo, sorted(ALGORITHMS), "the algorithms")
+    kit = sorted(i for i, spec in gym.registry.items()
+                 if str(spec.entry_point).startswith("prs3_env"))
+    if env_id not in kit:             # the agents train on the kit's environments only
+        raise unknown("env_id", env_id, kit, "the kit's environments")
+    if residual is not None and residual not in baselines.NAMES:
+        raise unknown("residual", residual, list(baselines.NAMES), "the baselines")
+
+
 def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, seed: int = 0,
           config: str | Path | None = None, residual: str | None = None, bound: float = 0.5,
           n_envs: int = 2, out: str | Path = "runs/agent", resume: str | Path | None = None,
@@ -186,6 +210,7 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
     for ``n_envs > 1``) or ``"auto"`` (:func:`resolve_vectorization`). ``torch_threads``:
     torch's threads for the network updates (:func:`set_torch_threads`).
     """
+    check_names(algo, env_id, residual)
     vectorization = resolve_vectorization(env_id, vectorization)
     set_torch_threads(torch_threads)
     import stable_baselines3 as sb3

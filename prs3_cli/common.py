@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import sys
 import warnings
 
@@ -13,6 +14,19 @@ from prs3_env.robot.params import RobotParams, RobotRangeWarning
 EMULATED_ROBOT_HELP = ("emulated backend: the robot file of the robot the emulated cards move "
                        "(default: the bundled robot as built when --robot is the bundled "
                        "drawing, else --robot's own file); its drawing must be --robot's")
+
+
+def unknown_names(what: str, given: list[str], valid: list[str]) -> str | None:
+    """One line naming the ``given`` names not in ``valid``, each with its closest valid name
+    where one is close, and the valid ones; None when all are valid."""
+    bad = [n for n in given if n not in valid]
+    if not bad:
+        return None
+    named = []
+    for name in bad:
+        close = difflib.get_close_matches(name, valid, n=1, cutoff=0.6)
+        named.append(f"{name!r} (did you mean {close[0]!r}?)" if close else repr(name))
+    return f"unknown {what} {', '.join(named)}; choose from {', '.join(valid)}"
 
 
 def add_range_option(parser: argparse.ArgumentParser) -> None:

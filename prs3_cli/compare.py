@@ -7,6 +7,8 @@ import argparse
 import sys
 import time
 
+from prs3_cli.common import unknown_names
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     comp = sub.add_parser("compare", help="compare the paper's controllers (and RL agents) on "
@@ -39,16 +41,23 @@ def run(args: argparse.Namespace) -> int:
     import baselines
 
     names = args.controllers or list(baselines.NAMES)
-    unknown = [n for n in names if n not in baselines.NAMES]
+    unknown = unknown_names("controllers", names, list(baselines.NAMES))
     if unknown:
-        print(f"prs3 compare: unknown controllers {unknown}; choose from {list(baselines.NAMES)}",
-              file=sys.stderr)
+        print(f"prs3 compare: {unknown}", file=sys.stderr)
         return 2
     executor = "ray" if args.ray_address else "vector"
     ray_address = None if args.ray_address == "local" else args.ray_address
     start = time.perf_counter()
+    try:
+        # every agent file read before the first episode: a bad one is one line, not a
+        # traceback after the controllers' runs (with --nominal only the ones named)
+        agents = [] if args.nominal and args.agent is None else agent_specs(args.agent, names)
+        check_agents(agents)
+    except ValueError as err:
+        print(f"prs3 compare: {err}", file=sys.stderr)
+        return 2
     if args.nominal:
-        return _nominal(args, names, executor, ray_address, start)
+        return _nominal(args, names, agents, executor, ray_address, start)
     from experiments.comparison_report import tables
     from experiments.robustness import (
         ProtocolSize,
@@ -60,11 +69,6 @@ def run(args: argparse.Namespace) -> int:
         run_protocol,
     )
 
-    try:
-        agents = agent_specs(args.agent, names)
-    except ValueError as err:
-        print(f"prs3 compare: {err}", file=sys.stderr)
-        return 2
     common = [] if args.no_common_gains else common_gain_policies(names)
     policies = list(names) + agents + common
     size = ProtocolSize(conditions=args.conditions, random_references=args.references)
@@ -118,17 +122,31 @@ def agent_specs(given: list[str] | None, controllers: list[str]) -> list:
     return specs
 
 
-def _nominal(args: argparse.Namespace, names: list[str], executor: str,
+def check_agents(specs: list) -> None:
+    """Read every agent file of ``specs``: ``ValueError`` naming the ``--agent`` argument whose
+    file is missing or is not a prs3 agent file."""
+    import agents
+
+    for spec in specs:
+        try:
+            agents.load(spec.path)
+        except ValueError as err:             # agents.AgentError
+            raise ValueError(f"--agent {spec.path or '(the shipped agent)'}: {err}") from None
+
+
+def _nominal(args: argparse.Namespace, names: list[str], agents: list, executor: str,
              ray_address: str | None, start: float) -> int:
     from experiments.harness import run_comparison
     from experiments.outputs import markdown_table, write_outputs
     from experiments.standard import standard_tasks
 
     tasks = standard_tasks(seed=args.seed)
-    print(f"prs3 compare --nominal: {len(names)} controllers x {len(tasks)} tasks on the "
-          f"nominal virtual robot ({args.workers or 'all'} worker processes)")
-    results = run_comparison(names, tasks, workers=args.workers, executor=executor,
-                             ray_address=ray_address)
+    print(f"prs3 compare --nominal: {len(names)} controllers"
+          + (f" and {len(agents)} agent{'s' if len(agents) > 1 else ''}" if agents else "")
+          + f" x {len(tasks)} tasks on the nominal virtual robot ({args.workers or 'all'} "
+          "worker processes)")
+    results = run_comparison([*names, *agents], tasks, workers=args.workers,
+                             executor=executor, ray_address=ray_address)
     paths = write_outputs(results, args.out, tasks)
     for task in tasks:
         print(f"\n{task.name}: errors e = q - q_d per slider [m] (Tables 5-6's columns)")

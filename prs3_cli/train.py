@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -39,7 +40,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agents.training import train
+    from agents.training import check_names, resolve_vectorization, train
+
+    try:
+        check_names(args.algo, args.env, args.residual)
+        resolve_vectorization(args.env, args.vectorization)
+    except ValueError as exc:
+        print(f"prs3 train: {exc}", file=sys.stderr)
+        return 2
 
     record = train(args.algo, env_id=args.env, timesteps=args.timesteps, seed=args.seed,
                    config=args.config, residual=args.residual, bound=args.bound,

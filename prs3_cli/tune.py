@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from prs3_cli.common import unknown_names
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     tune = sub.add_parser("tune", help="tune every controller's gains by one procedure on the "
@@ -29,10 +31,9 @@ def run(args: argparse.Namespace) -> int:
     from experiments.tuning import TuneSettings, tune, write_gains
 
     laws = args.controllers or list(baselines.NAMES)
-    unknown = [n for n in laws if n not in baselines.NAMES]
+    unknown = unknown_names("controllers", laws, list(baselines.NAMES))
     if unknown:
-        print(f"prs3 tune: unknown controllers {unknown}; choose from {list(baselines.NAMES)}",
-              file=sys.stderr)
+        print(f"prs3 tune: {unknown}", file=sys.stderr)
         return 2
     if args.out is None and set(laws) != set(baselines.NAMES):
         print("prs3 tune: the package's gain file holds all nine controllers; pass --out FILE "

@@ -25,13 +25,13 @@ def robot() -> RobotParams:
 #: fresh-clone CI run, 2026-12-18). A module joins when its tests are quick and need no long
 #: simulation; ``make test`` runs every test either way.
 FAST_MODULES = frozenset({
-    "test_agent_files", "test_as_built", "test_baselines", "test_divergence", "test_drive",
-    "test_env_options", "test_formulas_once", "test_hw_cards", "test_hw_realtime",
+    "test_agent_files", "test_as_built", "test_baselines", "test_cli_errors", "test_divergence",
+    "test_drive", "test_env_options", "test_formulas_once", "test_hw_cards", "test_hw_realtime",
     "test_hw_safety", "test_identification_reliability", "test_kinematics", "test_laws",
-    "test_observation", "test_packaging", "test_paper_page", "test_paper_prose",
-    "test_params", "test_period_kernel", "test_plant", "test_protocol", "test_readme",
-    "test_references", "test_rows", "test_run_log", "test_security", "test_sensors",
-    "test_signals", "test_statistics", "test_tuning", "test_wait_for",
+    "test_observation", "test_packaging", "test_paper_page", "test_paper_prose", "test_params",
+    "test_period_kernel", "test_plant", "test_protocol", "test_readme", "test_references",
+    "test_rows", "test_run_log", "test_security", "test_sensors", "test_signals",
+    "test_statistics", "test_tuning", "test_wait_for",
 })
 
 
