@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -31,8 +30,10 @@ from numpy.typing import NDArray
 
 import prs3_env  # noqa: F401  (registers the environments)
 from agents.resolve import PolicySpec, make_policy
+from experiments.progress import Progress
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, PRS3BaseEnv, checked_volts, load_robot
 from prs3_env.references import PointToPoint, Reference
+from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import PlantPerturbation
 
 SETTLE_BAND = 1e-3  # m: a set point is reached when every slider stays within 1 mm of it
@@ -162,13 +163,24 @@ def evaluate(policy: PolicySpec, task: Task, keep_trace: bool = True) -> Episode
                          trace if keep_trace else None, time.perf_counter() - start)
 
 
+#: ``on_progress(steps, episodes)``: simulated steps and finished episodes since the last call.
+ProgressCallback = Callable[[int, int], None]
+
+
+def planned_steps(task: Task, control_period: float) -> int:
+    """The control periods ``task``'s episode runs when it does not fail: its reference's."""
+    return int(round(task.reference.duration / control_period))
+
+
 def evaluate_many(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool = True,
-                  threads: int | None = None) -> list[EpisodeResult]:
+                  threads: int | None = None,
+                  on_progress: ProgressCallback | None = None) -> list[EpisodeResult]:
     """:func:`evaluate` of ``policy`` on every task, in one process: the episodes' plants are
     stepped together (one batched vector environment per group of tasks of the same
     environment and shared arguments, each episode with its own policy instance, reference,
     seed, perturbation and :data:`PER_ENV_KWARGS`), so the results are those of
-    :func:`evaluate`, episode by episode."""
+    :func:`evaluate`, episode by episode. ``on_progress`` hears of every step (an episode that
+    ends early is counted at its planned length, :func:`planned_steps`)."""
     results: dict[int, EpisodeResult] = {}
     groups: dict[tuple[str, str], list[int]] = {}
     for index, task in enumerate(tasks):
@@ -176,13 +188,15 @@ def evaluate_many(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool = 
         groups.setdefault((task.env_id, repr(shared)), []).append(index)
     for members in groups.values():
         for index, result in zip(members, _evaluate_group(policy, [tasks[i] for i in members],
-                                                          keep_trace, threads), strict=True):
+                                                          keep_trace, threads, on_progress),
+                                 strict=True):
             results[index] = result
     return [results[i] for i in range(len(tasks))]
 
 
 def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
-                    threads: int | None) -> list[EpisodeResult]:
+                    threads: int | None, on_progress: ProgressCallback | None = None
+                    ) -> list[EpisodeResult]:
     """The episodes of tasks that share an environment and its arguments, stepped together
     through the vector environment's public API: no autoreset, each step only the episodes
     still running (``step(actions, active=...)``), the episode's own end its only limit."""
@@ -220,6 +234,8 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
     running = np.ones(n, dtype=bool)
     failures = [""] * n
     desired = np.zeros((n, 3))
+    planned = np.array([planned_steps(t, params.control_period) for t in tasks])
+    taken = np.zeros(n, dtype=int)
     while running.any():
         for i in np.flatnonzero(running).tolist():
             action, _ = policies[i].predict(obs[i], deterministic=True)
@@ -229,7 +245,13 @@ def _evaluate_group(policy: PolicySpec, tasks: Sequence[Task], keep_trace: bool,
             rows[i].append(trace_row(info, i))
             if terminated[i]:
                 failures[i] = info["failure"][i]
-        running &= ~(terminated | truncated)
+        ended = running & (terminated | truncated)
+        taken[running] += 1
+        running &= ~ended
+        if on_progress is not None:
+            on_progress(int(np.count_nonzero(running | ended))
+                        + int(np.sum(np.maximum(planned[ended] - taken[ended], 0))),
+                        int(np.count_nonzero(ended)))
     venv.close()
     wall = (time.perf_counter() - start) / n
     results = []
@@ -296,7 +318,7 @@ EXECUTORS = ("vector", "process", "ray")
 
 def run_comparison(policies: Sequence[PolicySpec], tasks: Sequence[Task],
                    workers: int | None = None,
-                   keep_traces: bool = True, progress: bool = True,
+                   keep_traces: bool = True, progress: bool | str = True,
                    executor: str = "vector", ray_address: str | None = None
                    ) -> list[EpisodeResult]:
     """Every policy on every task, in parallel; results in (policy, task) order.
@@ -307,38 +329,54 @@ def run_comparison(policies: Sequence[PolicySpec], tasks: Sequence[Task],
     (``workers``, default: the cores). ``executor="ray"``: Ray tasks on the cluster at
     ``ray_address`` (``None``: start a local Ray instance with ``workers`` CPUs), for sweeps
     larger than one machine. Policies are names (or picklable factories), so that workers can
-    build them. Every executor gives the same results.
+    build them. Every executor gives the same results. ``progress``: report the episodes and
+    steps done on stderr (:class:`~experiments.progress.Progress`; a string names the phase).
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     jobs = [(p, t, keep_traces) for p in policies for t in tasks]
     workers = workers or os.cpu_count() or 1
     results: dict[int, EpisodeResult] = {}
-    start = time.perf_counter()
+    steps = [planned_steps(t, _control_period(t)) for t in tasks]
+    bar = Progress(progress if isinstance(progress, str) else "episodes",
+                   len(policies) * sum(steps), len(jobs)) if progress else None
+
+    def done(i: int) -> None:
+        if bar is not None:
+            bar.advance(steps[i % len(tasks)], 1)
+
     if executor == "vector":
         for j, policy in enumerate(policies):
-            for k, result in enumerate(evaluate_many(policy, tasks, keep_traces, workers)):
+            for k, result in enumerate(evaluate_many(
+                    policy, tasks, keep_traces, workers,
+                    None if bar is None else bar.advance)):
                 results[j * len(tasks) + k] = result
-            _progress(progress, len(results), len(jobs), start)
     elif executor == "ray":
-        results = _run_on_ray(jobs, workers, ray_address, progress, start)
+        results = _run_on_ray(jobs, workers, ray_address, done)
     elif workers == 1:
         for i, job in enumerate(jobs):
             results[i] = _worker(job)
-            _progress(progress, len(results), len(jobs), start)
+            done(i)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(_worker, job): i for i, job in enumerate(jobs)}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
-                _progress(progress, len(results), len(jobs), start)
-    if progress:
-        print(file=sys.stderr)
+                done(futures[fut])
+    if bar is not None:
+        bar.close()
     return [results[i] for i in range(len(jobs))]
 
 
-def _run_on_ray(jobs, workers: int, address: str | None, progress: bool,
-                start: float) -> dict[int, EpisodeResult]:
+def _control_period(task: Task) -> float:
+    """The control period [s] of the robot ``task`` runs."""
+    robot = task.env_kwargs.get("robot")
+    return robot.control_period if isinstance(robot, RobotParams) else \
+        load_robot(robot).control_period
+
+
+def _run_on_ray(jobs, workers: int, address: str | None,
+                done: Callable[[int], None]) -> dict[int, EpisodeResult]:
     try:
         import ray
     except ImportError as exc:
@@ -353,16 +391,8 @@ def _run_on_ray(jobs, workers: int, address: str | None, progress: bool,
     results: dict[int, EpisodeResult] = {}
     pending = list(refs)
     while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        for ref in done:
+        ready, pending = ray.wait(pending, num_returns=1)
+        for ref in ready:
             results[refs[ref]] = ray.get(ref)
-        _progress(progress, len(results), len(jobs), start)
+            done(refs[ref])
     return results
-
-
-def _progress(show: bool, done: int, total: int, start: float) -> None:
-    if show:
-        width = 30
-        filled = int(width * done / total)
-        print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} episodes, "
-              f"{time.perf_counter() - start:5.1f} s", end="", file=sys.stderr, flush=True)

@@ -66,7 +66,7 @@ class ProtocolSize:
 
 def run_protocol(policies: Sequence[PolicySpec], size: ProtocolSize | None = None,
                  workers: int | None = None, executor: str = "vector",
-                 ray_address: str | None = None, progress: bool = False
+                 ray_address: str | None = None, progress: bool | str = False
                  ) -> tuple[list[EpisodeResult], list[Condition], list[NamedReference]]:
     """Every policy on every eval (condition, reference) pair; results and what was drawn."""
     size = size or ProtocolSize()
@@ -199,14 +199,14 @@ def stable(result: EpisodeResult, nominal: EpisodeResult) -> bool:
             and _rms_joint(result) < 2 * _rms_joint(nominal) + 5e-4)
 
 
-def delay_margin(policies: Sequence[PolicySpec], workers: int | None = None
-                 ) -> dict[str, float]:
+def delay_margin(policies: Sequence[PolicySpec], workers: int | None = None,
+                 progress: bool | str = False) -> dict[str, float]:
     """Per policy: the largest total loop delay [s] of :data:`DELAYS` up to which every delay
     is stable on the nominal condition (against its run at the nominal 5 ms)."""
     delay_tasks = [_margin_task(f"delay_{1e3 * d:.1f}ms", d) for d in DELAYS]
     nominal_task = _margin_task("delay_nominal")
     results = run_comparison(list(policies), [nominal_task] + delay_tasks, workers=workers,
-                             keep_traces=False, progress=False)
+                             keep_traces=False, progress=progress)
     out: dict[str, float] = {}
     per = len(delay_tasks) + 1
     for k, spec in enumerate(policies):
@@ -246,7 +246,8 @@ class ScaledModelPolicy:
 
 
 def model_margin(controllers: Sequence[str], gains: str = "tuned",
-                 workers: int | None = None) -> dict[str, tuple[float, float]]:
+                 workers: int | None = None, progress: bool | str = False
+                 ) -> dict[str, tuple[float, float]]:
     """Per baseline: the range of factors on all its model's parameters (of
     :data:`MODEL_SCALES_DOWN` and :data:`MODEL_SCALES_UP`) over which it stays stable on the
     nominal condition; (1, 1) if even the first step fails."""
@@ -254,7 +255,7 @@ def model_margin(controllers: Sequence[str], gains: str = "tuned",
     scales = (1.0,) + MODEL_SCALES_DOWN + MODEL_SCALES_UP
     specs = [ScaledModelPolicy(c, s, gains) for c in controllers for s in scales]
     results = run_comparison(specs, [task], workers=workers, keep_traces=False,
-                             progress=False)
+                             progress=progress)
     out = {}
     for k, c in enumerate(controllers):
         rs = dict(zip(scales, results[k * len(scales):(k + 1) * len(scales)], strict=True))

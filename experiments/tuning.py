@@ -123,14 +123,16 @@ class LawTuning:
 
 def _evaluate(candidates: Sequence[GainCandidate], train: list[Condition],
               refs: dict[str, list[NamedReference]], settings: TuneSettings,
-              workers: int | None, tunings: dict[str, LawTuning]) -> None:
+              workers: int | None, tunings: dict[str, LawTuning],
+              progress: str | None = None) -> None:
     jobs = {f: tasks(train, r) for f, r in refs.items()}
     for f, job in jobs.items():
         batch = [c for c in candidates if family(c.law) == f]
         if not batch:
             continue
         results = run_comparison(batch, job, workers=workers, keep_traces=False,
-                                 progress=False)
+                                 progress=f"{progress}, {f.replace('_', ' ')} laws"
+                                 if progress else False)
         for k, cand in enumerate(batch):
             costs = [episode_cost(r, settings.effort_weight)
                      for r in results[k * len(job):(k + 1) * len(job)]]
@@ -142,8 +144,9 @@ def _evaluate(candidates: Sequence[GainCandidate], train: list[Condition],
 
 
 def tune(laws: Sequence[str] = NAMES, settings: TuneSettings | None = None,
-         workers: int | None = None) -> dict[str, LawTuning]:
-    """Search every law's (w, zeta) on the train set (see the module docstring)."""
+         workers: int | None = None, progress: bool = False) -> dict[str, LawTuning]:
+    """Search every law's (w, zeta) on the train set (see the module docstring);
+    ``progress``: report each search's episodes on stderr."""
     settings = settings or TuneSettings()
     unknown = [law for law in laws if law not in NAMES]
     if unknown:
@@ -154,9 +157,11 @@ def tune(laws: Sequence[str] = NAMES, settings: TuneSettings | None = None,
             for f in ("tracking", "point_to_point")}
     tunings = {law: LawTuning(law) for law in laws}
     _evaluate([GainCandidate(law, w, 1.0) for law in laws for w in settings.omega_grid],
-              train, refs, settings, workers, tunings)
+              train, refs, settings, workers, tunings,
+              "tune 1/2: bandwidths" if progress else None)
     _evaluate([GainCandidate(law, tunings[law].best()[0], z) for law in laws
-               for z in settings.zeta_grid], train, refs, settings, workers, tunings)
+               for z in settings.zeta_grid], train, refs, settings, workers, tunings,
+              "tune 2/2: damping ratios" if progress else None)
     return tunings
 
 

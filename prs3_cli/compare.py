@@ -79,13 +79,17 @@ def run(args: argparse.Namespace) -> int:
           + " on the robustness protocol "
           f"({size.conditions} eval plants x {2 * (1 + size.random_references)} references; "
           f"{args.workers or 'all'} worker processes)")
+    phases = 1 if args.no_margins else 3
     results, conditions, refs = run_protocol(policies, size, workers=args.workers,
-                                             executor=executor, ray_address=ray_address)
+                                             executor=executor, ray_address=ray_address,
+                                             progress=f"1/{phases} robustness protocol")
     delays: dict = {}
     models: dict = {}
     if not args.no_margins:
-        delays = delay_margin(list(names) + agents, workers=args.workers)
-        models = model_margin([n for n in names if n != "pid"], workers=args.workers)
+        delays = delay_margin(list(names) + agents, workers=args.workers,
+                              progress="2/3 delay margins")
+        models = model_margin([n for n in names if n != "pid"], workers=args.workers,
+                              progress="3/3 model-error margins")
     agent_names = [a.name for a in agents]
     paths = report(results, conditions, refs, delays, models, args.out,
                    agents=agent_names)

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     settings = TuneSettings(conditions=args.conditions, references=args.references,
                             duration=args.duration)
     start = time.perf_counter()
-    tunings = tune(laws, settings, workers=args.workers)
+    tunings = tune(laws, settings, workers=args.workers, progress=True)
     command = "prs3 tune" + (" " + " ".join(args.argv) if args.argv else "")
     write_gains(tunings, settings, command, out)
     for law, tun in tunings.items():
