@@ -11,7 +11,15 @@ controller has the policy interface of the RL agents (:class:`prs3_env.policy.Po
 
 from baselines.controller import ClassicalController
 from baselines.gains import load_gains
-from baselines.registry import CONTROLLERS, NAMES, POINT_TO_POINT, TRACKING, make, resolve_model
+from baselines.registry import (
+    CONTROLLERS,
+    NAMES,
+    POINT_TO_POINT,
+    TRACKING,
+    WithGains,
+    make,
+    resolve_model,
+)
 
 __all__ = ["CONTROLLERS", "NAMES", "POINT_TO_POINT", "TRACKING", "ClassicalController",
-           "load_gains", "make", "resolve_model"]
+           "WithGains", "load_gains", "make", "resolve_model"]

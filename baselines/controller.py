@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -34,7 +35,8 @@ class ClassicalController:
         params: the robot (geometry and drive constants).
         model: the dynamic model the law uses (the identified one in the paper).
         gains: a gain set's name (``"tuned"``, the default, or ``"hand"``: see
-            :mod:`baselines.gains`), or gain values overriding the tuned set's.
+            :mod:`baselines.gains`) or a gain file's path (``prs3 tune --out``), or gain
+            values overriding the tuned set's.
         layout: the observation layout of the environment (default: the standard one).
     """
 
@@ -44,11 +46,11 @@ class ClassicalController:
     integral: ClassVar[bool] = False
 
     def __init__(self, params: RobotParams, model: DynamicModel,
-                 gains: Mapping[str, float] | str | None = None,
+                 gains: Mapping[str, float] | str | Path | None = None,
                  layout: ObsLayout | None = None) -> None:
         self.params = params
         self.model = model
-        if isinstance(gains, str):
+        if isinstance(gains, str | Path):
             merged = load_gains(self.name, gains)
         else:
             merged = {**load_gains(self.name), **dict(gains or {})}

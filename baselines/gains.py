@@ -28,6 +28,7 @@ stiffness and damping, and what remains is the law's structure. Integral terms a
 chosen by ``prs3 tune`` with one objective on the robustness protocol's training plants and
 references; the file records how (``[provenance.<law>]``). ``"hand"``
 (``baselines/gains_hand.toml``): the kit's earlier hand-picked gains, kept for comparison.
+A gain set may also be the path of a gain file ``prs3 tune --out FILE`` wrote.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from __future__ import annotations
 import math
 import tomllib
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 from prs3_env.robot.params import RobotParams
@@ -76,25 +78,42 @@ def derive_gains(name: str, params: RobotParams, omega: float,
     raise KeyError(f"no gain rule for controller {name!r}")
 
 
-def _read(gain_set: str) -> dict[str, Any]:
-    if gain_set not in GAIN_SETS:
-        raise KeyError(f"unknown gain set {gain_set!r}; choose one of {sorted(GAIN_SETS)}")
-    text = resources.files("baselines").joinpath(GAIN_SETS[gain_set]).read_text()
-    return tomllib.loads(text)
+#: A gain set: a name of :data:`GAIN_SETS`, or the path of a gain file (``prs3 tune --out``).
+GainSet = str | Path
 
 
-def load_gains(name: str | None = None, gain_set: str = "tuned") -> dict[str, Any]:
-    """The gains of a gain set: every law's (a dict per law), or law ``name``'s (SI units)."""
+def gain_set_label(gain_set: GainSet) -> str:
+    """Where a gain set's values come from, for messages: the package file or the path."""
+    return f"baselines/{GAIN_SETS[gain_set]}" if gain_set in GAIN_SETS else str(gain_set)
+
+
+def _read(gain_set: GainSet) -> dict[str, Any]:
+    if isinstance(gain_set, str) and gain_set in GAIN_SETS:
+        text = resources.files("baselines").joinpath(GAIN_SETS[gain_set]).read_text()
+        return tomllib.loads(text)
+    path = Path(gain_set)
+    if not path.is_file():
+        raise KeyError(f"unknown gain set {str(gain_set)!r}: neither a set's name "
+                       f"({', '.join(sorted(GAIN_SETS))}) nor a gain file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"gain file {path}: not a readable TOML file ({exc})") from exc
+
+
+def load_gains(name: str | None = None, gain_set: GainSet = "tuned") -> dict[str, Any]:
+    """The gains of a gain set (a name of :data:`GAIN_SETS` or a gain file's path): every
+    law's (a dict per law), or law ``name``'s (SI units)."""
     doc = _read(gain_set)
     doc.pop("provenance", None)
     if name is None:
         return doc
     if name not in doc:
-        raise KeyError(f"no gains for controller {name!r} in baselines/{GAIN_SETS[gain_set]}")
+        raise KeyError(f"no gains for controller {name!r} in {gain_set_label(gain_set)}")
     return dict(doc[name])
 
 
-def gain_provenance(name: str, gain_set: str = "tuned") -> dict[str, Any]:
+def gain_provenance(name: str, gain_set: GainSet = "tuned") -> dict[str, Any]:
     """How law ``name``'s gains in a gain set were obtained (``[provenance.<law>]``), or an
     empty dict for a set without provenance records."""
     return dict(_read(gain_set).get("provenance", {}).get(name, {}))

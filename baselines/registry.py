@@ -8,6 +8,7 @@ model by default and the gains of ``baselines/gains.toml``.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,10 +65,12 @@ def resolve_model(params: RobotParams, model: DynamicModel | str | Path | None
 
 
 def make(name: str, env: Any = None, model: DynamicModel | str | Path | None = None,
-         gains: Mapping[str, float] | str | None = None, params: RobotParams | None = None,
+         gains: Mapping[str, float] | str | Path | None = None,
+         params: RobotParams | None = None,
          layout: ObsLayout | None = None) -> ClassicalController:
     """A controller by name (see ``NAMES``) for an environment, or for a robot file ``params``
-    (default: the bundled one) and an observation ``layout`` (default: the standard one)."""
+    (default: the bundled one) and an observation ``layout`` (default: the standard one);
+    ``gains``: a gain set's name, a gain file's path or values (:class:`ClassicalController`)."""
     if name not in CONTROLLERS:
         raise KeyError(f"unknown controller {name!r}; choose one of {list(NAMES)}")
     if env is not None:
@@ -75,3 +78,25 @@ def make(name: str, env: Any = None, model: DynamicModel | str | Path | None = N
         params, layout = unwrapped.params, unwrapped.obs_layout
     params = params or RobotParams.default()
     return CONTROLLERS[name](params, resolve_model(params, model), gains, layout)
+
+
+@dataclass(frozen=True)
+class WithGains:
+    """Baseline ``name`` at the gain set ``gains`` (a set's name or a gain file's path,
+    ``prs3 tune --out``): a picklable policy factory for the harness and the bridge, named as
+    the law so that result tables keep the law's name."""
+
+    name: str
+    gains: str
+
+    def __post_init__(self) -> None:
+        if self.name not in CONTROLLERS:
+            raise KeyError(f"unknown controller {self.name!r}; choose one of {list(NAMES)}")
+
+    @property
+    def __name__(self) -> str:
+        return self.name
+
+    def __call__(self, params: RobotParams, layout: ObsLayout | None = None
+                 ) -> ClassicalController:
+        return make(self.name, params=params, layout=layout, gains=self.gains)

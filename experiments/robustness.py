@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.gains import GainSet
 from experiments.comparison_report import (
     AGENT,
     COMMON,
@@ -91,12 +92,17 @@ def _tilt_deg(r: EpisodeResult) -> float:
     return float(np.hypot(r.metrics["roll_rms_deg"], r.metrics["pitch_rms_deg"]) / math.sqrt(2))
 
 
-def common_gains() -> tuple[float, float]:
+def common_gains(gains: GainSet = "tuned") -> tuple[float, float]:
     """The common (w [rad/s], zeta) every law also runs at: Paden-Panja's tuned pair, read
-    from ``baselines/gains.toml`` (see :data:`COMMON_GAINS_WHY`)."""
-    from baselines.gains import gain_provenance
+    from the gain set's provenance (default ``baselines/gains.toml``; see
+    :data:`COMMON_GAINS_WHY`). ``KeyError`` for a gain file without one."""
+    from baselines.gains import gain_provenance, gain_set_label
 
-    prov = gain_provenance(REFERENCE_LAW)
+    prov = gain_provenance(REFERENCE_LAW, gains)
+    if "omega" not in prov:
+        raise KeyError(f"{gain_set_label(gains)} records no tuning of {REFERENCE_LAW} "
+                       "([provenance.paden_panja], written by prs3 tune), which the common "
+                       "gains need")
     return float(prov["omega"]), float(prov["zeta"])
 
 
@@ -119,8 +125,9 @@ class CommonGains(GainCandidate):
 COMMON_SUFFIX = "@common"
 
 
-def common_gain_policies(laws: Sequence[str]) -> list[CommonGains]:
-    omega, zeta = common_gains()
+def common_gain_policies(laws: Sequence[str], gains: GainSet = "tuned") -> list[CommonGains]:
+    """Every law at the common (w, zeta) of the gain set ``gains`` (:func:`common_gains`)."""
+    omega, zeta = common_gains(gains)
     return [CommonGains(law, omega, zeta) for law in laws]
 
 
@@ -228,7 +235,7 @@ class ScaledModelPolicy:
 
     controller: str
     scale: float
-    gains: str = "tuned"
+    gains: GainSet = "tuned"
 
     @property
     def __name__(self) -> str:
@@ -245,7 +252,7 @@ class ScaledModelPolicy:
                               gains=self.gains)
 
 
-def model_margin(controllers: Sequence[str], gains: str = "tuned",
+def model_margin(controllers: Sequence[str], gains: GainSet = "tuned",
                  workers: int | None = None, progress: bool | str = False
                  ) -> dict[str, tuple[float, float]]:
     """Per baseline: the range of factors on all its model's parameters (of
@@ -277,14 +284,15 @@ def model_margin(controllers: Sequence[str], gains: str = "tuned",
 
 def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
              refs: Sequence[NamedReference], delays: dict[str, float],
-             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",)
-             ) -> dict[str, Any]:
-    """The comparison's JSON document: every episode, the margins, the gain sets; the page
-    and its summaries are computed from it (:mod:`experiments.comparison_report`)."""
+             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
+             gains: GainSet = "tuned") -> dict[str, Any]:
+    """The comparison's JSON document: every episode, the margins, the gain sets (the laws
+    ran at ``gains``: a set's name or a gain file); the page and its summaries are computed
+    from it (:mod:`experiments.comparison_report`)."""
     from baselines.gains import gain_provenance
     from baselines.registry import NAMES
 
-    omega, zeta = common_gains()
+    omega, zeta = common_gains(gains)
     doc: dict[str, Any] = {
         "schema": "prs3-robustness/2",
         "statistics": "median: numpy.median; p90: linear 90th percentile (scipy.stats.quantile)"
@@ -292,9 +300,9 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
                       "(named per interval); summaries per reference, or of the per-episode "
                       f"ratio to {REFERENCE_LAW} (tuned) on the same plant and reference",
         "common_gains": {"omega": omega, "zeta": zeta, "why": COMMON_GAINS_WHY},
-        "tuned_gains": {law: {"omega": gain_provenance(law)["omega"],
-                              "zeta": gain_provenance(law)["zeta"]}
-                        for law in NAMES if gain_provenance(law)},
+        "tuned_gains": {law: {"omega": gain_provenance(law, gains)["omega"],
+                              "zeta": gain_provenance(law, gains)["zeta"]}
+                        for law in NAMES if gain_provenance(law, gains)},
         "agents": list(agents),
         "delay_margin_s": dict(delays), "model_margin": {k: list(v) for k, v in models.items()},
         "conditions": [c.describe() for c in conditions],
@@ -307,13 +315,13 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
 def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
            refs: Sequence[NamedReference], delays: dict[str, float],
            models: dict[str, tuple[float, float]], out_dir: str | Path,
-           agents: Sequence[str] = ("rl_agent",)) -> dict[str, Path]:
+           agents: Sequence[str] = ("rl_agent",), gains: GainSet = "tuned") -> dict[str, Path]:
     """Write ``robustness.md``, ``robustness.json`` and ``robustness.png``; their paths.
     ``agents``: the table names of the agents among the policies (the findings compare each
     with its baseline)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    doc = document(results, conditions, refs, delays, models, agents)
+    doc = document(results, conditions, refs, delays, models, agents, gains)
     js = out / "robustness.json"
     js.write_text(json.dumps(doc, indent=1) + "\n")
     png = box_plot(doc, out / "robustness.png")

@@ -207,5 +207,6 @@ def write_gains(tunings: dict[str, LawTuning], settings: TuneSettings, command: 
                 path: str | Path) -> Path:
     """Write the gain file (see :func:`gains_file`)."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(gains_file(tunings, settings, command))
     return path

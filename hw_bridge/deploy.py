@@ -61,15 +61,18 @@ class DeploySettings:
 
     ``params``: the bridge's robot file; ``emulated_robot``: the robot the emulated cards move
     (default ``params``); ``reference``; ``policy``: a baseline name, an agent file or
-    ``module:callable``; ``log``: the per-cycle CSV (``overwrite``: replace another run's);
-    ``card_server``: emulated, run on that server's cards instead of starting one (it is
-    left running); ``log_fault``: a disk that fails under the log (rehearsals). The others
+    ``module:callable``; ``gains``: a baseline's gain set (a set's name or a gain file,
+    ``prs3 tune --out``; None: the tuned set); ``log``: the per-cycle CSV (``overwrite``:
+    replace another run's); ``card_server``: emulated, run on that server's cards instead of
+    starting one (it is left running); ``log_fault``: a disk that fails under the log
+    (rehearsals). The others
     are ``prs3 deploy``'s options of the same names (``prs3 deploy --help``).
     """
 
     policy: str
     reference: Reference
     params: RobotParams
+    gains: str | None = None
     backend: str = "emulated"
     emulated_robot: RobotParams | None = None
     duration: float | None = None
@@ -267,7 +270,7 @@ def check_host_timing(s: DeploySettings, cpu: int, say: Callable[[str], None]) -
     if periods == 0:
         return
     # the policy's own computation counts too: a copy of it, never the run's
-    work = cycle_work(s.params, make_policy(s.policy, s.params))
+    work = cycle_work(s.params, make_policy(policy_spec(s), s.params))
     result, missing = check_in_realtime_thread(MonotonicClock(), s.params.control_period,
                                                periods, work, cpu=cpu)
     say(f"host timing on CPU {cpu}" + (f" (without {', '.join(missing)})" if missing else "")
@@ -281,14 +284,30 @@ def check_host_timing(s: DeploySettings, cpu: int, say: Callable[[str], None]) -
             "--realtime-max-latency if you accept it (docs/hardware.md)")
 
 
+def policy_spec(s: DeploySettings) -> Any:
+    """The policy the run resolves (:func:`agents.resolve.make_policy`): ``s.policy``, or a
+    baseline at the gain set ``s.gains`` (:class:`baselines.WithGains`, picklable for the
+    policy's process). ``DeployError`` when gains are given for a policy that is no baseline."""
+    import baselines
+
+    if s.gains is None:
+        return s.policy
+    if s.policy not in baselines.NAMES:
+        raise DeployError(f"--gains {s.gains}: gains are a baseline's, and --policy "
+                          f"{s.policy} is not one ({', '.join(baselines.NAMES)})")
+    return baselines.WithGains(s.policy, s.gains)
+
+
 def _check_policy(s: DeploySettings) -> None:
     from agents.resolve import make_policy
     from prs3_env.policy import PolicyError
 
+    spec = policy_spec(s)
     try:
-        make_policy(s.policy, s.params)  # a bad spec fails here, with its message
-    except (PolicyError, OSError, ValueError) as exc:
-        raise DeployError(f"--policy {s.policy}: {exc}") from exc
+        make_policy(spec, s.params)  # a bad spec fails here, with its message
+    except (PolicyError, OSError, ValueError, KeyError) as exc:
+        what = f"--gains {s.gains}" if s.gains is not None else f"--policy {s.policy}"
+        raise DeployError(f"{what}: {exc.args[0] if exc.args else exc}") from exc
 
 
 def check_outputs(s: DeploySettings) -> None:
@@ -516,10 +535,10 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
         policy: Policy | ProcessRunner
         try:
             if s.in_process:
-                policy = make_policy(s.policy, s.params)
+                policy = make_policy(policy_spec(s), s.params)
             else:
                 policy = procs.runner = ProcessRunner(
-                    functools.partial(make_policy, s.policy, s.params), s.params,
+                    functools.partial(make_policy, policy_spec(s), s.params), s.params,
                     backend.clock, hang_timeout=s.hang_timeout,
                     realtime=(79, cpu) if paced else None)
         except (PolicyError, WorkerError) as exc:

@@ -16,6 +16,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     comp.add_argument("--out", default="results/compare", help="output folder")
     comp.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     comp.add_argument("--controllers", nargs="*", help="subset of the controllers")
+    comp.add_argument("--gains", default="tuned", metavar="SET|FILE",
+                      help="the controllers' gains: a set's name (tuned, hand) or a gain file "
+                           "(prs3 tune --out) (default: %(default)s)")
     comp.add_argument("--agent", action="append", default=None, metavar="[NAME=]FILE",
                       help="an agent file to compare beside the controllers, under the table "
                            "name NAME (default rl_agent, or agent_K for several; repeatable; "
@@ -53,11 +56,12 @@ def run(args: argparse.Namespace) -> int:
         # traceback after the controllers' runs (with --nominal only the ones named)
         agents = [] if args.nominal and args.agent is None else agent_specs(args.agent, names)
         check_agents(agents)
-    except ValueError as err:
-        print(f"prs3 compare: {err}", file=sys.stderr)
+        laws = law_specs(names, args.gains)
+    except (ValueError, KeyError) as err:
+        print(f"prs3 compare: {err.args[0] if err.args else err}", file=sys.stderr)
         return 2
     if args.nominal:
-        return _nominal(args, names, agents, executor, ray_address, start)
+        return _nominal(args, laws, agents, executor, ray_address, start)
     from experiments.comparison_report import tables
     from experiments.robustness import (
         ProtocolSize,
@@ -69,8 +73,13 @@ def run(args: argparse.Namespace) -> int:
         run_protocol,
     )
 
-    common = [] if args.no_common_gains else common_gain_policies(names)
-    policies = list(names) + agents + common
+    try:
+        common = [] if args.no_common_gains else common_gain_policies(names, args.gains)
+    except KeyError as err:
+        print(f"prs3 compare: --gains {args.gains}: {err.args[0] if err.args else err}; "
+              "pass --no-common-gains to run without them", file=sys.stderr)
+        return 2
+    policies = laws + agents + common
     size = ProtocolSize(conditions=args.conditions, random_references=args.references)
     print(f"prs3 compare: {len(names) + len(agents)} policies"
           + ("" if args.no_common_gains else
@@ -86,14 +95,15 @@ def run(args: argparse.Namespace) -> int:
     delays: dict = {}
     models: dict = {}
     if not args.no_margins:
-        delays = delay_margin(list(names) + agents, workers=args.workers,
+        delays = delay_margin(laws + agents, workers=args.workers,
                               progress="2/3 delay margins")
-        models = model_margin([n for n in names if n != "pid"], workers=args.workers,
-                              progress="3/3 model-error margins")
+        models = model_margin([n for n in names if n != "pid"], args.gains,
+                              workers=args.workers, progress="3/3 model-error margins")
     agent_names = [a.name for a in agents]
     paths = report(results, conditions, refs, delays, models, args.out,
-                   agents=agent_names)
-    print(tables(document(results, conditions, refs, delays, models, agent_names)))
+                   agents=agent_names, gains=args.gains)
+    print(tables(document(results, conditions, refs, delays, models, agent_names,
+                          args.gains)))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
@@ -126,6 +136,19 @@ def agent_specs(given: list[str] | None, controllers: list[str]) -> list:
     return specs
 
 
+def law_specs(names: list[str], gains: str) -> list:
+    """The controllers as the harness runs them: their names at the tuned set, else each at
+    the gain set ``gains`` (:class:`baselines.WithGains`); every law's gains read first, so a
+    file without one is an error before any episode (``KeyError``/``ValueError``)."""
+    import baselines
+
+    if gains == "tuned":
+        return list(names)
+    for name in names:
+        baselines.load_gains(name, gains)
+    return [baselines.WithGains(name, gains) for name in names]
+
+
 def check_agents(specs: list) -> None:
     """Read every agent file of ``specs``: ``ValueError`` naming the ``--agent`` argument whose
     file is missing or is not a prs3 agent file."""
@@ -138,7 +161,7 @@ def check_agents(specs: list) -> None:
             raise ValueError(f"--agent {spec.path or '(the shipped agent)'}: {err}") from None
 
 
-def _nominal(args: argparse.Namespace, names: list[str], agents: list, executor: str,
+def _nominal(args: argparse.Namespace, names: list, agents: list, executor: str,
              ray_address: str | None, start: float) -> int:
     from experiments.harness import run_comparison
     from experiments.outputs import markdown_table, write_outputs

@@ -27,6 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     dep = sub.add_parser("deploy", help="run a policy on the robot's cards (or their emulator)")
     dep.add_argument("--policy", required=True,
                      help="a baseline name, an agent file, or module:callable")
+    dep.add_argument("--gains", default=None, metavar="SET|FILE",
+                     help="a baseline policy's gains: a set's name (tuned, hand) or a gain "
+                          "file (prs3 tune --out) (default: the tuned set)")
     dep.add_argument("--backend", choices=BACKENDS, default="emulated")
     dep.add_argument("--reference", default="tracking",
                      help="tracking, point_to_point, hold, or a CSV table (t, z, roll, pitch)")

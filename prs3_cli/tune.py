@@ -9,13 +9,17 @@ from pathlib import Path
 
 from prs3_cli.common import unknown_names
 
+#: Where ``prs3 tune`` writes by default: beside the other results, not into the package.
+DEFAULT_OUT = "results/tune/gains.toml"
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     tune = sub.add_parser("tune", help="tune every controller's gains by one procedure on the "
                                        "robustness protocol's training plants and references")
-    tune.add_argument("--out", default=None,
-                      help="gain file to write (default: the package's baselines/gains.toml, "
-                           "which needs all nine controllers)")
+    tune.add_argument("--out", default=DEFAULT_OUT,
+                      help="gain file to write (default: %(default)s; the kit's own gain set "
+                           "is baselines/gains.toml, which needs all nine controllers); "
+                           "use it with --gains FILE on compare and deploy")
     tune.add_argument("--controllers", nargs="*", help="a subset of the controllers")
     tune.add_argument("--conditions", type=int, default=6, help="training plants drawn")
     tune.add_argument("--references", type=int, default=2,
@@ -35,11 +39,12 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         print(f"prs3 tune: {unknown}", file=sys.stderr)
         return 2
-    if args.out is None and set(laws) != set(baselines.NAMES):
-        print("prs3 tune: the package's gain file holds all nine controllers; pass --out FILE "
-              "to tune a subset", file=sys.stderr)
+    out = Path(args.out)
+    package = Path(baselines.__file__).with_name("gains.toml")
+    if out.resolve() == package.resolve() and set(laws) != set(baselines.NAMES):
+        print(f"prs3 tune: the package's gain file holds all nine controllers; tune them all "
+              f"or pass another --out than {package}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path(baselines.__file__).with_name("gains.toml")
     settings = TuneSettings(conditions=args.conditions, references=args.references,
                             duration=args.duration)
     start = time.perf_counter()

@@ -122,3 +122,30 @@ def test_bench_prints_and_saves_figures(tmp_path, capsys):
     assert not imports["hw_bridge.loop"]["loads_mujoco"]
     assert not imports["baselines"]["loads_gymnasium"]
     assert "inverse" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_compare_runs_the_controllers_at_a_gain_file(tmp_path):
+    """--gains FILE: a copy of the tuned set gives the tuned set's episodes to the bit; the
+    hand-picked set's file gives other errors; the tables keep the laws' names."""
+    from importlib import resources
+
+    copy = tmp_path / "copy.toml"
+    copy.write_text(resources.files("baselines").joinpath("gains.toml").read_text())
+    hand = tmp_path / "hand.toml"
+    hand.write_text(resources.files("baselines").joinpath("gains_hand.toml").read_text())
+
+    def episodes(*gains: str) -> list[dict]:
+        out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        assert main(["compare", "--nominal", "--controllers", "pd_g", "--workers", "1",
+                     "--out", str(out), *gains]) == 0
+        return json.loads((out / "results.json").read_text())
+
+    tuned, same, other = episodes(), episodes("--gains", str(copy)), episodes("--gains",
+                                                                            str(hand))
+    assert [e["policy"] for e in same] == [e["policy"] for e in tuned] == ["pd_g", "pd_g"]
+    assert [e["metrics"]["rms_error_m"] for e in same] == \
+        [e["metrics"]["rms_error_m"] for e in tuned]
+    # PD+G at the hand set's 38 kN/m against the tuned 15.65 rad/s: another error
+    assert all(not np.allclose(a["metrics"]["rms_error_m"], b["metrics"]["rms_error_m"],
+                               rtol=0.01) for a, b in zip(other, tuned, strict=True))

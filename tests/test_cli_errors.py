@@ -26,6 +26,15 @@ CASES = [  # (arguments, words the one line must hold)
      ["prs3 tune: unknown controllers 'slotin_li' (did you mean 'slotine_li'?)"]),
     (["deploy", "--policy", "paden_panj", "--duration", "1"],
      ["prs3 deploy: --policy paden_panj: unknown policy 'paden_panj'"]),
+    (["deploy", "--policy", "pd_g", "--gains", "{tmp}/missing.toml", "--duration", "1"],
+     ["prs3 deploy: --gains {tmp}/missing.toml: unknown gain set", "nor a gain file"]),
+    (["deploy", "--policy", "{tmp}/junk.zip", "--gains", "hand", "--duration", "1"],
+     ["prs3 deploy: --gains hand: gains are a baseline's"]),
+    (["compare", "--gains", "{tmp}/missing.toml", "--out", "{tmp}"],
+     ["prs3 compare: unknown gain set '{tmp}/missing.toml'"]),
+    (["compare", "--gains", "hand", "--out", "{tmp}"],
+     ["prs3 compare: --gains hand: baselines/gains_hand.toml records no tuning of "
+      "paden_panja", "pass --no-common-gains"]),
     (["robot", "--robot", "{tmp}/missing.toml"],
      ["prs3: invalid robot file: robot file: cannot read {tmp}/missing.toml"]),
 ]

@@ -87,3 +87,41 @@ def test_a_small_search_picks_the_least_objective_and_writes_a_loadable_file(tmp
     cand = GainCandidate("paden_panja", omega, zeta)
     assert cand(ROBOT, None).gains == pytest.approx(doc["paden_panja"])
     assert np.isfinite(t.objectives[(omega, zeta)])
+    # the file a search writes is a gain set: baselines.make reads it back, by its path
+    path = tmp_path / "gains.toml"
+    path.write_text(text)
+    assert baselines.make("paden_panja", gains=path).gains == pytest.approx(doc["paden_panja"])
+    assert gain_provenance("paden_panja", str(path))["omega"] == pytest.approx(omega)
+
+
+def test_a_gain_file_is_a_gain_set_by_its_path(tmp_path):
+    """``gains=PATH`` reads the file as the named sets are read; a law it lacks, a missing file
+    and a file that is not TOML are errors that name the file."""
+    path = tmp_path / "mine.toml"
+    path.write_text("[pd_g]\nkp = 30000.0\nkd = 1500.0\n")
+    ctl = baselines.make("pd_g", gains=path)
+    assert (ctl.gains["kp"], ctl.gains["kd"]) == (30000.0, 1500.0)
+    assert baselines.make("pd_g", gains=str(path)).gains == ctl.gains
+    # the same numbers as the named set they copy
+    hand = tmp_path / "hand.toml"
+    hand.write_text(tomllib_dump(load_gains(gain_set="hand")))
+    for law in baselines.NAMES:
+        assert baselines.make(law, gains=hand).gains == baselines.make(law, gains="hand").gains
+    with pytest.raises(KeyError, match=f"no gains for controller 'pid' in {path}"):
+        baselines.make("pid", gains=path)
+    with pytest.raises(KeyError, match="neither a set's name"):
+        load_gains("pd_g", tmp_path / "missing.toml")
+    (tmp_path / "bad.toml").write_text("[pd_g\n")
+    with pytest.raises(ValueError, match="bad.toml: not a readable TOML file"):
+        load_gains("pd_g", tmp_path / "bad.toml")
+    # the harness's picklable form keeps the law's name in the tables
+    spec = baselines.WithGains("pd_g", str(path))
+    assert spec.__name__ == "pd_g" and spec(ROBOT).gains == ctl.gains
+    with pytest.raises(KeyError, match="unknown controller 'pd_gg'"):
+        baselines.WithGains("pd_gg", str(path))
+
+
+def tomllib_dump(doc: dict) -> str:
+    """A gain set's tables as TOML (numbers only)."""
+    return "".join(f"[{law}]\n" + "".join(f"{k} = {v!r}\n" for k, v in gains.items())
+                   for law, gains in doc.items())
