@@ -43,13 +43,15 @@ run: venv
 	$(BIN)/prs3 compare
 
 # The paper's experiments (Tables 5-6, Figs. 7-10) with the paper's numbers beside
-# the simulated ones: docs/results/results.md.
+# the simulated ones: results/paper/results.md (the committed copy in docs/results is
+# rewritten by `python -m experiments.paper --out docs/results`).
 paper: venv
-	$(BIN)/python -m experiments.paper --out docs/results
+	$(BIN)/python -m experiments.paper --out results/paper
 
-# The shipped RL agent beside the nine baselines on held-out references.
+# The shipped RL agent beside the nine baselines on held-out references: results/agents/
+# (the committed copy: `python -m experiments.agent_comparison --out docs/results`).
 agents-compare: venv
-	$(BIN)/python -m experiments.agent_comparison --out docs/results
+	$(BIN)/python -m experiments.agent_comparison --out results/agents
 
 # A short simulation of the robot that prints what it did.
 simulate: venv

@@ -152,7 +152,9 @@ def measure(conditions: int = 3, refs_per_family: int = 2,
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("docs/results"))
+    parser.add_argument("--out", type=Path, default=Path("results/action_span"),
+                        help="output folder (default: %(default)s; the committed copy: "
+                             "docs/results)")
     parser.add_argument("--conditions", type=int, default=3)
     parser.add_argument("--refs", type=int, default=2)
     args = parser.parse_args(argv)

@@ -144,7 +144,9 @@ def page(doc: dict[str, Any], meta: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agent", help="agent file (default: the shipped pretrained agent)")
-    parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--out", default="results/agents",
+                        help="output folder (default: %(default)s; the committed copy: "
+                             "docs/results)")
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args(argv)
     doc = compare(args.agent, args.workers)

@@ -227,7 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--conditions", type=int, default=8, help="eval plants and loops")
     parser.add_argument("--references", type=int, default=1,
                         help="random eval tracking references beside the Fig. 7-like one")
-    parser.add_argument("--out", default="docs/results/gain_sweep")
+    parser.add_argument("--out", default="results/gain_sweep",
+                        help="output folder (default: %(default)s; the committed copy: "
+                             "docs/results/gain_sweep)")
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args(argv)
     if args.conditions < 2:

@@ -864,7 +864,9 @@ def main(argv: list[str] | None = None) -> int:
                              "the id's 1000)")
     parser.add_argument("--workers", type=int, default=1,
                         help="runs in parallel processes, one core each")
-    parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--out", default="results/learning_curves",
+                        help="output folder (default: %(default)s; the committed copy: "
+                             "docs/results)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                         help="run nothing: merge these learning_curves.json files (runs made "
                              "apart, same evaluation settings) into one page in --out")

@@ -74,7 +74,9 @@ def report(errors: dict[str, ForceError]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="docs/results", help="directory for the report")
+    parser.add_argument("--out", default="results/model_error",
+                        help="directory for the report (default: %(default)s; the committed "
+                             "copy: docs/results)")
     args = parser.parse_args(argv)
     errors = measure()
     text = report(errors)

@@ -33,7 +33,7 @@ def _ablation_json(rows: list[AblationRow]) -> list[dict]:
             for r in rows]
 
 
-def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) -> Path:
+def reproduce(out_dir: str | Path = "results/paper", workers: int | None = None) -> Path:
     """Run every experiment (``workers`` processes; default one per core), draw the figures,
     write ``paper_lab.json`` and the results page ``results.md`` into ``out_dir``; returns the
     page's path. Prints the ablation's tables."""
@@ -53,7 +53,9 @@ def reproduce(out_dir: str | Path = "docs/results", workers: int | None = None) 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--out", default="results/paper",
+                        help="output folder (default: %(default)s; the committed copy: "
+                             "docs/results)")
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args(argv)
     path = reproduce(args.out, args.workers)
