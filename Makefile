@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory system-packages
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev,cluster]"
+	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev,cluster,video]"
 	@echo "compiling the kit's kernels once (cached beside their modules, 1-2 min)"
 	MUJOCO_GL=egl $(BIN)/python -c "import gymnasium as gym, prs3_env; \
 	  [gym.make(i).reset(seed=0) for i in ('PRS3-Track-v0', 'PRS3-TrackNormalized-v0')]; \

@@ -186,14 +186,15 @@ def test_record_video_writes_an_episode(tmp_path):
                                           "pip install 'prs3[video]'")
     from gymnasium.wrappers import RecordVideo
 
+    folder = tmp_path / "videos"          # a new folder: RecordVideo warns over an existing one
     env = RecordVideo(gym.make("PRS3-Track-v0", render_mode="rgb_array", width=64, height=48),
-                      str(tmp_path), episode_trigger=lambda episode: True, disable_logger=True)
+                      str(folder), episode_trigger=lambda episode: True, disable_logger=True)
     env.reset(seed=0)
     hold = env.unwrapped.plant.gravity_voltage().astype(np.float32)
     for _ in range(20):
         env.step(hold)
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list(folder.glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
 
 
