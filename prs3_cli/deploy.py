@@ -169,9 +169,14 @@ def _report(summary: RunSummary, log: str | None) -> None:
              f"speed {summary.brake_speed_m_s * 1e3:.1f} mm/s over the brake's two periods, "
              f"{summary.stop_max_speed_m_s * 1e3:.1f} mm/s after it")
     _say(f"RMS slider error {', '.join(f'{1e3 * e:.3f}' for e in summary.rms_error_m)} mm; "
-         f"lateness {summary.lateness_ms} ms; DAC write {summary.write_lateness_ms} ms; "
-         f"compute {summary.compute_ms} ms; missed deadlines {summary.missed_deadlines}, "
-         f"late policy cycles {summary.late_cycles}, skipped periods {summary.skipped_periods}")
+         f"missed deadlines {summary.missed_deadlines}, late policy cycles "
+         f"{summary.late_cycles}, skipped periods {summary.skipped_periods}")
+    _say("timing [ms]      median      p99      max")
+    for label, stats in (("wake-up late", summary.lateness_ms),
+                         ("DAC write late", summary.write_lateness_ms),
+                         ("computation", summary.compute_ms)):
+        _say(f"  {label:14s} " + " ".join(f"{stats.get(k, float('nan')):8.3f}"
+                                          for k in ("median", "p99", "max")))
     if summary.ignored_signals:
         _say(f"signals during the landing (it went on): {', '.join(summary.ignored_signals)}")
     if summary.log_lost:

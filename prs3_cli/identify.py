@@ -41,6 +41,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ident.set_defaults(func=run)
 
 
+#: Validation error (voltage RMS error over the measured voltage's RMS) above which identify
+#: warns: the bundled model's is 9.0 % on its validation run (1.1 % away from velocity
+#: reversals), and a model that leaves a fifth of the voltage unexplained does not describe
+#: the robot the log came from.
+VALIDATION_WARNING = 0.20
+
+
+def validation_warning(relative_rms_error: float) -> str | None:
+    """The warning for a fit whose validation error is implausible, or None."""
+    if relative_rms_error <= VALIDATION_WARNING:
+        return None
+    return (f"the model leaves {100 * relative_rms_error:.1f} % of the validation run's "
+            f"voltage RMS unexplained (above {100 * VALIDATION_WARNING:.0f} %): too little "
+            "excitation in the log, a rehearsal's or another robot's log, or the wrong "
+            "--robot; do not trust the fitted values")
+
+
 def out_of_range(path: Path) -> list[str]:
     """The values of the robot file at ``path`` outside the ranges it declares, one line each
     (field, value, range)."""
@@ -123,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
                   "--allow-out-of-range (or widen the range if the fit is right)",
                   file=sys.stderr)
     report_md.write_text("\n".join(sections))
+    warning = validation_warning(report.validation.relative_rms_error)
+    if warning:
+        print(f"prs3 identify: warning: {warning}", file=sys.stderr)
     print(report.table())
     print(f"condition number {res.condition:.1f}; {res.samples_used} samples; validation RMS "
           f"error {100 * report.validation.relative_rms_error:.2f} % "

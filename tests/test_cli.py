@@ -149,3 +149,15 @@ def test_compare_runs_the_controllers_at_a_gain_file(tmp_path):
     # PD+G at the hand set's 38 kN/m against the tuned 15.65 rad/s: another error
     assert all(not np.allclose(a["metrics"]["rms_error_m"], b["metrics"]["rms_error_m"],
                                rtol=0.01) for a, b in zip(other, tuned, strict=True))
+
+
+def test_identify_warns_of_an_implausible_validation_error():
+    from prs3_cli.identify import VALIDATION_WARNING, validation_warning
+    from prs3_env.robot.dynamics import DynamicModel
+
+    bundled = DynamicModel.default().metadata["validation_relative_rms_error"]
+    assert bundled < VALIDATION_WARNING / 2           # the bundled fit: 9 %, no warning
+    assert validation_warning(bundled) is None
+    text = validation_warning(0.45)                   # the rehearsal log's fit of issue 25
+    assert text is not None and text.startswith("the model leaves 45.0 % of the validation")
+

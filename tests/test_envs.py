@@ -395,3 +395,15 @@ def test_the_environments_page_shows_the_layouts_own_table(robot):
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "environments.md").read_text()
     assert ObsLayout(robot).table() in page
+
+
+def test_the_environments_page_lists_every_registered_id_once():
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "environments.md").read_text()
+    table = re.findall(r"^\| `(PRS3-[A-Za-z]+-v\d+)` \|", page, flags=re.MULTILINE)
+    registered = sorted(i for i, spec in gym.registry.items()
+                        if str(spec.entry_point).startswith("prs3_env"))
+    assert sorted(table) == registered and len(table) == len(set(table)) == 8
+    assert "registers the eight ids" in page
