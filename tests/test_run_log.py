@@ -279,8 +279,10 @@ def test_load_rejects_unknown_or_missing_schema_and_missing_arrays(tmp_path: Pat
         RunLog.load(_save_raw(tmp_path / "fc.npz", **float_counts))
 
     (tmp_path / "junk.npz").write_bytes(b"not a zip file")
-    with pytest.raises(RunLogError, match="cannot read run log"):
-        RunLog.load(tmp_path / "junk.npz")
+    with pytest.raises(RunLogError, match=r"junk.npz is not an .npz archive \(it starts with "
+                                          r"b'not a ', not a zip file's") as err:
+        RunLog.load(tmp_path / "junk.npz")       # numpy itself calls it "pickled data"
+    assert "pickle" not in str(err.value) and err.value.field == "file"
     with pytest.raises(RunLogError, match="cannot read run log"):
         RunLog.load(tmp_path / "absent.npz")
 

@@ -255,6 +255,14 @@ class RunLog:
         """
         origin = str(path)
         try:
+            with open(path, "rb") as f:
+                magic = f.read(6)
+            if not magic.startswith(b"PK\x03\x04") and not magic.startswith(b"\x93NUMPY"):
+                # numpy would take any other bytes for a pickle and say so: say what it is
+                raise RunLogError("file", f"{origin} is not an .npz archive (it starts with "
+                                          f"{magic!r}, not a zip file's b'PK\\x03\\x04'); "
+                                          "a run log is what RunLog.save or prs3 deploy "
+                                          "--log writes")
             z = np.load(path, allow_pickle=False)
             if not isinstance(z, np.lib.npyio.NpzFile):
                 raise RunLogError("file", f"{origin} is not an .npz archive (a bare .npy array)")
