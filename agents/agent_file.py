@@ -286,10 +286,27 @@ def _head(archive: zipfile.ZipFile, name: str) -> bytes:
         return b""
 
 
+def locate(path: str | Path) -> Path:
+    """``path`` when it exists; else, when it names a shipped agent (``NAME.zip``,
+    ``pretrained/NAME.zip`` or ``agents/pretrained/NAME.zip``, as the docs write it), the
+    installed package's copy: the same file from any folder and from a wheel."""
+    given = Path(path)
+    if given.exists() or given.suffix != ".zip":
+        return given
+    parts = given.parts
+    if parts[:-1] in ((), ("pretrained",), ("agents", "pretrained")):
+        from importlib import resources
+
+        shipped = resources.files("agents").joinpath("pretrained", given.name)
+        if shipped.is_file():
+            return Path(str(shipped))
+    return given
+
+
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """``agent.json`` of an agent file of any schema (the old one included), as a dict; reads
     nothing else. Raises :class:`AgentError`."""
-    path = Path(path)
+    path = locate(path)
     with _open_archive(path) as archive:
         if META_MEMBER not in archive.namelist():
             raise AgentError(f"{path} is not a prs3 agent file: it has no {META_MEMBER}")
@@ -309,8 +326,9 @@ class AgentFile:
 
 def read_agent_file(path: str | Path) -> AgentFile:
     """Read and check a data-only agent file (see the module doc); raises :class:`AgentError`
-    (:class:`LegacyAgentError` for the old format) naming what is wrong."""
-    path = Path(path)
+    (:class:`LegacyAgentError` for the old format) naming what is wrong; a shipped agent is
+    found from any folder (:func:`locate`)."""
+    path = locate(path)
     origin = str(path)
     with _open_archive(path) as archive:
         names = archive.namelist()

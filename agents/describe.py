@@ -21,6 +21,7 @@ from agents.agent_file import (
     LEGACY_SCHEMA,
     AgentError,
     NetworkSpec,
+    locate,
     read_agent_file,
     read_metadata,
 )
@@ -87,7 +88,7 @@ def _training_lines(meta: dict[str, Any]) -> list[str]:
 def describe(path: str | Path) -> Description:
     """Describe an agent file (see the module doc); raises :class:`AgentError` only when not
     even its metadata can be read."""
-    path = Path(path)
+    path = locate(path)
     meta = read_metadata(path)
     raw = path.read_bytes()
     lines = [f"agent file:  {path} ({len(raw) / 1e3:.1f} kB, sha256 "

@@ -430,3 +430,20 @@ def test_export_command_converts_a_trusted_old_file(tmp_path, capsys):
     assert main(["agent", "export", str(out), "--out", str(tmp_path / "again.zip"),
                  "--trusted"]) == 1
     assert "already a data-only agent file" in capsys.readouterr().err
+
+
+def test_the_shipped_agent_is_found_from_any_folder(tmp_path, monkeypatch):
+    """The docs' ``agents/pretrained/track_residual_sac.zip`` names the installed copy from
+    any working folder; a path that exists is read as given, others stay as given."""
+    from agents.agent_file import locate
+    from agents.policy import PRETRAINED
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("agents/pretrained/track_residual_sac.zip", "pretrained/track_residual_sac.zip",
+                 "track_residual_sac.zip"):
+        assert locate(name).resolve() == PRETRAINED.resolve(), name
+    assert agents.load("agents/pretrained/track_residual_sac.zip").obs_layout is not None
+    (tmp_path / "track_residual_sac.zip").write_bytes(b"mine")     # a file here wins
+    assert locate("track_residual_sac.zip") == Path("track_residual_sac.zip")
+    assert locate("elsewhere/track_residual_sac.zip") == Path("elsewhere/track_residual_sac.zip")
+    assert locate("agents/pretrained/none.zip") == Path("agents/pretrained/none.zip")
