@@ -11,7 +11,9 @@ or a user's file.
 
 A run's folder holds ``run.json`` (what the run is: written at its start, so that any checkpoint
 can be exported), ``checkpoints/`` and ``tensorboard/`` in stable-baselines3's own formats
-(pickles: for this machine's ``--resume`` only), ``eval/``, and at the end ``agent.zip``, the
+(pickles: for this machine's ``--resume`` only; ``tensorboard/`` also holds the task's
+scalars of :mod:`agents.callbacks`: tracking RMS in mm, failure rate and DAC saturation per
+training episode), ``eval/``, and at the end ``agent.zip``, the
 data-only agent file (:mod:`agents.agent_file`) that is passed on and run, and
 ``training.json``.
 """
@@ -264,7 +266,10 @@ def train(algo: str, env_id: str = "PRS3-Track-v0", timesteps: int = 100_000, se
                     **hyper)
     eval_env = VecNormalize(raw_eval_env, training=False, norm_obs=venv.norm_obs,
                             norm_reward=False, clip_obs=10.0)
+    from agents.callbacks import EpisodeMetricsCallback
+
     callbacks = [
+        EpisodeMetricsCallback(),
         CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1),
                            save_path=str(out / "checkpoints"), name_prefix=algo,
                            save_vecnormalize=True),

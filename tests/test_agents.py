@@ -243,3 +243,36 @@ def test_torch_threads_are_checked_by_name():
 
     with pytest.raises(ValueError, match="torch_threads must be a whole number >= 1"):
         set_torch_threads(0)
+
+
+def test_training_episodes_report_tracking_failures_and_saturation_to_tensorboard():
+    """The task's scalars of every finished training episode, from ``info["metrics"]``, as
+    means over the episodes since the last dump (as SB3's ep_rew_mean)."""
+    from types import SimpleNamespace
+
+    from stable_baselines3.common.logger import Logger
+
+    from agents.callbacks import EpisodeMetricsCallback, episode_scalars
+
+    env = gym.make("PRS3-TrackNormalized-v0")
+    env.reset(seed=0)
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    env.close()
+    one = episode_scalars(info)
+    rms = info["metrics"]["tracking_rms_m"]
+    assert one["rollout/tracking_rms_mm"] == pytest.approx(1e3 * np.sqrt(np.mean(rms ** 2)))
+    assert one["rollout/failure_rate"] == 0.0 and one["rollout/saturation_fraction"] == 0.0
+    crashed = {"metrics": {"tracking_rms_m": np.full(3, 0.02), "saturation_fraction": 0.5,
+                           "steps": 40}, "failure": "slider 0 hit its end stop"}
+    callback = EpisodeMetricsCallback()
+    callback.model = SimpleNamespace(logger=Logger(folder=None, output_formats=[]))
+    callback.locals = {"dones": np.array([True, False, True]),
+                       "infos": [info, crashed, crashed]}
+    assert callback._on_step()
+    values = callback.logger.name_to_value
+    assert values["rollout/failure_rate"] == pytest.approx(0.5)       # one of two ended
+    assert values["rollout/tracking_rms_mm"] == pytest.approx(
+        (one["rollout/tracking_rms_mm"] + 20.0) / 2)
+    assert values["rollout/saturation_fraction"] == pytest.approx(0.25)
+    assert episode_scalars({"episode": {"r": 1.0}}) == {}     # not the kit's environment

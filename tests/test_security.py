@@ -33,8 +33,8 @@ IMPORT_BY_NAME = {"agents/__init__.py", "agents/resolve.py"}
 #: Modules that may use stable-baselines3: training and exporting (trusted input only), the
 #: learning-curve benchmark, which trains and evaluates models in memory and loads no file, and
 #: the vector environment's stable-baselines3 adapter, which steps environments and loads nothing.
-TRAINING_SIDE = {"agents/training.py", "agents/export.py", "experiments/learning_curves.py",
-                 "agents/vec_env.py"}
+TRAINING_SIDE = {"agents/training.py", "agents/callbacks.py", "agents/export.py",
+                 "experiments/learning_curves.py", "agents/vec_env.py"}
 PICKLE_SUFFIXES = (".pkl", ".pickle", ".pt", ".pth", ".ckpt", ".joblib")
 
 
