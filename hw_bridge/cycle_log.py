@@ -220,7 +220,10 @@ def check_log_target(path: str | Path, cycles: int, overwrite: bool = False,
 
 
 def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
-    """PNG of a logged run: slider positions against the reference, and the voltages."""
+    """PNG of a logged run (``png_path``, default the CSV's name with ``.png``): slider
+    positions against the reference, the error ``q - q_ref`` [mm] where there is a reference,
+    and the applied voltages, against time; the policy's cycles (mode ``run``) shaded, the rise
+    and the stop on either side of them."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -228,21 +231,35 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
 
     with open(csv_path) as fh:
         rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{csv_path}: a cycle log with no cycles")
     t = np.array([float(r["t"]) for r in rows])
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    run = np.array([r["mode"] == "run" for r in rows])
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True,
+                             gridspec_kw={"height_ratios": [2, 1, 1]})
     for i in range(3):
-        axes[0].plot(t, [float(r[f"q{i}"]) for r in rows], label=f"q{i}")
-        axes[0].plot(t, [float(r[f"q_ref{i}"]) for r in rows], "k--", lw=0.7)
-        axes[1].plot(t, [float(r[f"v_applied{i}"]) for r in rows], label=f"slider {i}")
+        q = np.array([float(r[f"q{i}"]) for r in rows])
+        ref = np.array([float(r[f"q_ref{i}"]) for r in rows])
+        axes[0].plot(t, q, lw=1.0, label=f"slider {i}")
+        axes[0].plot(t, ref, "k--", lw=0.7, label="reference" if i == 0 else None)
+        axes[1].plot(t, 1e3 * (q - ref), lw=0.8)
+        axes[2].plot(t, [float(r[f"v_applied{i}"]) for r in rows], lw=0.8)
     axes[0].set_ylabel("slider position [m]")
-    axes[1].set_ylabel("applied [V]")
-    axes[1].set_xlabel("time [s]")
+    axes[1].set_ylabel("error q - q_ref [mm]")
+    axes[2].set_ylabel("applied [V]")
+    axes[2].set_xlabel("time [s]")
+    if run.any():
+        start, end = t[np.argmax(run)], t[len(run) - 1 - np.argmax(run[::-1])]
+        for ax in axes:
+            ax.axvspan(start, end, color="0.9", zorder=0)
+        axes[0].text(start, 1.01, " policy", transform=axes[0].get_xaxis_transform(),
+                     fontsize=8, va="bottom")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     out = Path(png_path) if png_path else Path(csv_path).with_suffix(".png")
-    fig.savefig(out, dpi=80)
+    fig.savefig(out, dpi=150)
     plt.close(fig)
     return out
 

@@ -39,6 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "another run's log is there, unless --overwrite)")
     dep.add_argument("--overwrite", action="store_true",
                      help="replace the logs of an earlier run at --log")
+    dep.add_argument("--plot", action="store_true",
+                     help="after the run, draw the cycle log (--log) as a PNG beside it: "
+                          "positions against the reference, error and volts")
     dep.add_argument("--journal", help="emulated backend: register-write journal (CSV)")
     dep.add_argument("--emulator-state",
                      help="emulated backend: the cards' and the plant's final state (JSON)")
@@ -188,6 +191,10 @@ def _report(summary: RunSummary, log: str | None) -> None:
 def run(args: argparse.Namespace) -> int:
     from hw_bridge.deploy import FAILED, STOPPED, DeployError, deploy
 
+    if args.plot and not args.log:
+        _say("prs3 deploy: --plot draws the run's cycle log: give --log FILE.csv too",
+             sys.stderr)
+        return 2
     if args.dry_run and not _confirm_dry_run(args):
         _say("prs3 deploy: not started", sys.stderr)
         return 1
@@ -215,6 +222,10 @@ def run(args: argparse.Namespace) -> int:
         _say(f"prs3 deploy: {type(exc).__name__}: {exc} (traceback: {fh.name})", sys.stderr)
         return FAILED
     _report(summary, args.log)
+    if args.plot and not summary.log_lost:
+        from hw_bridge.cycle_log import plot_run
+
+        _say(f"plot: {plot_run(args.log)}")
     if summary.log_lost:
         _say(f"prs3 deploy: the run was stopped because its log was lost: {summary.log_lost}",
              sys.stderr)
