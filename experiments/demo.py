@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
@@ -18,6 +19,7 @@ import numpy as np
 
 import baselines
 import prs3_env  # noqa: F401  (registers the environments)
+from experiments.harness import EpisodeResult, trace_of, trace_row
 from prs3_env.references import PointToPoint
 from prs3_env.robot.dynamics import DynamicModel
 from prs3_env.robot.params import RobotParams
@@ -45,13 +47,14 @@ class DemoResult:
 
 def run_demo(robot: RobotParams | None = None, seconds: float = 3.0,
              target: tuple[float, float, float] | None = None, hold: float = 0.5,
-             verbose: bool = True) -> DemoResult:
+             verbose: bool = True, plot: str | Path | None = None) -> DemoResult:
     """Hold at home for ``hold`` s, then PD + G to ``target`` (default: 30 mm up, 8 deg roll,
     -6 deg pitch); print a line every 0.25 s and return the summary.
 
     ``robot``: the robot simulated (default: the bundled robot as built); the controller knows
     its drawing, with the bundled identified model for the bundled drawing and the robot file's
-    own model for any other.
+    own model for any other. ``plot``: a PNG of the run (slider positions against the
+    reference, and the volts, per slider).
     """
     robot = robot or RobotParams.default_as_built()
     params = robot.design()
@@ -81,11 +84,13 @@ def run_demo(robot: RobotParams | None = None, seconds: float = 3.0,
               "max |q - q_ref| [mm]")
     obs, info = env.reset(seed=0)
     policy.reset()
+    rows = [trace_row(info, reset=True)]
     worst_gap, v_max, settled_at, k = 0.0, 0.0, math.nan, 0
     start = time.perf_counter()
     while True:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
+        rows.append(trace_row(info))
         k += 1
         applied = info["voltage_applied"]
         v_max = max(v_max, float(np.max(np.abs(applied))))
@@ -105,6 +110,11 @@ def run_demo(robot: RobotParams | None = None, seconds: float = 3.0,
             break
     wall = time.perf_counter() - start
     env.close()
+    if plot is not None:
+        from experiments.outputs import plot_joint_responses
+
+        plot_joint_responses([EpisodeResult("pd_g", "simulate", 0, {}, trace_of(rows))],
+                             "simulate", Path(plot))
     result = DemoResult(goal, info["pose"], info["q_measured"] - info["q_ref"], settled_at,
                         worst_gap, v_max, info["time"], wall,
                         info["failure"] if terminated else "")

@@ -69,7 +69,7 @@ def test_robot_writes_a_loadable_mjcf(tmp_path):
     assert (model.nq, model.nv, model.neq, model.nu) == (13, 12, 3, 3)
 
 
-def test_simulate_reaches_its_target(capsys):
+def test_simulate_reaches_its_target(capsys, tmp_path):
     result = run_demo(seconds=2.0, verbose=False)
     # PD+G leaves at most the dry friction's dead zone of static error per slider
     kp = baselines.load_gains("pd_g", "hand")["kp"]
@@ -81,6 +81,9 @@ def test_simulate_reaches_its_target(capsys):
     out = capsys.readouterr().out
     assert "settled within 1 mm" in out and "real time" in out
     assert result.failure == ""
+    png = tmp_path / "move.png"
+    assert main(["simulate", "--seconds", "1.0", "--plot", str(png)]) == 0
+    assert f"plot: {png}" in capsys.readouterr().out and png.stat().st_size > 20_000
 
 
 def test_a_simulation_that_ends_early_says_why_and_exits_nonzero(tmp_path, capsys):
