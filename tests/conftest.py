@@ -11,7 +11,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 
 from hw_bridge.ownership import LOCK_FOLDER_VARIABLE  # noqa: E402
+from prs3_env.robot.compiled import NOTICE_VARIABLE  # noqa: E402
 from prs3_env.robot.params import RobotParams  # noqa: E402
+
+# the kernels' compile notice goes to stderr in whichever test compiles first: off for the
+# suite (and the processes its tests start), whose tests read commands' stderr line by line
+os.environ[NOTICE_VARIABLE] = "0"
 
 
 @pytest.fixture(scope="session")

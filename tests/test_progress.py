@@ -59,3 +59,21 @@ def test_the_harness_reports_every_planned_step_of_every_episode(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[0] == "check: 0/4 episodes, 0 % of 200 steps, 0 s elapsed, about ? left"
     assert err[-1].startswith("check: 4/4 episodes, 100 % of 200 steps, ")
+
+
+def test_a_compile_of_the_kits_kernels_is_announced_once():
+    """The first compile (not a cache load) of a kit kernel in a process says so on one line;
+    the rest of the compiles, and other code's, pass silently."""
+    from prs3_env.robot import compiled
+    from prs3_env.robot.compiled import PACKAGE, CompileNotice
+
+    assert compiled.NOTICE is not None          # listening to numba's compile events
+    out = io.StringIO()
+    notice = CompileNotice(out)
+    notice.notify("/somewhere/else/model.py")
+    assert out.getvalue() == "" and notice.compiled == 0
+    notice.notify(str(PACKAGE / "envs" / "kernel.py"))
+    notice.notify(str(PACKAGE / "sim" / "period.py"))
+    assert notice.compiled == 2
+    assert out.getvalue() == ("prs3: compiling the kit's kernels (about 1-2 min on 2 cores, "
+                              "once; cached beside the modules)\n")

@@ -105,6 +105,65 @@ def _install_locators() -> bool:
 CACHE = _install_locators()
 
 
+class CompileNotice:
+    """One line on stderr when this process starts to compile (not load) the kit's kernels:
+    after an install that did not warm the cache, or after a kernel module changed; a fresh
+    clone's ``make venv`` compiles them once and later processes only load them. A numba event
+    listener (``numba:compile``); the kernels of other code pass unannounced."""
+
+    #: What the line says to expect: every kernel, compiled on this 2-core machine.
+    EXPECTED = "about 1-2 min on 2 cores, once; cached beside the modules"
+
+    def __init__(self, stream: Any = None) -> None:
+        self.stream = stream
+        self.announced = False
+        self.compiled = 0
+
+    def notify(self, py_file: str) -> None:
+        """A compile of a function defined in ``py_file`` starts."""
+        if os.path.abspath(py_file) not in kernel_files():
+            return
+        self.compiled += 1
+        if not self.announced:
+            self.announced = True
+            import sys
+
+            print(f"prs3: compiling the kit's kernels ({self.EXPECTED})",
+                  file=self.stream if self.stream is not None else sys.stderr, flush=True)
+
+
+#: Set to ``0`` to silence :class:`CompileNotice` (the test suite does: a test that checks a
+#: command's stderr line by line must not see it when its process compiles first).
+NOTICE_VARIABLE = "PRS3_COMPILE_NOTICE"
+
+
+def _install_notice() -> CompileNotice | None:
+    try:
+        from numba.core import event
+    except ImportError:
+        return None
+    notice = CompileNotice()
+
+    class Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            if os.environ.get(NOTICE_VARIABLE) == "0":
+                return
+            dispatcher = (ev.data or {}).get("dispatcher")
+            code = getattr(getattr(dispatcher, "py_func", None), "__code__", None)
+            if code is not None:
+                notice.notify(code.co_filename)
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    event.register("numba:compile", Listener())
+    return notice
+
+
+#: The process's compile notice (None where numba has no event API).
+NOTICE = _install_notice()
+
+
 def jit(function: Callable[..., Any]) -> Any:
     """``numba.njit`` with the kit's options: no GIL, no fast-math, the kernel cache, and
     numpy's floating-point error model (a division by zero gives inf or NaN, as in arrays,
