@@ -33,7 +33,6 @@ from agents.resolve import PolicySpec, make_policy
 from experiments.progress import Progress
 from prs3_env.envs.base import DEFAULT_COMPUTE_DELAY, PRS3BaseEnv, checked_volts, load_robot
 from prs3_env.references import PointToPoint, Reference
-from prs3_env.robot.params import RobotParams
 from prs3_env.sim.plant import PlantPerturbation
 
 SETTLE_BAND = 1e-3  # m: a set point is reached when every slider stays within 1 mm of it
@@ -337,9 +336,16 @@ def run_comparison(policies: Sequence[PolicySpec], tasks: Sequence[Task],
     jobs = [(p, t, keep_traces) for p in policies for t in tasks]
     workers = workers or os.cpu_count() or 1
     results: dict[int, EpisodeResult] = {}
-    steps = [planned_steps(t, _control_period(t)) for t in tasks]
-    bar = Progress(progress if isinstance(progress, str) else "episodes",
-                   len(policies) * sum(steps), len(jobs)) if progress else None
+    bar, steps = None, []
+    if progress:  # the planned steps only for the display (reading a robot file costs ms)
+        periods: dict[int, float] = {}
+        for t in tasks:
+            robot = t.env_kwargs.get("robot")
+            if id(robot) not in periods:
+                periods[id(robot)] = load_robot(robot).control_period
+            steps.append(planned_steps(t, periods[id(robot)]))
+        bar = Progress(progress if isinstance(progress, str) else "episodes",
+                       len(policies) * sum(steps), len(jobs))
 
     def done(i: int) -> None:
         if bar is not None:
@@ -366,13 +372,6 @@ def run_comparison(policies: Sequence[PolicySpec], tasks: Sequence[Task],
     if bar is not None:
         bar.close()
     return [results[i] for i in range(len(jobs))]
-
-
-def _control_period(task: Task) -> float:
-    """The control period [s] of the robot ``task`` runs."""
-    robot = task.env_kwargs.get("robot")
-    return robot.control_period if isinstance(robot, RobotParams) else \
-        load_robot(robot).control_period
 
 
 def _run_on_ray(jobs, workers: int, address: str | None,

@@ -234,8 +234,8 @@ def evaluate(policy: Any, env: gym.Env, episodes: int, name: str = "policy"
                 break
         reference = base.reference
         assert reference is not None                  # set by every reset
-        task = Task(f"{env.spec.id if env.spec else 'env'} seed {seed}",
-                    env.spec.id if env.spec else "", reference, seed)
+        env_id = env.spec.id if env.spec else "env"
+        task = Task(f"{env_id} seed {seed}", env_id, reference, seed)
         trace = trace_of(rows)
         result = metrics(trace, task, info["failure"] if terminated else "", base.params)
         out.append(EpisodeResult(name, task.name, seed,

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
 from prs3_cli.common import add_range_option, load_robot
-from prs3_env.robot.params import RobotParams, RobotRangeWarning
+from prs3_env.robot.params import RobotParams, out_of_range
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -56,15 +55,6 @@ def validation_warning(relative_rms_error: float) -> str | None:
             f"voltage RMS unexplained (above {100 * VALIDATION_WARNING:.0f} %): too little "
             "excitation in the log, a rehearsal's or another robot's log, or the wrong "
             "--robot; do not trust the fitted values")
-
-
-def out_of_range(path: Path) -> list[str]:
-    """The values of the robot file at ``path`` outside the ranges it declares, one line each
-    (field, value, range)."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RobotRangeWarning)
-        RobotParams.from_toml(path, allow_out_of_range=True)
-    return [str(w.message).removesuffix(f" in {path}") for w in caught]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -135,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
             " % away from reversals).\n", report.robot_fit.table() + "\n"]
         print(f"wrote {robot_out}: validation error {100 * rv.relative_rms_error_moving:.2f} % "
               "away from reversals")
-        for line in out_of_range(robot_out):
-            print(f"prs3 identify: warning: fitted {line}; the file loads only with "
-                  "--allow-out-of-range (or widen the range if the fit is right)",
+        for fname, problem in out_of_range(report.robot_fit.robot):
+            print(f"prs3 identify: warning: fitted {fname}: {problem}; the file loads only "
+                  "with --allow-out-of-range (or widen the range if the fit is right)",
                   file=sys.stderr)
     report_md.write_text("\n".join(sections))
     warning = validation_warning(report.validation.relative_rms_error)

@@ -54,12 +54,11 @@ def test_a_robot_file_out_of_its_ranges_is_one_line_and_exit_2_unless_allowed(
     assert err == (f"prs3: warning: robot file {path}: platform_mass: 45000.0 kg lies outside "
                    f"its declared range [2, 10] kg in {path}")
     # what prs3 identify --robot-out warns of when a fitted value leaves its range
-    from prs3_cli.identify import out_of_range
+    from prs3_env.robot.params import out_of_range
 
-    assert out_of_range(path) == ["platform_mass: 45000.0 kg lies outside its declared range "
-                                  "[2, 10] kg"]
-    robot.to_toml(tmp_path / "robot.toml")
-    assert out_of_range(tmp_path / "robot.toml") == []
+    assert out_of_range(robot.replace(platform_mass=45000.0)) == [
+        ("platform_mass", "45000.0 kg lies outside its declared range [2, 10] kg")]
+    assert out_of_range(robot) == []
 
 
 def test_robot_writes_a_loadable_mjcf(tmp_path):

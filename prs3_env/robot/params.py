@@ -499,30 +499,35 @@ def _from_document(cls: type[RobotParams], doc: dict, origin: str,
                 fname, f"missing from {origin} (expected in [{spec.metadata['section']}], "
                        f"unit {spec.metadata['unit']!r})")
     robot = cls(**values, name=str(name), robot_id=robot_id, meta=meta)  # validates
-    for fname in values if check_ranges else ():
-        _check_range(fname, values[fname], meta[fname], specs[fname].metadata["unit"], origin,
-                     allow_out_of_range)
+    for fname, problem in out_of_range(robot) if check_ranges else ():
+        if not allow_out_of_range:
+            raise RobotParamsError(fname, f"{problem} in {origin}: correct the value (or its "
+                                          "range), or load it anyway with "
+                                          "allow_out_of_range=True (on the command line: "
+                                          "--allow-out-of-range)")
+        warnings.warn(RobotRangeWarning(f"{fname}: {problem} in {origin}"), stacklevel=4)
     return robot
 
 
-def _check_range(fname: str, value: Any, meta: ParamMeta, unit: str, origin: str,
-                 allow: bool) -> None:
-    """A file's value against the range its entry declares (SI units, bounds included)."""
-    if meta.range is None:
-        return
-    low, high = meta.range
-    items = value if isinstance(value, tuple) else (value,)
-    if all(low <= x <= high for x in items):
-        return
-    unit = "" if unit == "1" else f" {unit}"          # a ratio has no unit to print
-    message = (f"{value!r}{unit} lies outside its declared range [{low:g}, {high:g}]{unit} "
-               f"in {origin}")
-    if allow:
-        warnings.warn(RobotRangeWarning(f"{fname}: {message}"), stacklevel=5)
-        return
-    raise RobotParamsError(fname, f"{message}: correct the value (or its range), or load it "
-                                  "anyway with allow_out_of_range=True (on the command line: "
-                                  "--allow-out-of-range)")
+def out_of_range(robot: RobotParams) -> list[tuple[str, str]]:
+    """The values of ``robot`` outside the ranges their entries declare (SI units, bounds
+    included), in field order: (field, what is wrong). A robot loaded from a file has none
+    unless it was loaded with ``allow_out_of_range``; one changed by :meth:`~RobotParams.
+    replace` or fitted (``prs3 identify --robot-out``) may."""
+    problems = []
+    for f in physical_fields():
+        meta = robot.meta.get(f.name)
+        if meta is None or meta.range is None:
+            continue
+        low, high = meta.range
+        value = getattr(robot, f.name)
+        if all(low <= x <= high for x in (value if isinstance(value, tuple) else (value,))):
+            continue
+        unit = f.metadata["unit"]
+        unit = "" if unit == "1" else f" {unit}"          # a ratio has no unit to print
+        problems.append((f.name, f"{value!r}{unit} lies outside its declared range "
+                                 f"[{low:g}, {high:g}]{unit}"))
+    return problems
 
 
 def _parse_entry(fname: str, entry: Any, spec: dataclasses.Field) -> tuple[Any, ParamMeta]:
