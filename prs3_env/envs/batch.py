@@ -195,6 +195,7 @@ class EnvBatch:
                   "reward": opt.constants}
         unset = {place.name for place in CONSTS.places} - set(values)
         assert not unset, f"the step's constants {sorted(unset)} are not set"
+        self._forget_arrays()
         self.consts = CONSTS.zeros()
         for name, value in values.items():
             self.consts[CONSTS.slice(name)] = value
@@ -237,6 +238,31 @@ class EnvBatch:
                                  self.obs_state, self.ref_scaled, self.ref_raw, self.true,
                                  self.obs, self.out)
 
+    def _compiled(self, function: Any) -> tuple[Callable[..., None], Any]:
+        """``function``'s compiled entry point for this batch's arrays, and those arrays
+        (:meth:`arrays`, made again after the tables change: :meth:`_forget_arrays`).
+
+        numba finds the types of a call's arguments on every call; for a named tuple of
+        arrays it does so in Python, about 8 us a call (measured: 12 us against the 4 us of
+        the same arrays passed one by one), paid once per chunk of a step and holding the
+        GIL. The entry point of the signature those types give skips that search: it is what
+        the dispatcher calls once it has found them, and these arrays are all it is given."""
+        if self._step_arrays is None:
+            self._step_arrays, self._entries = self.arrays(), {}
+        entry = self._entries.get(function)
+        if entry is None:
+            args = (0, 0, self._step_arrays) + (
+                (self._action_map,) if function is not kernel.measure_rows else ())
+            entry = function.compile(tuple(function.typeof_pyval(x) for x in args))
+            self._entries[function] = entry
+        return entry, self._step_arrays
+
+    def _forget_arrays(self) -> None:
+        """The tables were made anew: the next step gathers them (and their entry points)
+        again."""
+        self._step_arrays: Any = None
+        self._entries: dict[Any, Callable[..., None]] = {}
+
     def set_plant(self, i: int, plant: Plant, setting: EnvSettings) -> None:
         """Environment i runs on ``plant`` (another robot as built of the same drawing, or
         the same robot) with ``setting`` from its next :meth:`reset` on."""
@@ -263,6 +289,7 @@ class EnvBatch:
         old = self.ref_scaled.shape[1]
         scaled[:, :old], raw[:, :old] = self.ref_scaled, self.ref_raw
         self.ref_scaled, self.ref_raw = scaled, raw
+        self._forget_arrays()
         for i, builder in enumerate(self.builders):
             builder.ref_scaled, builder.ref_raw = scaled[i], raw[i]
 
@@ -271,6 +298,7 @@ class EnvBatch:
         plants and builders to its own arrays and makes its own addresses."""
         state = dict(self.__dict__)
         state["_pool"] = None
+        state["_step_arrays"], state["_entries"] = None, {}  # compiled code: made again
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -441,16 +469,18 @@ class EnvBatch:
             self._write_reference(i)
         self.out[:, _ACTION] = actions
         if self._noisy:
-            arrays = self.arrays()
-            self._run(kernel.physics_rows, arrays, self._action_map)
+            physics, arrays = self._compiled(kernel.physics_rows)
+            self._run(physics, arrays, self._action_map)
             res = self.params.encoder_resolution
             for i in self._noisy:  # the encoders are read only after a period that held
                 if ints[i, INT.active] and ints[i, INT.failure] == kernel.NONE:
                     self.floats[i, _NOISE] = self.rng(i).normal(
                         0.0, self.settings[i].sensor_noise, 3) * res
-            self._run(kernel.measure_rows, arrays)
+            measure, arrays = self._compiled(kernel.measure_rows)
+            self._run(measure, arrays)
         else:
-            self._run(kernel.step_rows, self.arrays(), self._action_map)
+            step, arrays = self._compiled(kernel.step_rows)
+            self._run(step, arrays, self._action_map)
         failures = self.failures
         for i in np.flatnonzero(ints[:, INT.failure] * ints[:, INT.active]).tolist():
             failures[i] = self._failure_message(i)
@@ -475,7 +505,8 @@ class EnvBatch:
         if self._noisy:
             self.step(out[:, _ACTION].copy())
             return
-        kernel.step_rows(0, 1, self.arrays(), self._action_map)
+        step, arrays = self._compiled(kernel.step_rows)
+        step(0, 1, arrays, self._action_map)
         self.failures[0] = self._failure_message(0) if ints[0, INT.failure] else ""
 
     def _run(self, function: Callable[..., None], *tables: Any) -> None:
