@@ -42,7 +42,7 @@ REFERENCE_LAW = "paden_panja"
 TUNED, COMMON, AGENT = "tuned", "common", "agent"
 FAMILY_ORDER = ("tracking", "point_to_point")
 #: The per-episode figures an episode record holds (besides its labels).
-METRICS = ("rms_joint_m", "heave_mm", "tilt_deg", "effort_rms_v", "effort_change_rms_v",
+METRICS = ("rms_joint_m", "heave_rms_m", "tilt_rms_rad", "effort_rms_v", "effort_change_rms_v",
            "saturation_fraction")
 
 
@@ -93,8 +93,8 @@ class Summary:
     family: str
     episodes: list[int]
     rms_joint_m: Spread
-    heave_mm: Spread
-    tilt_deg: Spread
+    heave_rms_m: Spread
+    tilt_rms_rad: Spread
     effort_v: float            # median RMS voltage of the completed episodes [V]
     chatter_v: float           # median RMS period-to-period voltage change, completed [V]
     saturation: float          # median fraction of periods with a saturated DAC channel
@@ -106,8 +106,9 @@ class Summary:
     def to_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "gains": self.gains, "reference": self.reference,
                 "family": self.family, "episodes": self.episodes,
-                "rms_joint_m": self.rms_joint_m.to_dict(), "heave_mm": self.heave_mm.to_dict(),
-                "tilt_deg": self.tilt_deg.to_dict(),
+                "rms_joint_m": self.rms_joint_m.to_dict(),
+                "heave_rms_m": self.heave_rms_m.to_dict(),
+                "tilt_rms_rad": self.tilt_rms_rad.to_dict(),
                 "effort_rms_v_median_completed": self.effort_v,
                 "effort_change_rms_v_median_completed": self.chatter_v,
                 "saturation_fraction_median_completed": self.saturation}
@@ -130,8 +131,8 @@ def summaries(doc: dict[str, Any]) -> list[Summary]:
             s = seed_of(policy, gains, ref["name"])
             out.append(Summary(
                 policy, gains, ref["name"], ref["family"], idx,
-                Spread.of(eps.values(idx), seed=s), Spread.of(eps.values(idx, "heave_mm"), s),
-                Spread.of(eps.values(idx, "tilt_deg"), s),
+                Spread.of(eps.values(idx), seed=s), Spread.of(eps.values(idx, "heave_rms_m"), s),
+                Spread.of(eps.values(idx, "tilt_rms_rad"), s),
                 _completed_median(eps, idx, "effort_rms_v"),
                 _completed_median(eps, idx, "effort_change_rms_v"),
                 _completed_median(eps, idx, "saturation_fraction")))
@@ -230,7 +231,8 @@ def tables(doc: dict[str, Any], rows: list[Summary] | None = None,
                     "-" if c is None else f"{c.rms_joint_m.text(1e3)}") + " | " + (
                     "-" if c is None else f"{fmt(c.rms_joint_m.p90, 1e3)}") + " | " + (
                     "-" if c is None else f"{c.failures}/{n}") +
-                f" | {fmt(s.heave_mm.p90)} | {fmt(s.tilt_deg.p90, digits=3)} | "
+                f" | {fmt(s.heave_rms_m.p90, 1e3)} | "
+                f"{fmt(s.tilt_rms_rad.p90, 180.0 / math.pi, digits=3)} | "
                 f"{s.effort_v:.3f} | {s.chatter_v:.3f} | {100 * s.saturation:.1f} % | {d} | "
                 f"{m} |")
         out.append("")
@@ -471,12 +473,15 @@ def box_plot(doc: dict[str, Any], path: Path) -> Path:
 # --- page ----------------------------------------------------------------------------------
 
 def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
-    """The markdown page of a comparison document."""
+    """The markdown page of a comparison document (schema
+    :data:`~experiments.results_schema.ROBUSTNESS`; :class:`~experiments.results_schema.
+    SchemaError` for another, an older one with how to upgrade it)."""
+    check_schema(doc)
     common = doc["common_gains"]
     rows, norms = summaries(doc), normalised(doc)
     cond_rows = "\n".join(
         f"| {c['name']} | {c['seed']} | {c['payload_kg']:.2f} | {c['friction_scale']:.2f} | "
-        f"{c['gain_scale']:.3f} | {c['compute_delay_ms']:.2f} | "
+        f"{c['gain_scale']:.3f} | {1e3 * c['compute_delay_s']:.2f} | "
         f"{c['sensor_noise_counts']:.2f} |" for c in doc["conditions"])
     return "\n".join([
         "# The robustness protocol", "",
@@ -505,6 +510,20 @@ def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",
         "References: " + ", ".join(f"`{r['name']}` ({r['family']})" for r in doc["references"])
         + ".", ""])
+
+
+def check_schema(doc: dict[str, Any]) -> None:
+    """:class:`~experiments.results_schema.SchemaError` unless ``doc`` is a comparison
+    document of the present version."""
+    from experiments.results_schema import ROBUSTNESS, SchemaError
+
+    name = doc.get("schema")
+    if name != ROBUSTNESS:
+        hint = (" (an older version: python -m experiments.results_schema upgrade FILE "
+                "converts it)" if isinstance(name, str) and name.startswith("prs3-robustness/")
+                else "")
+        raise SchemaError(f"a comparison document has schema {ROBUSTNESS!r}, this one "
+                          f"{name!r}{hint}")
 
 
 def document_summaries(doc: dict[str, Any]) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from baselines.registry import TRACKING
 from experiments.comparison_report import REFERENCE_LAW, seed_of
 from experiments.harness import run_comparison
 from experiments.protocol import draw_conditions, references, tasks
+from experiments.results_schema import GAIN_SWEEP as GAIN_SWEEP_SCHEMA
 from experiments.statistics import (
     INTERVAL_LEGEND,
     Spread,
@@ -68,7 +69,7 @@ def run(conditions: int = 8, random_references: int = 1, omegas: tuple[float, ..
                          "rms_joint_m": "inf" if err == math.inf else err,
                          "saturation_fraction": m["saturation_fraction"],
                          "effort_change_rms_v": m["effort_change_rms_v"]})
-    return {"schema": "prs3-gain-sweep/1", "zeta": zeta, "omegas": list(omegas),
+    return {"schema": GAIN_SWEEP_SCHEMA, "zeta": zeta, "omegas": list(omegas),
             "laws": list(laws), "common_omega": omega_common,
             "tuned": {law: _tuned(law) for law in laws},
             "conditions": [c.describe() for c in conds],

@@ -278,9 +278,9 @@ def metrics(trace: Trace, task: Task, failure: str, params) -> dict[str, Any]:
         "rms_error_m": np.sqrt(np.mean(e**2, axis=0)).tolist(),
         "true_rms_error_m": np.sqrt(np.mean((trace.q - trace.q_ref) ** 2, axis=0)).tolist(),
         "max_error_m": float(np.max(np.abs(e))),
-        "heave_rms_mm": float(1e3 * np.sqrt(np.mean(pe[:, 0] ** 2))),
-        "roll_rms_deg": float(np.degrees(np.sqrt(np.mean(pe[:, 1] ** 2)))),
-        "pitch_rms_deg": float(np.degrees(np.sqrt(np.mean(pe[:, 2] ** 2)))),
+        "heave_rms_m": float(np.sqrt(np.mean(pe[:, 0] ** 2))),
+        "roll_rms_rad": float(np.sqrt(np.mean(pe[:, 1] ** 2))),
+        "pitch_rms_rad": float(np.sqrt(np.mean(pe[:, 2] ** 2))),
         "saturation_fraction": float(np.mean(np.any(
             np.abs(trace.volts) >= params.dac_range - params.dac_lsb, axis=1))),
         "effort_rms_v": float(np.sqrt(np.mean(trace.volts**2))),

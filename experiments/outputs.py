@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.harness import EpisodeResult, Task
+from experiments.results_schema import EPISODES
 
 
 def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
@@ -24,7 +25,7 @@ def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
             row[f"mean_e{i}_m"] = m["mean_error_m"][i]
         for i in range(3):
             row[f"rms_e{i}_m"] = m["rms_error_m"][i]
-        for key in ("max_error_m", "heave_rms_mm", "roll_rms_deg", "pitch_rms_deg",
+        for key in ("max_error_m", "heave_rms_m", "roll_rms_rad", "pitch_rms_rad",
                     "saturation_fraction", "effort_rms_v"):
             row[key] = m[key]
         if "settling_time_s" in m:
@@ -32,6 +33,22 @@ def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
             row["steady_state_error_max_m"] = max(m["steady_state_error_m"], default=math.nan)
         rows.append(row)
     return rows
+
+
+def _finite_or_inf(value: Any) -> Any:
+    """A metric for JSON: infinity as ``"inf"`` (a step never settled), lists element-wise."""
+    if isinstance(value, list):
+        return [_finite_or_inf(v) for v in value]
+    return "inf" if isinstance(value, float) and value == math.inf else value
+
+
+def episodes_document(results: Iterable[EpisodeResult]) -> dict[str, Any]:
+    """``results.json``: the episodes and their metrics, schema
+    :data:`~experiments.results_schema.EPISODES` (SI units in every key)."""
+    return {"schema": EPISODES, "episodes": [
+        {"policy": r.policy, "task": r.task, "seed": r.seed,
+         "metrics": {k: _finite_or_inf(v) for k, v in r.metrics.items()},
+         "wall_time_s": r.wall_time} for r in results]}
 
 
 def markdown_table(results: Iterable[EpisodeResult], task: str) -> str:
@@ -45,8 +62,9 @@ def markdown_table(results: Iterable[EpisodeResult], task: str) -> str:
         m = r.metrics
         mean, rms = m["mean_error_m"], m["rms_error_m"]
         lines.append(f"| {r.policy} | " + " | ".join(f"{x:.5f}" for x in mean + rms)
-                     + f" | {m['heave_rms_mm']:.3f} | {m['roll_rms_deg']:.3f} / "
-                     f"{m['pitch_rms_deg']:.3f} | {m['effort_rms_v']:.3f} | "
+                     + f" | {1e3 * m['heave_rms_m']:.3f} | "
+                     f"{math.degrees(m['roll_rms_rad']):.3f} / "
+                     f"{math.degrees(m['pitch_rms_rad']):.3f} | {m['effort_rms_v']:.3f} | "
                      f"{m['failure'] or '-'} |")
     return "\n".join(lines)
 
@@ -95,9 +113,8 @@ def write_outputs(results: Sequence[EpisodeResult], out_dir: str | Path,
         writer = csv.DictWriter(fh, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
-    paths["json"].write_text(json.dumps(
-        [{"policy": r.policy, "task": r.task, "seed": r.seed, "metrics": r.metrics,
-          "wall_time_s": r.wall_time} for r in results], indent=1) + "\n")
+    paths["json"].write_text(json.dumps(episodes_document(results), indent=1,
+                                        allow_nan=False) + "\n")
     md = ["# Controller comparison on the virtual robot", ""]
     for task in tasks:
         png = plot_joint_responses(results, task.name, out / f"{task.name}.png")

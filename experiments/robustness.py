@@ -42,6 +42,7 @@ from experiments.protocol import (
     references,
     tasks,
 )
+from experiments.results_schema import ROBUSTNESS as ROBUSTNESS_SCHEMA
 from experiments.tuning import GainCandidate
 from prs3_env.references import periods_in
 from prs3_env.references.presets import fig7_tracking
@@ -86,10 +87,12 @@ def _rms_joint(r: EpisodeResult) -> float:
     return float(np.sqrt(np.mean(np.square(r.metrics["rms_error_m"]))))
 
 
-def _tilt_deg(r: EpisodeResult) -> float:
+def _tilt_rad(r: EpisodeResult) -> float:
+    """Root mean square of the true platform's roll and pitch RMS errors [rad]; inf for a
+    failure."""
     if r.metrics["failure"]:
         return math.inf
-    return float(np.hypot(r.metrics["roll_rms_deg"], r.metrics["pitch_rms_deg"]) / math.sqrt(2))
+    return float(np.hypot(r.metrics["roll_rms_rad"], r.metrics["pitch_rms_rad"]) / math.sqrt(2))
 
 
 def common_gains(gains: GainSet = "tuned") -> tuple[float, float]:
@@ -146,11 +149,11 @@ def episode_record(r: EpisodeResult, refs: Sequence[NamedReference],
     else:
         policy, gains = r.policy, (AGENT if r.policy in agents else TUNED)
     m = r.metrics
-    heave = math.inf if m["failure"] else m["heave_rms_mm"]
+    heave = math.inf if m["failure"] else m["heave_rms_m"]
     return {"policy": policy, "gains": gains, "condition": condition, "reference": reference,
             "family": family_of(r.task, refs), "failure": m["failure"],
-            "rms_joint_m": _json_value(_rms_joint(r)), "heave_mm": _json_value(heave),
-            "tilt_deg": _json_value(_tilt_deg(r)), "effort_rms_v": m["effort_rms_v"],
+            "rms_joint_m": _json_value(_rms_joint(r)), "heave_rms_m": _json_value(heave),
+            "tilt_rms_rad": _json_value(_tilt_rad(r)), "effort_rms_v": m["effort_rms_v"],
             "effort_change_rms_v": m["effort_change_rms_v"],
             "saturation_fraction": m["saturation_fraction"]}
 
@@ -294,7 +297,7 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
 
     omega, zeta = common_gains(gains)
     doc: dict[str, Any] = {
-        "schema": "prs3-robustness/2",
+        "schema": ROBUSTNESS_SCHEMA,
         "statistics": "median: numpy.median; p90: linear 90th percentile (scipy.stats.quantile)"
                       "; failures +inf; intervals: scipy.stats.bootstrap, BCa, else percentile "
                       "(named per interval); summaries per reference, or of the per-episode "

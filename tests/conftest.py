@@ -35,8 +35,8 @@ FAST_MODULES = frozenset({
     "test_hw_safety", "test_identification_reliability", "test_kinematics", "test_laws",
     "test_observation", "test_packaging", "test_paper_page", "test_paper_prose", "test_params",
     "test_period_kernel", "test_plant", "test_progress", "test_protocol", "test_readme",
-    "test_references", "test_rows", "test_run_log", "test_security", "test_sensors",
-    "test_signals", "test_statistics", "test_tuning", "test_wait_for",
+    "test_references", "test_results_schema", "test_rows", "test_run_log", "test_security",
+    "test_sensors", "test_signals", "test_statistics", "test_tuning", "test_wait_for",
 })
 
 

@@ -141,7 +141,7 @@ def test_compare_runs_the_controllers_at_a_gain_file(tmp_path):
         out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
         assert main(["compare", "--nominal", "--controllers", "pd_g", "--workers", "1",
                      "--out", str(out), *gains]) == 0
-        return json.loads((out / "results.json").read_text())
+        return json.loads((out / "results.json").read_text())["episodes"]
 
     tuned, same, other = episodes(), episodes("--gains", str(copy)), episodes("--gains",
                                                                             str(hand))

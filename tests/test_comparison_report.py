@@ -38,7 +38,7 @@ def check_protocol_document(doc: dict) -> int:
             {(s["policy"], s["gains"], s["reference"])}, s["policy"]
         # one episode per condition: nothing pooled, nothing repeated
         assert len({e["condition"] for e in rows}) == len(rows) == s["rms_joint_m"]["n"]
-        for metric in ("rms_joint_m", "heave_mm", "tilt_deg"):
+        for metric in ("rms_joint_m", "heave_rms_m", "tilt_rms_rad"):
             x = np.array([from_json(e[metric]) for e in rows])
             assert from_json(s[metric]["median"]) == pytest.approx(np.median(x), rel=1e-12)
             assert s[metric]["failures"] == int(np.sum(~np.isfinite(x)))

@@ -11,6 +11,7 @@ import pytest
 
 from experiments.harness import Task, Trace, evaluate, metrics, run_comparison
 from experiments.outputs import write_outputs
+from experiments.results_schema import EPISODES, validate
 from experiments.standard import point_to_point_reference, standard_tasks, tracking_reference
 from prs3_env.references import PointToPoint
 from prs3_env.robot.params import RobotParams
@@ -62,7 +63,11 @@ def test_episodes_are_reproducible_and_parallel_runs_agree(tmp_path):
         rows = list(csv.DictReader(fh))
     assert len(rows) == 4 and float(rows[0]["rms_e0_m"]) == pytest.approx(
         serial[0].metrics["rms_error_m"][0])
-    assert len(json.loads(paths["json"].read_text())) == 4
+    doc = json.loads(paths["json"].read_text())
+    assert validate(doc) == EPISODES and len(doc["episodes"]) == 4
+    # SI in the keys: the heave the table prints in millimetres is stored in metres
+    assert doc["episodes"][0]["metrics"]["heave_rms_m"] == serial[0].metrics["heave_rms_m"]
+    assert f"| {1e3 * serial[0].metrics['heave_rms_m']:.3f} |" in paths["markdown"].read_text()
     assert "| paden_panja |" in paths["markdown"].read_text()
     assert paths["track"].stat().st_size > 10_000
 

@@ -185,7 +185,7 @@ def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
         episode.metrics["true_rms_error_m"]))), rel=1e-12)
     # a pure heave: every slider misses by the same, and the platform's heave by the sine's
     assert np.ptp(episode.metrics["true_rms_error_m"]) < 2e-4
-    assert episode.metrics["heave_rms_mm"] == pytest.approx(10 / math.sqrt(2), rel=0.03)
+    assert episode.metrics["heave_rms_m"] == pytest.approx(0.010 / math.sqrt(2), rel=0.03)
     # the benchmark's document of it: the pooled figure, the return, length and failure
     doc = lc.episode_document(episode)
     assert doc == {"seed": lc.EVAL_SEED_BASE, "rms_error_m": pooled,

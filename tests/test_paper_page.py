@@ -26,8 +26,8 @@ FREQ = [0.77, 1.0, 1.25, 1.5, 2.0]
 
 def _result(policy: str, task: str, rms_m: float, mean_m: float) -> EpisodeResult:
     return EpisodeResult(policy, task, 0, {
-        "rms_error_m": [rms_m] * 3, "mean_error_m": [mean_m] * 3, "heave_rms_mm": 1e3 * rms_m,
-        "roll_rms_deg": 0.1, "pitch_rms_deg": 0.1, "effort_rms_v": 0.5, "failure": ""})
+        "rms_error_m": [rms_m] * 3, "mean_error_m": [mean_m] * 3, "heave_rms_m": rms_m,
+        "roll_rms_rad": 0.002, "pitch_rms_rad": 0.002, "effort_rms_v": 0.5, "failure": ""})
 
 
 def _sweep(amplitude: float, pid_slope: float, pp_slope: float) -> dict:

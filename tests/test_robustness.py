@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from experiments.results_schema import ROBUSTNESS, validate
 from experiments.robustness import delay_margin, stable
 from experiments.tuning import GainCandidate
 from prs3_cli.main import main
@@ -38,6 +39,7 @@ def test_compare_writes_the_protocol_tables(tmp_path):
     assert "| paden_panja |" in text and "eval_1" in text
     assert "at common gains (w = 24.49 rad/s, zeta = 1.4)" in text
     doc = json.loads((out / "robustness.json").read_text())
+    assert validate(doc) == ROBUSTNESS                              # its JSON Schema
     assert check_protocol_document(doc) == 2 * 2 * 2 + 2 * 2 * 2   # summaries + ratios
     by = {(s["policy"], s["gains"], s["reference"]): s for s in doc["summaries"]}
     # on the Fig. 7-like motion a tracking law beats a point-to-point one by far

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from experiments.results_schema import EPISODES, validate
 from prs3_cli.main import main
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial.md"
@@ -38,7 +39,9 @@ def test_the_tutorial_runs_from_an_empty_folder(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "runs/tutorial/agent.zip").stat().st_size > 10_000
     assert "format:      prs3-agent/2" in out                          # prs3 agent
     # a 2048-step residual agent tracks about as its baseline (within 30 % per slider)
-    results = json.loads((tmp_path / "results/tutorial/results.json").read_text())
+    doc = json.loads((tmp_path / "results/tutorial/results.json").read_text())
+    assert validate(doc) == EPISODES                              # its schema
+    results = doc["episodes"]
     rms = {r["policy"]: np.array(r["metrics"]["rms_error_m"]) for r in results
            if r["task"] == "tracking"}
     assert set(rms) == {"pd_g", "paden_panja", "tutorial"}

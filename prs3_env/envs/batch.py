@@ -177,6 +177,8 @@ class EnvBatch:
         size = max(1, -(-self.n // (4 * self.threads)))
         self._chunks = [(lo, min(lo + size, self.n)) for lo in range(0, self.n, size)]
         self._pool: ThreadPoolExecutor | None = None
+        self._step_arrays: Any = None  # the arrays and entry points of the step (_compiled)
+        self._entries: dict[Any, Callable[..., None]] = {}
         self._make_tables()
 
     # --- the arrays ------------------------------------------------------------------------
@@ -260,8 +262,8 @@ class EnvBatch:
     def _forget_arrays(self) -> None:
         """The tables were made anew: the next step gathers them (and their entry points)
         again."""
-        self._step_arrays: Any = None
-        self._entries: dict[Any, Callable[..., None]] = {}
+        self._step_arrays = None
+        self._entries = {}
 
     def set_plant(self, i: int, plant: Plant, setting: EnvSettings) -> None:
         """Environment i runs on ``plant`` (another robot as built of the same drawing, or

@@ -117,7 +117,7 @@ class Condition:
         """The condition as plain values (for tables and JSON)."""
         return {"name": self.name, "seed": self.seed, "payload_kg": self.payload_kg,
                 "friction_scale": self.friction_scale, "gain_scale": self.gain_scale,
-                "compute_delay_ms": 1e3 * self.compute_delay_s,
+                "compute_delay_s": self.compute_delay_s,
                 "sensor_noise_counts": self.sensor_noise_counts}
 
 
