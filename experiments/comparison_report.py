@@ -34,6 +34,7 @@ from experiments.statistics import (
     paired_ratios,
     verdict,
 )
+from prs3_env import figures
 
 #: The law every per-episode ratio is taken against (at its tuned gains): the paper's
 #: reference passivity law, and the shipped agent's baseline.
@@ -406,13 +407,17 @@ def findings(doc: dict[str, Any], rows: list[Summary] | None = None,
 def box_plot(doc: dict[str, Any], path: Path) -> Path:
     """Per reference, a panel of the RMS slider error per policy: boxes (median, quartiles,
     whiskers to the extremes) with every episode drawn over them as a jittered point; a law's
-    tuned gains in blue, the common gains in orange; failures as red crosses at the right."""
-    import matplotlib
+    tuned gains in blue, the common gains in orange; failures as vermillion crosses at the
+    right (:mod:`prs3_env.figures`: PNG, PDF and SVG)."""
+    with figures.style():
+        return _box_plot(doc, path)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FormatStrFormatter
 
+def _box_plot(doc: dict[str, Any], path: Path) -> Path:
+    from matplotlib.ticker import FormatStrFormatter, LogLocator
+
+    tuned_colour, common_colour = figures.OKABE_ITO["blue"], figures.OKABE_ITO["orange"]
+    fail_colour = figures.OKABE_ITO["vermillion"]
     eps = Episodes.of(doc)
     refs = doc["references"]
     order = [pg for pg in eps.policies() if pg[1] != COMMON]
@@ -423,8 +428,9 @@ def box_plot(doc: dict[str, Any], path: Path) -> Path:
             rows_of.append((p, COMMON))
     ncol = 2
     nrow = math.ceil(len(refs) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(7.5 * ncol, 0.32 * len(rows_of) * nrow + 1.5),
-                             squeeze=False)
+    fig, axes = figures.subplots(nrow, ncol,
+                                 figsize=(7.5 * ncol, 0.32 * len(rows_of) * nrow + 1.5),
+                                 squeeze=False)
     rng = np.random.default_rng(0)
     for ax, ref in zip(axes.ravel(), refs, strict=False):
         data, labels, colours, fails = [], [], [], []
@@ -433,7 +439,7 @@ def box_plot(doc: dict[str, Any], path: Path) -> Path:
             data.append(vals[np.isfinite(vals)])
             fails.append(int(np.sum(~np.isfinite(vals))))
             labels.append(p if g != COMMON else f"{p} (common)")
-            colours.append("tab:orange" if g == COMMON else "tab:blue")
+            colours.append(common_colour if g == COMMON else tuned_colour)
         finite = [d for d in data if len(d)]
         top = max((float(np.max(d)) for d in finite), default=1.0)
         pos = np.arange(1, len(data) + 1)
@@ -446,28 +452,27 @@ def box_plot(doc: dict[str, Any], path: Path) -> Path:
             ax.scatter(d, pos[k] + rng.uniform(-0.22, 0.22, len(d)), s=9, color=c,
                        alpha=0.7, zorder=3)
             if fails[k]:
-                ax.plot([top * 1.6], [pos[k]], "rx")
+                ax.plot([top * 1.6], [pos[k]], "x", color=fail_colour)
                 ax.annotate(f"{fails[k]} failed", (top * 1.6, pos[k]), fontsize=7)
         ax.set_yticks(pos, labels, fontsize=7)
         ax.invert_yaxis()
         ax.set_xscale("log")
+        # labels on the decades and at 2 and 5 in between: a label on every minor tick
+        # collides with its neighbours near the decade's end
         ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
         ax.tick_params(axis="x", which="minor", labelsize=6)
         ax.set_xlabel("RMS slider error [mm] (log scale), one point per episode")
         n = len(data[0]) if data else 0
-        ax.set_title(f"{ref['family'].replace('_', ' ')}: {ref['name']} (n = {n} per row)",
-                     fontsize=9)
-        ax.grid(alpha=0.3, axis="x")
+        ax.set_title(f"{ref['family'].replace('_', ' ')}: {ref['name']} (n = {n} per row)")
+        ax.grid(False, axis="y")
     for ax in axes.ravel()[len(refs):]:
         ax.axis("off")
     fig.suptitle("The robustness protocol per reference: blue tuned gains, orange the common "
                  f"(w = {doc['common_gains']['omega']:.2f} rad/s, zeta = "
                  f"{doc['common_gains']['zeta']:g})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=72)
-    plt.close(fig)
-    return path
+    return Path(figures.save(fig, path))
 
 
 # --- page ----------------------------------------------------------------------------------

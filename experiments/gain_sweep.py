@@ -180,17 +180,23 @@ def findings(doc: dict[str, Any]) -> str:
 def plot(doc: dict[str, Any], path: Path) -> Path:
     """Median error against w per law, one panel per reference, with the 95 % intervals as
     bars; open markers where the drives saturate, crosses where an episode failed; the tuned
-    w of each law as a star."""
-    import matplotlib
+    w of each law as a star (:mod:`prs3_env.figures`: PNG, PDF and SVG)."""
+    from prs3_env import figures
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    with figures.style():
+        fig, axes = figures.subplots(1, len(doc["references"]),
+                                     figsize=(6.5 * len(doc["references"]), 6.0), squeeze=False)
+        _draw_sweep(axes[0], doc)
+        return figures.save(fig, path)
+
+
+def _draw_sweep(axes: Any, doc: dict[str, Any]) -> None:
+    from prs3_env import figures
 
     refs, omegas = doc["references"], np.array(doc["omegas"])
-    fig, axes = plt.subplots(1, len(refs), figsize=(6.5 * len(refs), 4.8), squeeze=False)
-    for ax, ref in zip(axes[0], refs, strict=True):
+    for ax, ref in zip(axes, refs, strict=True):
         for k, law in enumerate(doc["laws"]):
-            c = f"C{k}"
+            c = figures.SERIES[k % len(figures.SERIES)]
             pts = [point(doc, law, w, ref) for w in omegas]
             med = np.array([p["spread"].median for p in pts]) * 1e3
             lo = np.array([p["spread"].median_ci.low for p in pts]) * 1e3
@@ -216,11 +222,7 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
         ax.set_title(f"{ref} (n = {len(doc['conditions'])} per point); star: tuned w; open: "
                      "saturating; x: failed", fontsize=8)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+        figures.legend_below(ax, ncols=3)
 
 
 def main(argv: list[str] | None = None) -> int:

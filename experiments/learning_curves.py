@@ -70,7 +70,9 @@ import scipy.stats as st
 import prs3_env  # noqa: F401  (registers the environments)
 from experiments.comparison_report import seed_of
 from experiments.harness import EpisodeResult, Task, Trace, metrics, trace_of, trace_row
+from prs3_env import figures
 from prs3_env.envs.base import PRS3BaseEnv
+from prs3_env.figures import OKABE_ITO
 
 #: The JSON document's format (the benchmark of issue 23; the earlier file had none).
 FORMAT = 2
@@ -105,14 +107,15 @@ TD3_EXPLORATION_STD = 0.1
 #: warm-up sets 10,000 with the noise above; stable-baselines3's default is 100.
 RL_ZOO_TD3_LEARNING_STARTS = 10_000
 ALGORITHMS = {
-    "ppo": Algorithm("PPO", "PPO", 200_000, "tab:blue"),
-    "sac": Algorithm("SAC", "SAC", 100_000, "tab:orange"),
-    "td3": Algorithm("TD3", "TD3", 100_000, "tab:green"),
+    "ppo": Algorithm("PPO", "PPO", 200_000, OKABE_ITO["blue"]),
+    "sac": Algorithm("SAC", "SAC", 100_000, OKABE_ITO["orange"]),
+    "td3": Algorithm("TD3", "TD3", 100_000, OKABE_ITO["green"]),
     "td3_noise": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}) exploration", 100_000,
-                           "tab:purple", TD3_EXPLORATION_STD),
+                           OKABE_ITO["purple"], TD3_EXPLORATION_STD),
     "td3_zoo": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}), "
                          f"{RL_ZOO_TD3_LEARNING_STARTS // 1000}k random steps first (RL Zoo)",
-                         100_000, "tab:brown", TD3_EXPLORATION_STD, RL_ZOO_TD3_LEARNING_STARTS),
+                         100_000, OKABE_ITO["sky_blue"], TD3_EXPLORATION_STD,
+                         RL_ZOO_TD3_LEARNING_STARTS),
 }
 ALGOS = tuple(ALGORITHMS)
 BUDGETS = {name: a.budget for name, a in ALGORITHMS.items()}   # training steps
@@ -686,16 +689,25 @@ def markdown(doc: dict[str, Any]) -> str:
 def plot(doc: dict[str, Any], path: Path) -> Path:
     """RMS slider error against training steps, log y, one panel per task: per algorithm the
     median over seeds, a min-max band and thin per-seed lines (a cross: an evaluation with a
-    failure); the goal dashed; a = 0 and Paden-Panja as horizontal lines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    failure); the goal dashed; a = 0 and Paden-Panja as horizontal lines; the legend under
+    each panel (:mod:`prs3_env.figures`: PNG, PDF and SVG)."""
+    from prs3_env import figures
 
     summary = summarize(doc)
+    with figures.style():
+        fig, axes = figures.subplots(1, len(summary), figsize=(6.4 * len(summary), 6.6),
+                                     squeeze=False)
+        _draw_curves(axes[0], summary)
+        fig.suptitle("stable-baselines3 defaults from scratch (lines: seeds; band: min-max; "
+                     "x: evaluation with a failure)")
+        return figures.save(fig, path)
+
+
+def _draw_curves(axes: Any, summary: dict[str, Any]) -> None:
+    from matplotlib.ticker import EngFormatter
+
     styles = {ZERO_ACTION: ("0.45", ":"), PADEN_PANJA: ("k", "-.")}
-    fig, axes = plt.subplots(1, len(summary), figsize=(6.2 * len(summary), 4.4), squeeze=False)
-    for ax, (task, entry) in zip(axes[0], summary.items(), strict=True):
+    for ax, (task, entry) in zip(axes, summary.items(), strict=True):
         for algo, a in entry["algorithms"].items():
             colour = ALGORITHMS[algo].colour
             for p in (p for p in entry["runs"] if p["algo"] == algo):
@@ -718,19 +730,15 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
             ax.axhline(1e3 * r["pooled_rms_m"], color=colour, ls=ls, lw=1.2,
                        label=f"{REFERENCE_LABELS[policy]}: {_mm(r['pooled_rms_m'], 2)} mm, "
                              f"final RMS" + (f" ({r['failures']} failed)" if r["failures"] else ""))
-        ax.axhline(1e3 * GOAL_RMS, color="tab:red", ls="--", lw=1, label="goal, 1 mm")
+        ax.axhline(1e3 * GOAL_RMS, color=figures.OKABE_ITO["vermillion"], ls="--", lw=1,
+                   label="goal, 1 mm")
         ax.set_yscale("log")
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 20k, not 20000 (the ticks fit)
         ax.set_xlabel("training steps")
         ax.set_ylabel("RMS slider error on held-out references [mm]")
         ax.set_title(f"{task} ({TASKS[task].normalized})")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7)
-    fig.suptitle("stable-baselines3 defaults from scratch\n(lines: seeds; band: min-max; "
-                 "x: evaluation with a failure)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        figures.legend_below(ax)
 
 
 def _versions() -> dict[str, str]:

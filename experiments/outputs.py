@@ -70,32 +70,31 @@ def markdown_table(results: Iterable[EpisodeResult], task: str) -> str:
 
 
 def plot_joint_responses(results: Sequence[EpisodeResult], task: str, path: Path) -> Path:
-    """Slider positions against the reference, and voltages, per controller (as Figs. 8-9)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Per slider (the paper's q1, q6, q8) and controller, as Figs. 8-9: the measured
+    position against the reference [m], under it the error ``q - q_d`` [mm] and the command
+    [V]; PNG at ``path``, PDF and SVG beside it (:func:`prs3_env.figures.save`)."""
+    from prs3_env import figures
 
     chosen = [(r.policy, r.trace) for r in results if r.task == task and r.trace is not None]
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
     ref = chosen[0][1]
-    for i in range(3):
-        axes[0, i].plot(ref.t, ref.q_ref[:, i], "g", lw=2.0, label="reference")
-        for policy, trace in chosen:
-            axes[0, i].plot(trace.t, trace.q_measured[:, i], lw=0.9, label=policy)
-            axes[1, i].plot(trace.t, trace.volts[:, i], lw=0.8, label=policy)
-        axes[0, i].set_title(f"slider {('q1', 'q6', 'q8')[i]}")
-        axes[0, i].set_ylabel("position [m]")
-        axes[1, i].set_ylabel("command [V]")
-        axes[1, i].set_xlabel("time [s]")
-        for ax in axes[:, i]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="best")
-    fig.suptitle(task)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    with figures.style():
+        fig, axes = figures.subplots(3, 3, figsize=(13, 8), sharex=True,
+                                     gridspec_kw={"height_ratios": [2, 1, 1]})
+        for i in range(3):
+            figures.reference_line(axes[0, i], ref.t, ref.q_ref[:, i])
+            for policy, trace in chosen:
+                axes[0, i].plot(trace.t, trace.q_measured[:, i], lw=0.9, label=policy)
+                axes[1, i].plot(trace.t, 1e3 * (trace.q_measured[:, i] - trace.q_ref[:, i]),
+                                lw=0.8)
+                axes[2, i].plot(trace.t, trace.volts[:, i], lw=0.8)
+            axes[0, i].set_title(f"slider {('q1', 'q6', 'q8')[i]}")
+            axes[2, i].set_xlabel("time [s]")
+        axes[0, 0].set_ylabel("position [m]")
+        axes[1, 0].set_ylabel("error q - q_d [mm]")
+        axes[2, 0].set_ylabel("command [V]")
+        figures.legend_right(axes[0, 2])
+        fig.suptitle(task)
+        return figures.save(fig, path)
 
 
 def write_outputs(results: Sequence[EpisodeResult], out_dir: str | Path,

@@ -9,83 +9,84 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from experiments.harness import EpisodeResult
 from experiments.paper_runs import LABELS, MAINS_230_BUS_VOLTAGE, PaperRuns
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from prs3_env import figures
 
 
 def plot_joints(results: list[EpisodeResult], path: Path, title: str) -> Path:
-    """Figs. 8 and 9: slider positions [m] and control actions [V] against time, per law."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    """Figs. 8 and 9: per slider and law, the position against the reference [m], under it
+    the error ``q - q_d`` [mm] and the control action [V], against time."""
     ref = results[0].trace
     assert ref is not None  # the paper's episodes keep their traces
-    colors = ["tab:red", "k", "tab:blue", "tab:orange"]
-    for i in range(3):
-        axes[0, i].plot(ref.t, ref.q_ref[:, i], "g", lw=2.5, label="reference")
-        for r, col in zip(results, colors, strict=False):
-            tr = r.trace
-            assert tr is not None
-            axes[0, i].plot(tr.t, tr.q_measured[:, i], color=col, lw=1.0,
-                            label=LABELS.get(r.policy, r.policy))
-            axes[1, i].plot(tr.t, tr.volts[:, i], color=col, lw=0.8)
-        axes[0, i].set_title(("q1", "q6", "q8")[i])
-        axes[0, i].set_ylabel("slider position [m]")
-        axes[1, i].set_ylabel("control action [V]")
-        axes[1, i].set_xlabel("time [s]")
-        for ax in axes[:, i]:
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=75)
-    plt.close(fig)
-    return path
+    with figures.style():
+        fig, axes = figures.subplots(3, 3, figsize=(13, 8), sharex=True,
+                                     gridspec_kw={"height_ratios": [2, 1, 1]})
+        for i in range(3):
+            figures.reference_line(axes[0, i], ref.t, ref.q_ref[:, i])
+            for r in results:
+                tr = r.trace
+                assert tr is not None
+                line, = axes[0, i].plot(tr.t, tr.q_measured[:, i], lw=1.0,
+                                        label=LABELS.get(r.policy, r.policy))
+                axes[1, i].plot(tr.t, 1e3 * (tr.q_measured[:, i] - tr.q_ref[:, i]),
+                                color=line.get_color(), lw=0.8)
+                axes[2, i].plot(tr.t, tr.volts[:, i], color=line.get_color(), lw=0.8)
+            axes[0, i].set_title(("q1", "q6", "q8")[i])
+            axes[2, i].set_xlabel("time [s]")
+        axes[0, 0].set_ylabel("slider position [m]")
+        axes[1, 0].set_ylabel("error q - q_d [mm]")
+        axes[2, 0].set_ylabel("control action [V]")
+        figures.legend_right(axes[0, 2])
+        fig.suptitle(title)
+        return figures.save(fig, path)
 
 
 def plot_task(result: EpisodeResult, path: Path) -> Path:
-    """Fig. 7: heave [mm], roll and pitch [deg], reference and response."""
-    plt = _pyplot()
+    """Fig. 7: heave [mm], roll and pitch [deg], reference and response, each with its error
+    (response minus reference) beside it."""
     tr = result.trace
     assert tr is not None  # the paper's episodes keep their traces
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     scale = (1e3, np.degrees(1.0), np.degrees(1.0))
-    for k, (ax, name, unit) in enumerate(zip(axes, ("heave", "roll", "pitch"),
-                                             ("mm", "deg", "deg"), strict=True)):
-        ax.plot(tr.t, tr.pose_ref[:, k] * scale[k], "g", lw=2.5, label="reference")
-        ax.plot(tr.t, tr.pose[:, k] * scale[k], "b", lw=1.0, label="robot")
-        ax.set_ylabel(f"{name} [{unit}]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"Heave, roll and pitch: reference and response ({LABELS[result.policy]})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=75)
-    plt.close(fig)
-    return path
+    with figures.style():
+        fig, axes = figures.subplots(3, 2, figsize=(11, 7), sharex=True,
+                                     gridspec_kw={"width_ratios": [2, 1]})
+        for k, (name, unit) in enumerate(zip(("heave", "roll", "pitch"), ("mm", "deg", "deg"),
+                                             strict=True)):
+            figures.reference_line(axes[k, 0], tr.t, tr.pose_ref[:, k] * scale[k])
+            axes[k, 0].plot(tr.t, tr.pose[:, k] * scale[k], lw=1.0, label="robot")
+            axes[k, 0].set_ylabel(f"{name} [{unit}]")
+            axes[k, 1].plot(tr.t, (tr.pose[:, k] - tr.pose_ref[:, k]) * scale[k], lw=0.8)
+            axes[k, 1].set_ylabel(f"{name} error [{unit}]")
+        figures.legend_above(axes[0, 0], ncols=2)
+        axes[-1, 0].set_xlabel("time [s]")
+        axes[-1, 1].set_xlabel("time [s]")
+        fig.suptitle(f"Heave, roll and pitch: reference and response ({LABELS[result.policy]})")
+        return figures.save(fig, path)
 
 
 def plot_fig10(panels: list[tuple[str, dict]], path: Path) -> Path:
     """Fig. 10 panels ``(title, data of paper_runs.fig10)``: RMS error [mm] against frequency
     [Hz]; points whose reference the drives cannot follow (peak current or bus voltage
     exceeded) hollow, the fitted lines over the feasible points only."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.6), squeeze=False)
-    for ax, (title, d) in zip(axes[0], panels, strict=True):
+    with figures.style():
+        fig, axes = figures.subplots(1, len(panels), figsize=(6.2 * len(panels), 5.6),
+                                     squeeze=False)
+        _fig10_panels(axes[0], panels)
+        fig.suptitle("Fig. 10: RMS error against heave-sine frequency (paper: a PID slope "
+                     "twice Paden-Panja's)")
+        return figures.save(fig, path)
+
+
+def _fig10_panels(axes: Any, panels: list[tuple[str, dict]]) -> None:
+    for ax, (title, d) in zip(axes, panels, strict=True):
         f = np.array(d["frequency_hz"])
         ok = np.array(d["feasible"], dtype=bool)
-        for name, col in (("pid", "k"), ("paden_panja", "tab:red")):
+        for name, col in (("pid", figures.SERIES[0]), ("paden_panja", figures.SERIES[1])):
             rms = np.array(d[name]["rms_m"]) * 1e3
             ax.plot(f[ok], rms[ok], "o", color=col, label=LABELS[name])
             if (~ok).any():
@@ -99,16 +100,8 @@ def plot_fig10(panels: list[tuple[str, dict]], path: Path) -> Path:
         ax.set_xlabel("heave sine frequency [Hz]")
         ax.set_ylabel("RMS slider error [mm]")
         ax.set_title(f"{title}\nslope ratio PID / Paden-Panja: {ratio:.1f} over "
-                     f"{int(ok.sum())} feasible points ({d['slope_ratio']:.1f} over all 10)",
-                     fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle("Fig. 10: RMS error against heave-sine frequency (paper: a PID slope twice "
-                 "Paden-Panja's)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+                     f"{int(ok.sum())} feasible points ({d['slope_ratio']:.1f} over all 10)")
+        figures.legend_below(ax, ncols=2)
 
 
 @dataclass(frozen=True)

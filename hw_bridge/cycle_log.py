@@ -223,11 +223,9 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
     """PNG of a logged run (``png_path``, default the CSV's name with ``.png``): slider
     positions against the reference, the error ``q - q_ref`` [mm] where there is a reference,
     and the applied voltages, against time; the policy's cycles (mode ``run``) shaded, the rise
-    and the stop on either side of them."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    and the stop on either side of them (:mod:`prs3_env.figures`: PDF and SVG beside the
+    PNG)."""
+    from prs3_env import figures
 
     with open(csv_path) as fh:
         rows = list(csv.DictReader(fh))
@@ -235,13 +233,23 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
         raise ValueError(f"{csv_path}: a cycle log with no cycles")
     t = np.array([float(r["t"]) for r in rows])
     run = np.array([r["mode"] == "run" for r in rows])
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True,
-                             gridspec_kw={"height_ratios": [2, 1, 1]})
+    with figures.style():
+        fig, axes = figures.subplots(3, 1, figsize=(9, 7.5), sharex=True,
+                                     gridspec_kw={"height_ratios": [2, 1, 1]})
+        _draw_run(axes, rows, t, run)
+        out = Path(png_path) if png_path else Path(csv_path).with_suffix(".png")
+        return figures.save(fig, out)
+
+
+def _draw_run(axes: Any, rows: list[dict[str, str]], t: np.ndarray, run: np.ndarray) -> None:
+    from prs3_env import figures
+
     for i in range(3):
         q = np.array([float(r[f"q{i}"]) for r in rows])
         ref = np.array([float(r[f"q_ref{i}"]) for r in rows])
         axes[0].plot(t, q, lw=1.0, label=f"slider {i}")
-        axes[0].plot(t, ref, "k--", lw=0.7, label="reference" if i == 0 else None)
+        figures.reference_line(axes[0], t, ref, label="reference" if i == 0 else None,
+                               lw=0.8)
         axes[1].plot(t, 1e3 * (q - ref), lw=0.8)
         axes[2].plot(t, [float(r[f"v_applied{i}"]) for r in rows], lw=0.8)
     axes[0].set_ylabel("slider position [m]")
@@ -254,12 +262,5 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
             ax.axvspan(start, end, color="0.9", zorder=0)
         axes[0].text(start, 1.01, " policy", transform=axes[0].get_xaxis_transform(),
                      fontsize=8, va="bottom")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
-    out = Path(png_path) if png_path else Path(csv_path).with_suffix(".png")
-    fig.savefig(out, dpi=150)
-    plt.close(fig)
-    return out
+    figures.legend_right(axes[0])
 

@@ -19,6 +19,7 @@ PACKAGES = ("prs3_env", "baselines", "agents", "hw_bridge", "experiments", "prs3
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("package entry", ("=prs3_env",)),  # registers the environments once Gymnasium is loaded
     ("robot model", ("prs3_env.robot", "prs3_env.models")),
+    ("figures", ("prs3_env.figures",)),  # the one plotting style, for every layer that draws
     ("references, observation, policy", ("prs3_env.references", "prs3_env.observation",
                                          "prs3_env.policy", "prs3_env.action")),
     ("simulation", ("prs3_env.sim",)),

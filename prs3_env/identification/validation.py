@@ -25,28 +25,28 @@ class Validation:
     relative_rms_error_moving: float  # the same on the samples a fit would use (no reversals)
 
     def plot(self, path: str | Path) -> Path:
-        """PNG of measured and predicted voltages per slider."""
-        import matplotlib
+        """Measured and predicted voltages per slider, and their difference under them: PNG
+        at ``path``, PDF and SVG beside it (:mod:`prs3_env.figures`)."""
+        from prs3_env import figures
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-        for i, ax in enumerate(axes):
-            ax.plot(self.t, self.measured[:, i], label="measured (filtered)", lw=1.2)
-            ax.plot(self.t, self.predicted[:, i], "--", label="identified model", lw=1.0)
-            ax.set_ylabel(f"slider {i} [V]")
-            ax.grid(alpha=0.3)
-        axes[0].legend(loc="upper right")
-        axes[0].set_title(f"Validation: RMS error {100 * self.relative_rms_error:.2f} % of the "
-                          f"measured voltage's RMS ({100 * self.relative_rms_error_moving:.2f} %"
-                          " away from velocity reversals)", fontsize=10)
-        axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        return path
+        with figures.style():
+            fig, axes = figures.subplots(4, 1, figsize=(9, 8.5), sharex=True)
+            for i in range(3):
+                axes[i].plot(self.t, self.measured[:, i], label="measured (filtered)", lw=1.2)
+                axes[i].plot(self.t, self.predicted[:, i], "--", label="identified model",
+                             lw=1.0)
+                axes[i].set_ylabel(f"slider {i} [V]")
+                axes[3].plot(self.t, self.predicted[:, i] - self.measured[:, i], lw=0.8,
+                             label=f"slider {i}")
+            axes[3].set_ylabel("model - measured [V]")
+            figures.legend_right(axes[0])
+            figures.legend_right(axes[3])
+            axes[0].set_title(f"Validation: RMS error {100 * self.relative_rms_error:.2f} % of "
+                              "the measured voltage's RMS "
+                              f"({100 * self.relative_rms_error_moving:.2f} % away from "
+                              "velocity reversals)")
+            axes[-1].set_xlabel("time [s]")
+            return figures.save(fig, path)
 
 
 def validate(model: DynamicModel, data: IdentificationData) -> Validation:
