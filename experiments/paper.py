@@ -33,13 +33,14 @@ def _ablation_json(rows: list[AblationRow]) -> list[dict]:
             for r in rows]
 
 
-def reproduce(out_dir: str | Path = "results/paper", workers: int | None = None) -> Path:
+def reproduce(out_dir: str | Path = "results/paper", workers: int | None = None,
+              progress: bool = False) -> Path:
     """Run every experiment (``workers`` processes; default one per core), draw the figures,
     write ``paper_lab.json`` and the results page ``results.md`` into ``out_dir``; returns the
-    page's path. Prints the ablation's tables."""
+    page's path. Prints the ablation's tables; ``progress``: each part's progress on stderr."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    runs = run_all(workers)
+    runs = run_all(workers, progress=progress)
     figures = draw_all(runs, out)
     (out / "paper_lab.json").write_text(json.dumps(_ablation_json(runs.ablation), indent=1)
                                         + "\n")
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
                              "docs/results)")
     parser.add_argument("--workers", type=int, default=None)
     args = parser.parse_args(argv)
-    path = reproduce(args.out, args.workers)
+    path = reproduce(args.out, args.workers, progress=True)
     print(f"wrote {path}", file=sys.stderr)
     return 0
 

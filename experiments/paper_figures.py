@@ -120,9 +120,9 @@ def draw_all(runs: PaperRuns, out: Path) -> PaperFigures:
     bus = runs.params.amplifier_bus_voltage
     large = runs.largest_amplitude
     f8 = plot_joints(runs.table5, out / "fig8_point_to_point.png",
-                     "Fig. 8: point to point (reference green)")
+                     "Fig. 8: point to point (reference dashed)")
     f9 = plot_joints(runs.table6 + [runs.printed], out / "fig9_tracking.png",
-                     "Fig. 9: tracking (reference green)")
+                     "Fig. 9: tracking (reference dashed)")
     f7 = plot_task(next(r for r in runs.table6 if r.policy == "paden_panja"),
                    out / "fig7_task_space.png")
     f10 = plot_fig10([(f"{1e3 * runs.fig10['amplitude_m']:.0f} mm sines, {bus:.0f} V bus",

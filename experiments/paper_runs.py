@@ -168,7 +168,8 @@ def _slope(freq: NDArray, rms: NDArray) -> tuple[float, float]:
 
 def fig10(params: RobotParams, amplitude: float = 0.02, periods_run: int = 6,
           workers: int | None = None, policies: tuple = ("pid", "paden_panja"),
-          env_kwargs: dict | None = None, demand_robot: RobotParams | None = None) -> dict:
+          env_kwargs: dict | None = None, demand_robot: RobotParams | None = None,
+          progress: bool | str = False) -> dict:
     """RMS error against heave-sine frequency, PID and Paden-Panja, with fitted slopes.
 
     ``amplitude`` [m] of the heave sines, ``periods_run`` periods each; ``policies``: the
@@ -176,7 +177,8 @@ def fig10(params: RobotParams, amplitude: float = 0.02, periods_run: int = 6,
     ``paden_panja``); ``env_kwargs``: the environment's arguments (default: the kit's);
     ``demand_robot``: the drawing whose drive limits decide which points are feasible
     (default: the environment's robot's drawing, else ``params``). Slopes and their ratio are
-    given over all ten points and over the feasible ones only (``feasible_*``)."""
+    given over all ten points and over the feasible ones only (``feasible_*``). ``progress``:
+    as :func:`~experiments.harness.run_comparison`'s."""
     periods = paper_fig10_periods()
     kwargs = dict(env_kwargs or {})
     tasks = [Task(f"heave_{p:.3f}s", "PRS3-Track-v0",
@@ -184,7 +186,7 @@ def fig10(params: RobotParams, amplitude: float = 0.02, periods_run: int = 6,
                   env_kwargs=kwargs)
              for p in periods]
     results = run_comparison(list(policies), tasks, workers=workers,
-                             keep_traces=False, progress=False)
+                             keep_traces=False, progress=progress)
     freq = 1.0 / periods
     robot = kwargs.get("robot")
     limits = demand_robot or (robot.design() if isinstance(robot, RobotParams) else params)
@@ -208,7 +210,8 @@ def fig10(params: RobotParams, amplitude: float = 0.02, periods_run: int = 6,
 
 def velocity_estimator_effect(params: RobotParams, cutoffs_hz: tuple[float, ...],
                               amplitude: float = 0.02, period: float = 0.5,
-                              workers: int | None = None) -> list[dict[str, float]]:
+                              workers: int | None = None, progress: bool | str = False
+                              ) -> list[dict[str, float]]:
     """Paden-Panja's RMS slider error [m] on a heave sine (default Fig. 10's fastest: 20 mm,
     2 Hz), with the bundled identified model and with the rigid-body model, for each velocity
     filter cut-off [Hz] (``math.inf``: the plain backward difference)."""
@@ -218,7 +221,8 @@ def velocity_estimator_effect(params: RobotParams, cutoffs_hz: tuple[float, ...]
         task = Task("sine", "PRS3-Track-v0", ref, env_kwargs={"velocity_cutoff_hz": cutoff})
         full, rigid = run_comparison([LabPolicy("paden_panja", False),
                                       LabPolicy("paden_panja", True)], [task], workers=workers,
-                                     keep_traces=False, progress=False)
+                                     keep_traces=False,
+                                     progress=_phase(progress, f"cut-off {cutoff:g} Hz"))
         rows.append({"cutoff_hz": cutoff,
                      "identified_rms_m": float(np.sqrt(np.mean(np.square(
                          full.metrics["rms_error_m"])))),
@@ -246,17 +250,25 @@ def _summaries(results: list[EpisodeResult]) -> dict[str, dict[str, list[float]]
                        "rms_m": list(r.metrics["rms_error_m"])} for r in results}
 
 
+def _phase(progress: bool | str, part: str) -> bool | str:
+    """The progress label of one part of a phase (False: none)."""
+    if not progress:
+        return False
+    return f"{progress}: {part}" if isinstance(progress, str) else part
+
+
 def _ablation_row(name: str, description: str, policy, env_kwargs: dict, params: RobotParams,
-                  workers: int | None, fig10_periods: int) -> AblationRow:
+                  workers: int | None, fig10_periods: int, progress: bool | str = False
+                  ) -> AblationRow:
     p2p = Task("point_to_point", "PRS3-PointToPoint-v0", point_to_point_reference(params),
                env_kwargs=env_kwargs)
     track = Task("tracking", "PRS3-Track-v0", tracking_reference(params), env_kwargs=env_kwargs)
     t5 = run_comparison([policy(n) for n in PAPER_TABLE5], [p2p], workers=workers,
-                        keep_traces=False, progress=False)
+                        keep_traces=False, progress=_phase(progress, f"{name}, Table 5"))
     t6 = run_comparison([policy(n) for n in PAPER_TABLE6], [track], workers=workers,
-                        keep_traces=False, progress=False)
+                        keep_traces=False, progress=_phase(progress, f"{name}, Table 6"))
     f10 = fig10(params, 0.02, fig10_periods, workers, (policy("pid"), policy("paden_panja")),
-                env_kwargs)
+                env_kwargs, progress=_phase(progress, f"{name}, Fig. 10"))
     failures = sorted({r.metrics["failure"] for r in t5 + t6 if r.metrics["failure"]}
                       | set(f10["failures"]))
     return AblationRow(name, description, _summaries(t5), _summaries(t6), f10, failures)
@@ -264,7 +276,7 @@ def _ablation_row(name: str, description: str, policy, env_kwargs: dict, params:
 
 def ablation(params: RobotParams | None = None, workers: int | None = None,
              conditions: list[PaperLab] | None = None, fig10_periods: int = 6,
-             scratch: bool = True) -> list[AblationRow]:
+             scratch: bool = True, progress: bool | str = False) -> list[AblationRow]:
     """Tables 5 and 6 and Fig. 10 (20 mm sines) under each paper_lab condition (default: none,
     each ingredient alone, all), plus with ``scratch`` the issue's scratch check: the bundled
     model's mass matrix times :data:`SCRATCH_MASS_SCALE` with a payload of
@@ -277,7 +289,7 @@ def ablation(params: RobotParams | None = None, workers: int | None = None,
         text = ("the kit's standard condition" if not lab.on else
                 "; ".join(INGREDIENT_LABELS[i] for i in lab.on))
         rows.append(_ablation_row(lab.name, text, lab.policy, lab.env_kwargs(), params, workers,
-                                  fig10_periods))
+                                  fig10_periods, progress))
     if scratch:
         payload = SCRATCH_LOAD_N * 3.0 / params.gravity
         heavy = with_payload(RobotParams.default_as_built(), payload)
@@ -288,12 +300,12 @@ def ablation(params: RobotParams | None = None, workers: int | None = None,
         rows.append(_ablation_row(
             "scratch", f"issue 21's scratch sizes: model M x {SCRATCH_MASS_SCALE}, payload "
             f"{payload:.1f} kg ({SCRATCH_LOAD_N:.0f} N per slider); 5 ms, 20 Hz",
-            scaled, {"robot": heavy}, params, workers, fig10_periods))
+            scaled, {"robot": heavy}, params, workers, fig10_periods, progress))
         lab = PaperLab(rigid_body_model=False, payload=False)
         rows.append(_ablation_row(
             "scratch+timing+estimator", "the scratch sizes with paper_lab's loop timing and "
             "velocity estimator", scaled, {**lab.env_kwargs(), "robot": heavy}, params,
-            workers, fig10_periods))
+            workers, fig10_periods, progress))
     return rows
 
 
@@ -336,9 +348,11 @@ class PaperRuns:
         return max(self.sweep)
 
 
-def run_all(workers: int | None = None) -> PaperRuns:
+def run_all(workers: int | None = None, progress: bool = False) -> PaperRuns:
     """Run every experiment of the page (:class:`PaperRuns`), ``workers`` processes at a time
-    (default: one per core)."""
+    (default: one per core); ``progress``: report each part's episodes and steps on stderr as
+    it runs (:class:`~experiments.progress.Progress`, named ``paper: <part>``)."""
+    say: bool | str = "paper" if progress else False
     import baselines
 
     params = RobotParams.default()
@@ -346,22 +360,29 @@ def run_all(workers: int | None = None) -> PaperRuns:
     start = time.perf_counter()
     p2p = Task("point_to_point", "PRS3-PointToPoint-v0", point_to_point_reference(params))
     track = Task("tracking", "PRS3-Track-v0", tracking_reference(params))
-    table5 = run_comparison(list(PAPER_TABLE5), [p2p], workers=workers, progress=False)
-    table6 = run_comparison(list(PAPER_TABLE6), [track], workers=workers, progress=False)
+    table5 = run_comparison(list(PAPER_TABLE5), [p2p], workers=workers,
+                            progress=_phase(say, "Table 5"))
+    table6 = run_comparison(list(PAPER_TABLE6), [track], workers=workers,
+                            progress=_phase(say, "Table 6"))
     printed = evaluate(printed_inverse_dynamics, track)
     everything = run_comparison(list(baselines.NAMES), [p2p, track], workers=workers,
-                                keep_traces=False, progress=False)
-    sweep = {a: fig10(params, amplitude=a, workers=workers) for a in SWEEP_AMPLITUDES}
+                                keep_traces=False, progress=_phase(say, "the nine laws"))
+    sweep = {a: fig10(params, amplitude=a, workers=workers,
+                      progress=_phase(say, f"Fig. 10, {1e3 * a:g} mm sines"))
+             for a in SWEEP_AMPLITUDES}
     large = max(SWEEP_AMPLITUDES)
     bundled = (BundledModelPolicy("pid"), BundledModelPolicy("paden_panja"))
     no_limit = fig10(params, amplitude=large, workers=workers, policies=bundled,
-                     env_kwargs={"robot": plant.replace(amplifier_bus_voltage=5000.0)})
+                     env_kwargs={"robot": plant.replace(amplifier_bus_voltage=5000.0)},
+                     progress=_phase(say, "Fig. 10 without the bus limit"))
     mains = fig10(params, amplitude=large, workers=workers, policies=bundled,
                   env_kwargs={"robot": plant.replace(
-                      amplifier_bus_voltage=MAINS_230_BUS_VOLTAGE)})
+                      amplifier_bus_voltage=MAINS_230_BUS_VOLTAGE)},
+                  progress=_phase(say, "Fig. 10 on a 230 V bus"))
     velocity = velocity_estimator_effect(params, (KIT_VELOCITY_CUTOFF_HZ, 50.0, math.inf),
-                                         workers=workers)
-    rows = ablation(params, workers)
+                                         workers=workers,
+                                         progress=_phase(say, "velocity estimator"))
+    rows = ablation(params, workers, progress=_phase(say, "the lab"))
     return PaperRuns(params, plant, table5, table6, printed, everything, sweep, no_limit, mains,
                      velocity, rows, time.perf_counter() - start)
 

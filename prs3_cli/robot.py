@@ -15,7 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_range_option(robot)
     robot.add_argument("--mjcf", metavar="FILE", help="write the generated MJCF to FILE instead")
     robot.add_argument("--picture", metavar="PNG",
-                       help="render the robot at a tilted pose to a PNG file instead")
+                       help="draw the robot at a tilted pose, its frames and parts labelled, "
+                            "to a PNG file (a PDF and an SVG beside it) instead")
     robot.add_argument("--as-built", metavar="FILE",
                        help="write the robot as built (a seeded draw of machining, assembly "
                             "and component scatter) as a robot file instead")
@@ -37,10 +38,10 @@ def run(args: argparse.Namespace) -> int:
 
     p = load_robot(args.robot, args.allow_out_of_range)
     if args.picture:
-        from prs3_env.sim.rendering import render_png
+        from prs3_env.sim.rendering import labelled_picture
 
-        render_png(p, args.picture)
-        print(f"wrote a picture of {p.name!r} to {args.picture}")
+        png = labelled_picture(p, args.picture)
+        print(f"wrote a labelled picture of {p.name!r} to {png} (and its .pdf and .svg)")
         return 0
     if args.as_built:
         from prs3_env.robot.as_built import draw_as_built
