@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.results_schema import ROBUSTNESS, SchemaError
 from experiments.statistics import (
     INTERVAL_LEGEND,
     Spread,
@@ -520,12 +521,10 @@ def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
 def check_schema(doc: dict[str, Any]) -> None:
     """:class:`~experiments.results_schema.SchemaError` unless ``doc`` is a comparison
     document of the present version."""
-    from experiments.results_schema import ROBUSTNESS, SchemaError
-
     name = doc.get("schema")
     if name != ROBUSTNESS:
-        hint = (" (an older version: python -m experiments.results_schema upgrade FILE "
-                "converts it)" if isinstance(name, str) and name.startswith("prs3-robustness/")
+        hint = (" (an older version: python -m experiments.upgrade_results FILE converts "
+                "it)" if isinstance(name, str) and name.startswith("prs3-robustness/")
                 else "")
         raise SchemaError(f"a comparison document has schema {ROBUSTNESS!r}, this one "
                           f"{name!r}{hint}")

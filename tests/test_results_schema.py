@@ -15,13 +15,15 @@ from experiments import comparison_report, gain_sweep
 from experiments.results_schema import (
     CURRENT,
     GAIN_SWEEP,
+    OLDER,
     ROBUSTNESS,
     SchemaError,
     load_schema,
-    main,
-    upgrade,
     validate,
 )
+from experiments.results_schema import main as validate_main
+from experiments.upgrade_results import main as upgrade_main
+from experiments.upgrade_results import upgrade
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 PROTOCOLS = [RESULTS / "robustness.json", RESULTS / "agent_sweep" / "robustness.json"]
@@ -82,7 +84,7 @@ def test_an_older_robustness_document_upgrades_to_the_same_page():
     old = _as_version_2(doc)
     with pytest.raises(SchemaError, match="older version: upgrade the file with"):
         validate(old)
-    with pytest.raises(SchemaError, match="experiments.results_schema upgrade"):
+    with pytest.raises(SchemaError, match="python -m experiments.upgrade_results FILE"):
         comparison_report.page(old)
     new = upgrade(old)
     assert validate(new) == ROBUSTNESS
@@ -127,8 +129,9 @@ def test_an_invalid_document_names_the_field():
 def test_the_command_validates_and_upgrades_files(tmp_path, capsys):
     path = tmp_path / "robustness.json"
     path.write_text(json.dumps(_as_version_2(_load(PROTOCOLS[0]))))
-    assert main(["validate", str(path)]) == 2
+    assert _load(path)["schema"] in OLDER
+    assert validate_main([str(path)]) == 2
     assert "older version" in capsys.readouterr().err
-    assert main(["upgrade", str(path)]) == 0
+    assert upgrade_main([str(path)]) == 0
     assert f"{path}: {ROBUSTNESS}, valid" in capsys.readouterr().out
-    assert validate(_load(path)) == ROBUSTNESS
+    assert validate_main([str(path)]) == 0 and validate(_load(path)) == ROBUSTNESS
