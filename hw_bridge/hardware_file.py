@@ -18,7 +18,6 @@ and the robot's ID. A mismatch is refused with the field, its value, the band an
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
@@ -95,15 +94,14 @@ class HardwareReport:
 
     # --- file ---------------------------------------------------------------------------
     def to_toml(self) -> str:
-        lines = ["# prs3 hardware file, written by `prs3 commission` (data only)",
-                 f'schema = "{SCHEMA}"', f"passed = {str(self.passed).lower()}"]
-        for f in fields(self):
-            if f.name not in ("axes",):
-                lines.append(f"{f.name} = {_value(getattr(self, f.name))}")
-        for axis in self.axes:
-            lines += ["", "[[axes]]"]
-            lines += [f"{k} = {_value(v)}" for k, v in asdict(axis).items()]
-        return "\n".join(lines) + "\n"
+        """The report as a hardware file (TOML written by ``tomli_w``, data only)."""
+        import tomli_w
+
+        doc: dict[str, Any] = {"schema": SCHEMA, "passed": self.passed}
+        doc.update((f.name, getattr(self, f.name)) for f in fields(self) if f.name != "axes")
+        doc["axes"] = [asdict(axis) for axis in self.axes]
+        return ("# prs3 hardware file, written by `prs3 commission` (data only)\n"
+                + tomli_w.dumps(doc))
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(self.to_toml())
@@ -309,18 +307,6 @@ def sensing_friction(params: RobotParams, report: HardwareReport | None
     if report is None:
         return (1.0, 1.0, 1.0), params.friction_tolerance
     return report.friction_scales(params), MEASURED_FRICTION_TOLERANCE
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, float) and math.isnan(v):
-        return "nan"
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, str):
-        return json.dumps(v)
-    return repr(v)
 
 
 def _floats(d: dict[str, Any]) -> dict[str, Any]:
