@@ -478,13 +478,15 @@ def _box_plot(doc: dict[str, Any], path: Path) -> Path:
 
 # --- page ----------------------------------------------------------------------------------
 
-def page(doc: dict[str, Any], png_name: str = "robustness.png") -> str:
+def page(doc: dict[str, Any], png_name: str = "robustness.png",
+         rows: list[Summary] | None = None, norms: list[Normalised] | None = None) -> str:
     """The markdown page of a comparison document (schema
     :data:`~experiments.results_schema.ROBUSTNESS`; :class:`~experiments.results_schema.
     SchemaError` for another, an older one with how to upgrade it)."""
     check_schema(doc)
     common = doc["common_gains"]
-    rows, norms = summaries(doc), normalised(doc)
+    rows = summaries(doc) if rows is None else rows
+    norms = normalised(doc) if norms is None else norms
     cond_rows = "\n".join(
         f"| {c['name']} | {c['seed']} | {c['payload_kg']:.2f} | {c['friction_scale']:.2f} | "
         f"{c['gain_scale']:.3f} | {1e3 * c['compute_delay_s']:.2f} | "
@@ -532,5 +534,10 @@ def check_schema(doc: dict[str, Any]) -> None:
 
 def document_summaries(doc: dict[str, Any]) -> dict[str, Any]:
     """The summaries stored beside the episodes in the JSON (what the page shows)."""
-    return {"summaries": [s.to_dict() for s in summaries(doc)],
-            "normalised": [r.to_dict() for r in normalised(doc)]}
+    return summaries_json(summaries(doc), normalised(doc))
+
+
+def summaries_json(rows: list[Summary], norms: list[Normalised]) -> dict[str, Any]:
+    """The JSON form of :func:`summaries` and :func:`normalised` (:func:`document_summaries`
+    for summaries already computed)."""
+    return {"summaries": [s.to_dict() for s in rows], "normalised": [r.to_dict() for r in norms]}

@@ -28,9 +28,14 @@ from experiments.comparison_report import (
     COMMON,
     REFERENCE_LAW,
     TUNED,
+    Normalised,
+    Summary,
     box_plot,
-    document_summaries,
+    normalised,
     page,
+    summaries,
+    summaries_json,
+    tables,
 )
 from experiments.harness import EpisodeResult, PolicySpec, Task, policy_name, run_comparison
 from experiments.protocol import (
@@ -292,6 +297,14 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
     """The comparison's JSON document: every episode, the margins, the gain sets (the laws
     ran at ``gains``: a set's name or a gain file); the page and its summaries are computed
     from it (:mod:`experiments.comparison_report`)."""
+    return _document(results, conditions, refs, delays, models, agents, gains)[0]
+
+
+def _document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
+             refs: Sequence[NamedReference], delays: dict[str, float],
+             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
+             gains: GainSet = "tuned") -> tuple[dict[str, Any], list[Summary], list[Normalised]]:
+    """The document (:func:`document`), its summaries and its normalised summaries."""
     from baselines.gains import gain_provenance
     from baselines.registry import NAMES
 
@@ -311,23 +324,43 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
         "conditions": [c.describe() for c in conditions],
         "references": [{"name": r.name, "family": r.family} for r in refs],
         "episodes": [episode_record(r, refs, agents) for r in results]}
-    doc.update(document_summaries(doc))
-    return doc
+    rows, norms = summaries(doc), normalised(doc)
+    doc.update(summaries_json(rows, norms))
+    return doc, rows, norms
+
+
+@dataclass(frozen=True)
+class Report:
+    """What :func:`write_report` wrote (``markdown``, ``json``, ``plot``) and the page's
+    tables as text (what ``prs3 compare`` prints)."""
+
+    paths: dict[str, Path]
+    tables: str
+
+
+def write_report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
+                 refs: Sequence[NamedReference], delays: dict[str, float],
+                 models: dict[str, tuple[float, float]], out_dir: str | Path,
+                 agents: Sequence[str] = ("rl_agent",), gains: GainSet = "tuned") -> Report:
+    """Write ``robustness.md``, ``robustness.json`` and ``robustness.png``. ``agents``: the
+    table names of the agents among the policies (the findings compare each with its
+    baseline). The summaries (every median's bootstrap interval) are computed once, for the
+    JSON, the page and the printed tables alike."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    doc, rows, norms = _document(results, conditions, refs, delays, models, agents, gains)
+    js = out / "robustness.json"
+    js.write_text(json.dumps(doc, indent=1) + "\n")
+    png = box_plot(doc, out / "robustness.png")
+    md = out / "robustness.md"
+    md.write_text(page(doc, png.name, rows, norms))
+    return Report({"markdown": md, "json": js, "plot": png}, tables(doc, rows, norms))
 
 
 def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
            refs: Sequence[NamedReference], delays: dict[str, float],
            models: dict[str, tuple[float, float]], out_dir: str | Path,
            agents: Sequence[str] = ("rl_agent",), gains: GainSet = "tuned") -> dict[str, Path]:
-    """Write ``robustness.md``, ``robustness.json`` and ``robustness.png``; their paths.
-    ``agents``: the table names of the agents among the policies (the findings compare each
-    with its baseline)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    doc = document(results, conditions, refs, delays, models, agents, gains)
-    js = out / "robustness.json"
-    js.write_text(json.dumps(doc, indent=1) + "\n")
-    png = box_plot(doc, out / "robustness.png")
-    md = out / "robustness.md"
-    md.write_text(page(doc, png.name))
-    return {"markdown": md, "json": js, "plot": png}
+    """:func:`write_report`'s paths."""
+    return write_report(results, conditions, refs, delays, models, out_dir, agents,
+                        gains).paths

@@ -62,15 +62,13 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.nominal:
         return _nominal(args, laws, agents, executor, ray_address, start)
-    from experiments.comparison_report import tables
     from experiments.robustness import (
         ProtocolSize,
         common_gain_policies,
         delay_margin,
-        document,
         model_margin,
-        report,
         run_protocol,
+        write_report,
     )
 
     try:
@@ -100,11 +98,10 @@ def run(args: argparse.Namespace) -> int:
         models = model_margin([n for n in names if n != "pid"], args.gains,
                               workers=args.workers, progress="3/3 model-error margins")
     agent_names = [a.name for a in agents]
-    paths = report(results, conditions, refs, delays, models, args.out,
-                   agents=agent_names, gains=args.gains)
-    print(tables(document(results, conditions, refs, delays, models, agent_names,
-                          args.gains)))
-    print(f"wrote {', '.join(str(p) for p in paths.values())} in "
+    written = write_report(results, conditions, refs, delays, models, args.out,
+                           agents=agent_names, gains=args.gains)
+    print(written.tables)
+    print(f"wrote {', '.join(str(p) for p in written.paths.values())} in "
           f"{time.perf_counter() - start:.1f} s")
     return 0
 
