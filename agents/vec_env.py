@@ -3,7 +3,8 @@
 :class:`BatchedVecEnv` runs a :class:`~prs3_env.envs.vector.PRS3VectorEnv` in
 ``SAME_STEP`` autoreset mode (stable-baselines3's own: an ended episode restarts within the
 step, its last observation in ``infos[i]["terminal_observation"]``, a time limit's end marked
-``infos[i]["TimeLimit.truncated"]``) with the training action interfaces applied to the whole
+``infos[i]["TimeLimit.truncated"]``, its failure and metrics in ``infos[i]["failure"]`` and
+``infos[i]["metrics"]``) with the training action interfaces applied to the whole
 batch at once: the learner's actions in [-1, 1] are the environments' normalised action
 (``action_scale="normalized"``: the environment maps them onto volts about the gravity hold,
 as :func:`agents.training.action_interface` asks for plain RL), or, for residual RL
@@ -101,6 +102,9 @@ class BatchedVecEnv(VecEnv):
         for i in ended:
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["failure"] = info["final_info"]["failure"][i]
+            # the episode's figures (the tracking RMS, the saturation: TensorBoard's
+            # rollout/ scalars, agents.callbacks)
+            infos[i]["metrics"] = _single(info["final_info"]["metrics"], i)
             self.reset_infos[i] = _single(info, i)
         if self.baseline is not None:
             self._episode_start = dones

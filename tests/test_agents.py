@@ -276,3 +276,27 @@ def test_training_episodes_report_tracking_failures_and_saturation_to_tensorboar
         (one["rollout/tracking_rms_mm"] + 20.0) / 2)
     assert values["rollout/saturation_fraction"] == pytest.approx(0.25)
     assert episode_scalars({"episode": {"r": 1.0}}) == {}     # not the kit's environment
+
+
+@pytest.mark.slow
+def test_prs3_training_writes_the_tasks_scalars_to_tensorboard(tmp_path):
+    """agents.train installs the episode-metrics callback: a short PPO run on 1 s episodes
+    writes ``rollout/tracking_rms_mm`` (in millimetres: an untrained agent near the gravity
+    hold is centimetres off the reference, a = 0 scores 18-19 mm), the failure rate and the
+    saturation into its TensorBoard events."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = tmp_path / "config.toml"
+    cfg.write_text('algo = "ppo"\n' + TINY["ppo"])
+    agents.train("ppo", timesteps=192, seed=1, config=cfg, n_envs=1, out=tmp_path / "run",
+                 eval_freq=10_000, eval_episodes=1, checkpoint_freq=10_000, progress_bar=False,
+                 env_kwargs={"reference": SHORT})
+    (events,) = {p.parent for p in (tmp_path / "run" / "tensorboard").rglob("events.*")}
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"rollout/tracking_rms_mm", "rollout/failure_rate",
+            "rollout/saturation_fraction"} <= tags, sorted(tags)
+    rms = [e.value for e in acc.Scalars("rollout/tracking_rms_mm")]
+    assert all(1.0 < v < 200.0 for v in rms), rms
+    assert all(0.0 <= e.value <= 1.0 for e in acc.Scalars("rollout/failure_rate"))
