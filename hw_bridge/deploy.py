@@ -35,6 +35,7 @@ from hw_bridge.log_writer import FileFault
 from hw_bridge.loop import RunSummary
 from hw_bridge.motion import MotionConfig, model_for
 from hw_bridge.ownership import CardLock, CardsBusy, card_names
+from hw_bridge.phases import PhaseReporter
 from hw_bridge.realtime import MAX_LATENCY
 from hw_bridge.safety import SafetyConfig
 from prs3_env.references import Reference, periods_in, sample_reference
@@ -551,15 +552,19 @@ def deploy(s: DeploySettings, say: Callable[[str], None] = _print,
             for item in realtime_setup(cpu=cpu):
                 warn(f"running without {item}")
         procs.backend = None  # the loop closes it
+        phases = PhaseReporter(say)  # the loop's phases, printed by a thread of their own
         try:
             summary = run_loop(policy, backend, s.reference, duration=s.duration,
                                safety=safety, motion=motion, log_path=s.log,
                                dry_run=s.dry_run, start=s.start, watchdog=procs.watchdog,
                                max_late_cycles=s.max_late_cycles,
-                               timing_stops=not s.timing_only, log=procs.log)
+                               timing_stops=not s.timing_only, log=procs.log,
+                               on_phase=phases)
         except Exception as exc:
             raise DeployError(f"the run failed ({type(exc).__name__}: {exc}); "
                               f"{_takeover(procs.watchdog)}", FAILED) from exc
+        finally:
+            phases.close()
     finally:
         procs.stop()
         for problem in procs.problems:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -179,6 +180,11 @@ def _runner_of(policy: Policy | PolicyRunner, clock: Clock) -> PolicyRunner:
     return policy
 
 
+def _mm(q: NDArray) -> str:
+    """Slider positions [m] as millimetres for a message."""
+    return ", ".join(f"{1e3 * x:.1f}" for x in q)
+
+
 class _Run:
     """The state of one run (see :func:`run`)."""
 
@@ -187,7 +193,8 @@ class _Run:
                  motion: MotionConfig | None, model: DynamicModel | None,
                  log_path: str | Path | None, dry_run: bool, start: str, max_late_cycles: int,
                  late_threshold: float, watchdog: Watchdog | None,
-                 timing_stops: bool = True, log: CycleLog | None = None) -> None:
+                 timing_stops: bool = True, log: CycleLog | None = None,
+                 on_phase: Callable[[str], None] | None = None) -> None:
         if start not in (START_REST, START_POSE):
             raise ValueError(f"start must be {START_REST!r} or {START_POSE!r}, got {start!r}")
         self.backend = backend
@@ -212,6 +219,10 @@ class _Run:
                                  floor_for(params, safety or SafetyConfig(), start == START_REST,
                                            self.motion_config.max_overtravel))
         self.logger = log if log is not None else CycleLog(log_path)
+        #: told of each phase as the loop enters it (a call that must not block:
+        #: hw_bridge.phases.PhaseReporter)
+        self.on_phase = on_phase
+        self._announced = ""
         self.log_path = log_path
         self.tracker = SliderObserver(self.model, self.motion_config.observer_alpha,
                                       self.motion_config.observer_beta)
@@ -448,6 +459,10 @@ class _Run:
             self.mode = "rise"
             self.mover = Rise(self.model, self.motion_config, q, self.samples.q[0])
         self.builder.reset(q, guess)
+        self._announce(f"start-up: encoders read, sliders at {_mm(q)} mm; "
+                       + ("dry run: 0 V throughout" if self.dry_run else
+                          "starting at the reference's first pose" if self.mode == "run" else
+                          "rising from the lower stops"))
         t0 = backend.now()
         schedule = t0       # the deadlines' origin; moved on after a stall of whole periods
         wake_late, t = 0.0, 0.0
@@ -470,6 +485,8 @@ class _Run:
             elif read_fault and self.stop is not None and self.stop.kind == CONTROLLED:
                 self._switch_to_sensing(read_fault, q, qd_good)
             volts, desired, ref, spent, phase = self.command(q, pose, qd_good)
+            if not phase.startswith(self._announced or "-"):  # this cycle's phase, as logged
+                self._announce_mode(phase.split(":")[0], t)
             out = np.zeros(3) if self.dry_run else volts
             codes = backend.write(out)
             self.write_late.append(backend.elapsed() - (schedule + self.cycle * dt))
@@ -508,8 +525,25 @@ class _Run:
                 schedule += skip * dt
                 self.skipped += skip
         backend.zero()  # the platform rests on its stops: 0x800 on all four channels
+        self._announce(f"landed: at t = {t:.2f} s, sliders at {_mm(q)} mm; 0x800 on every "
+                       "DAC channel")
         if self.watchdog is not None:
             self.watchdog.finish()
+
+    def _announce(self, message: str) -> None:
+        if self.on_phase is not None:
+            self.on_phase(message)
+
+    def _announce_mode(self, mode: str, t: float) -> None:
+        """Tell of the mode (rise, run, stop) of the cycle at ``t`` [s], the first in it."""
+        self._announced = mode
+        if mode == "rise":
+            self._announce("rise: to the reference's first pose")
+        elif mode == "run":
+            self._announce(f"run: the policy along the reference from t = {t:.2f} s "
+                           f"({self.n} cycles)")
+        elif mode == "stop" and self.stop is not None:
+            self._announce(f"landing: {self.stop.kind} stop at t = {t:.2f} s ({self.ended})")
 
     def summary(self) -> RunSummary:
         stop = self.stop
@@ -538,7 +572,8 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
         log_path: str | Path | None = None, dry_run: bool = False, start: str = START_REST,
         max_late_cycles: int = 3, late_threshold: float = 0.5,
         watchdog: Watchdog | None = None, timing_stops: bool = True,
-        log: CycleLog | None = None) -> RunSummary:
+        log: CycleLog | None = None, on_phase: Callable[[str], None] | None = None
+        ) -> RunSummary:
     """Run ``policy`` on ``backend`` along ``reference`` for ``duration`` s (default: all of it).
 
     ``start``: "rest" (the platform rests on its lower stops, where the encoders are homed; it
@@ -556,13 +591,15 @@ def run(policy: Policy | PolicyRunner, backend: Backend, reference: Reference, *
     ``timing_stops=False`` (a timing benchmark on the emulator only): overruns and late cycles
     are counted, held, and the run goes on; the policy is waited for without a deadline.
     ``log``: the cycle log to write (default: a :class:`~hw_bridge.cycle_log.CycleLog` at
-    ``log_path``); a log lost to the disk ends the run with a controlled stop.
+    ``log_path``); a log lost to the disk ends the run with a controlled stop. ``on_phase``:
+    told of each phase as the loop enters it (start-up, rise, run, landing, landed), one line
+    each; a call that must return at once (:class:`hw_bridge.phases.PhaseReporter`).
     """
     if not timing_stops and not isinstance(backend, EmulatedBackend):
         raise ValueError("timing_stops=False is for timing the emulator, never the real cards")
     state = _Run(policy, backend, reference, duration, safety, motion, model, log_path, dry_run,
                  start, 10**9 if not timing_stops else max_late_cycles, late_threshold,
-                 watchdog, timing_stops, log)
+                 watchdog, timing_stops, log, on_phase)
     if dry_run:
         return _dry_run(state)
     previous = state.install_signals()

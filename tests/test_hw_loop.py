@@ -119,11 +119,18 @@ def test_loop_tracks_like_the_environment_with_a_baseline_and_an_agent(tmp_path)
 @pytest.mark.slow
 def test_a_run_from_the_lower_stops_rises_runs_and_lands(tmp_path):
     emulator, backend = emulated(start=START_REST)
+    phases: list[str] = []
     summary = run(policy_for("paden_panja"), backend, dataclasses.replace(REF, duration=1.0),
                   safety=LOOSE, log_path=tmp_path / "run.csv", start=START_REST,
-                  motion=MotionConfig(rise_speed=0.02))
+                  motion=MotionConfig(rise_speed=0.02), on_phase=phases.append)
     rows = read_log(tmp_path / "run.csv")
     assert summary.ended == "completed" and summary.run_cycles == 100
+    # the operator hears of each phase once, in order, the run's start at its first cycle
+    assert [p.split(":")[0] for p in phases] == ["start-up", "rise", "run", "landing", "landed"]
+    first_run = next(float(r["t"]) for r in rows if r["mode"] == "run")
+    said = float(phases[2].split("from t = ")[1].split(" s")[0])
+    assert said == pytest.approx(first_run, abs=0.006) and "(100 cycles)" in phases[2]
+    assert "controlled stop" in phases[3] and "0x800 on every DAC channel" in phases[4]
     rise = [r for r in rows if r["mode"] == "rise"]
     assert rise[0]["phase"] == "rise:liftoff" and len(rise) > 600
     # homed on the stops, lifted at the rise's speed to the reference's first pose

@@ -207,3 +207,42 @@ def test_deploy_realtime_refuses_a_host_too_slow_for_the_cycles_computation(monk
     assert main([*args, "--dry-run", "--amplifiers-disabled"]) == 5
     assert "cards opened" in capsys.readouterr().err
     assert clock.sleeps == sleeps + 300            # the dry run: no check
+
+
+def test_a_stalled_output_stream_never_holds_the_phase_reports_caller():
+    """The loop's phase messages go through a queue to a thread of their own: with the
+    operator's stream stalled (a write that never returns), every report returns at once and
+    close() gives up after its timeout; the messages reach the stream in order once it
+    flows."""
+    import threading
+
+    from hw_bridge.phases import PhaseReporter
+
+    flowing, printed = threading.Event(), []
+
+    def say(text):
+        flowing.wait()
+        printed.append(text)
+
+    reporter = PhaseReporter(say)
+
+    def loop():  # the caller: 200 reports, then the end of the run
+        for k in range(200):
+            reporter(f"phase {k}")
+        reporter.close(timeout=0.05)
+
+    caller = threading.Thread(target=loop)
+    caller.start()
+    caller.join(30.0)   # with a blocking report it would wait for the stream for ever
+    assert not caller.is_alive() and not printed
+    flowing.set()
+    reporter._thread.join(5.0)
+    assert printed == [f"phase {k}" for k in range(200)]
+
+    def broken(text):
+        raise OSError("the terminal is gone")
+
+    reporter = PhaseReporter(broken)
+    reporter("start-up")
+    reporter.close()
+    assert not reporter._thread.is_alive()            # a broken stream ends nothing
