@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from prs3_cli.common import add_range_option, load_robot
@@ -73,9 +74,15 @@ def run(args: argparse.Namespace) -> int:
             plant = RobotParams.default_as_built()
         else:
             plant = None
+        start = time.monotonic()
+
+        def say(text: str) -> None:
+            print(f"prs3 identify: {text} ({time.monotonic() - start:.0f} s in)",
+                  file=sys.stderr, flush=True)
+
         report = run_identification(params, log, val, plant, seed=args.seed,
                                     noise_counts=args.noise, physical=args.physical,
-                                    fit_robot=args.robot_out is not None)
+                                    fit_robot=args.robot_out is not None, on_step=say)
     except (IdentificationError, RunLogError) as exc:
         print(f"prs3 identify: {exc}", file=sys.stderr)
         return 2

@@ -144,6 +144,12 @@ def test_identify_command_from_a_log_and_the_bundled_model(robot, tmp_path, defa
     assert main([*args, "--allow-out-of-range"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith(f"prs3: warning: robot file {robot_file}: screw_efficiency: 1.0 ")
+    # each step told as it begins, with the time into the command
+    steps = [line.split(": ", 1)[1].rsplit(" (", 1)[0] for line in err
+             if line.startswith("prs3 identify: ") and line.endswith(" s in)")]
+    assert steps == ["fitting the base parameters (least squares)",
+                     "fitting the robot file's values (physically consistent)",
+                     "fitting the simulator's drive (the identified robot file)"], err
     # the fitted file keeps the screw and says so
     assert "prs3 identify: warning: fitted screw_efficiency: 1.0 lies outside its declared " \
         "range [0.8, 0.95]" in "\n".join(err)

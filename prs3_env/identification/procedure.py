@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from numpy.typing import NDArray
@@ -85,7 +86,8 @@ def run_identification(params: RobotParams, log: RunLog | None = None,
                        noise_counts: float = 0.0, duration: float = 30.0,
                        candidates: int = 20, compute_delay: float | None = None,
                        sim_options: SimOptions | None = None, physical: bool = False,
-                       fit_robot: bool = False) -> IdentificationReport:
+                       fit_robot: bool = False,
+                       on_step: Callable[[str], None] | None = None) -> IdentificationReport:
     """Identify the robot ``params`` from a log, or from runs on the virtual robot.
 
     Without ``log``: design an excitation (``seed``), run it on the simulated robot
@@ -96,18 +98,26 @@ def run_identification(params: RobotParams, log: RunLog | None = None,
 
     The report's model is the base-parameter fit's, or with ``physical`` the physically
     consistent fit's (:mod:`~prs3_env.identification.physical`, ``structure="model"``);
-    ``fit_robot`` adds the ``"drive"``-structure fit: an identified robot file.
+    ``fit_robot`` adds the ``"drive"``-structure fit: an identified robot file. ``on_step``:
+    told of each step as it begins (one line each: the design, the runs, the fits).
     """
+    def step(text: str) -> None:
+        if on_step is not None:
+            on_step(text)
+
     base = base_parameters(params)
     truth = None
     if log is None:
+        step(f"designing the excitation ({candidates} candidates, {duration:g} s)")
         exc, cond = design_excitation(params, duration=duration, candidates=candidates,
                                       seed=seed, amplitude=(0.08, 0.25, 0.25), base=base)
         desc = (f"FourierExcitation seed {seed}: f0 {exc.base_frequency} Hz, "
                 f"{len(exc.sin_coeffs[0])} harmonics, {exc.duration} s, design condition "
                 f"{cond:.1f}")
+        step(f"running it on the virtual robot ({duration:g} s simulated)")
         log = record_run(params, exc, plant_params, desc, noise_counts, seed,
                          compute_delay=compute_delay, sim_options=sim_options)
+        step(f"designing and running the validation excitation ({duration:g} s)")
         val_exc, _ = design_excitation(params, duration=duration, candidates=3, seed=seed + 1,
                                        amplitude=(0.06, 0.2, 0.2), base=base)
         validation_log = record_run(params, val_exc, plant_params,
@@ -117,10 +127,15 @@ def run_identification(params: RobotParams, log: RunLog | None = None,
         truth = base.of(linear_equivalent(plant_params or params, params))
     elif validation_log is None:
         log, validation_log = hold_out(log)
+    step("fitting the base parameters (least squares)")
     data = prepare(params, log, base)
     val_data = prepare(params, validation_log, base)
     result = least_squares(params, base, data)
+    if physical:
+        step("fitting the robot file's values (physically consistent)")
     phys = physical_fit(params, data, base, "model") if physical else None
+    if fit_robot:
+        step("fitting the simulator's drive (the identified robot file)")
     robot_fit = physical_fit(params, data, base, "drive") if fit_robot else None
     fitted = result.model if phys is None else phys.model(base, params)
     validation = validate(fitted, val_data)
