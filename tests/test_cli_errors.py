@@ -53,3 +53,27 @@ def test_a_typo_is_one_line_and_exit_2(argv, words, tmp_path, capsys):
         assert w.replace("{tmp}", str(tmp_path)) in err, (w, err)
     assert "episodes" not in captured.out      # nothing ran before the refusal
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.zip"]   # nor wrote
+
+
+def test_every_commands_help_names_its_defaults():
+    """``prs3 COMMAND --help`` names the default of every option that has one (a flag's
+    absence and a required option's have none worth naming)."""
+    import argparse
+
+    from prs3_cli.main import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    checked = 0
+    for name, command in sub.choices.items():
+        formatter = command._get_formatter()
+        for action in command._actions:
+            d = action.default
+            if (not action.option_strings or action.required or d is None or d is False
+                    or d == argparse.SUPPRESS):
+                continue
+            shown = command.format_help()
+            assert "default" in formatter._get_help_string(action), (name, action.dest)
+            assert "(default: None)" not in shown, name
+            checked += 1
+    assert checked >= 40  # 50 options with a default across the ten commands
