@@ -27,6 +27,7 @@ import numpy as np
 import baselines
 from experiments.comparison_report import REFERENCE_LAW, seed_of
 from experiments.harness import Task, evaluate, run_comparison
+from experiments.results_schema import AGENT_COMPARISON
 from experiments.standard import tracking_reference
 from experiments.statistics import INTERVAL_LEGEND, Spread, from_json, paired_ratios
 from prs3_env.envs.track_v0 import random_training_reference
@@ -78,7 +79,7 @@ def compare(agent: str | None = None, workers: int | None = None) -> dict[str, A
                          "reference": r.task, "failure": r.metrics["failure"],
                          "rms_joint_m": "inf" if err == math.inf else err})
     omega, zeta = common_gains()
-    return {"schema": "prs3-agent-comparison/1", "references": [t.name for t in tasks],
+    return {"schema": AGENT_COMPARISON, "references": [t.name for t in tasks],
             "common_gains": {"omega": omega, "zeta": zeta}, "episodes": episodes}
 
 

@@ -29,8 +29,9 @@ from typing import Any
 ROBUSTNESS = "prs3-robustness/3"
 EPISODES = "prs3-episodes/1"
 GAIN_SWEEP = "prs3-gain-sweep/2"
+AGENT_COMPARISON = "prs3-agent-comparison/1"
 #: The schemas of this version of the kit.
-CURRENT = (ROBUSTNESS, EPISODES, GAIN_SWEEP)
+CURRENT = (ROBUSTNESS, EPISODES, GAIN_SWEEP, AGENT_COMPARISON)
 #: The earlier versions :mod:`experiments.upgrade_results` converts to the present ones.
 OLDER = ("prs3-robustness/2", "prs3-gain-sweep/1")
 

@@ -46,7 +46,8 @@ def _load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-@pytest.mark.parametrize("path", PROTOCOLS + [RESULTS / "gain_sweep" / "gain_sweep.json"],
+@pytest.mark.parametrize("path", PROTOCOLS + [RESULTS / "gain_sweep" / "gain_sweep.json",
+                                              RESULTS / "agents.json"],
                          ids=lambda p: p.parent.name + "/" + p.name)
 def test_committed_results_validate_and_name_si_units(path):
     doc = _load(path)
