@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -69,13 +69,19 @@ def markdown_table(results: Iterable[EpisodeResult], task: str) -> str:
     return "\n".join(lines)
 
 
-def plot_joint_responses(results: Sequence[EpisodeResult], task: str, path: Path) -> Path:
+def plot_joint_responses(results: Sequence[EpisodeResult], task: str, path: Path,
+                         title: str | None = None,
+                         labels: Mapping[str, str] | None = None) -> Path:
     """Per slider (the paper's q1, q6, q8) and controller, as Figs. 8-9: the measured
     position against the reference [m], under it the error ``q - q_d`` [mm] and the command
-    [V]; PNG at ``path``, PDF and SVG beside it (:func:`prs3_env.figures.save`)."""
+    [V]; PNG at ``path``, PDF and SVG beside it (:func:`prs3_env.figures.save`). ``title``:
+    the figure's (default the task's name); ``labels``: the legend's names of the policies
+    (default their own)."""
     from prs3_env import figures
 
-    chosen = [(r.policy, r.trace) for r in results if r.task == task and r.trace is not None]
+    names = labels or {}
+    chosen = [(names.get(r.policy, r.policy), r.trace) for r in results
+              if r.task == task and r.trace is not None]
     ref = chosen[0][1]
     with figures.style():
         fig, axes = figures.subplots(3, 3, figsize=(13, 8), sharex=True,
@@ -89,11 +95,11 @@ def plot_joint_responses(results: Sequence[EpisodeResult], task: str, path: Path
                 axes[2, i].plot(trace.t, trace.volts[:, i], lw=0.8)
             axes[0, i].set_title(f"slider {('q1', 'q6', 'q8')[i]}")
             axes[2, i].set_xlabel("time [s]")
-        axes[0, 0].set_ylabel("position [m]")
+        axes[0, 0].set_ylabel("slider position [m]")
         axes[1, 0].set_ylabel("error q - q_d [mm]")
         axes[2, 0].set_ylabel("command [V]")
         figures.legend_right(axes[0, 2])
-        fig.suptitle(task)
+        fig.suptitle(task if title is None else title)
         return figures.save(fig, path)
 
 

@@ -20,30 +20,13 @@ from prs3_env import figures
 
 def plot_joints(results: list[EpisodeResult], path: Path, title: str) -> Path:
     """Figs. 8 and 9: per slider and law, the position against the reference [m], under it
-    the error ``q - q_d`` [mm] and the control action [V], against time."""
-    ref = results[0].trace
-    assert ref is not None  # the paper's episodes keep their traces
-    with figures.style():
-        fig, axes = figures.subplots(3, 3, figsize=(13, 8), sharex=True,
-                                     gridspec_kw={"height_ratios": [2, 1, 1]})
-        for i in range(3):
-            figures.reference_line(axes[0, i], ref.t, ref.q_ref[:, i])
-            for r in results:
-                tr = r.trace
-                assert tr is not None
-                line, = axes[0, i].plot(tr.t, tr.q_measured[:, i], lw=1.0,
-                                        label=LABELS.get(r.policy, r.policy))
-                axes[1, i].plot(tr.t, 1e3 * (tr.q_measured[:, i] - tr.q_ref[:, i]),
-                                color=line.get_color(), lw=0.8)
-                axes[2, i].plot(tr.t, tr.volts[:, i], color=line.get_color(), lw=0.8)
-            axes[0, i].set_title(("q1", "q6", "q8")[i])
-            axes[2, i].set_xlabel("time [s]")
-        axes[0, 0].set_ylabel("slider position [m]")
-        axes[1, 0].set_ylabel("error q - q_d [mm]")
-        axes[2, 0].set_ylabel("control action [V]")
-        figures.legend_right(axes[0, 2])
-        fig.suptitle(title)
-        return figures.save(fig, path)
+    the error ``q - q_d`` [mm] and the control action [V], against time (the harness's
+    joint-response figure, :func:`experiments.outputs.plot_joint_responses`, with the paper's
+    names of the laws)."""
+    from experiments.outputs import plot_joint_responses
+
+    assert results and results[0].trace is not None  # the paper's episodes keep their traces
+    return plot_joint_responses(results, results[0].task, path, title=title, labels=LABELS)
 
 
 def plot_task(result: EpisodeResult, path: Path) -> Path:

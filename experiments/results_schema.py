@@ -21,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -86,21 +86,31 @@ def validate(doc: Any) -> str:
     return name
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m experiments.results_schema",
-        description="Validate results documents against the JSON Schema each names "
-                    "(exit 2 naming the first field that does not fit).")
+def files_command(prog: str, description: str, argv: Sequence[str] | None,
+                  convert: Callable[[Path, Any], Any] | None = None) -> int:
+    """A command over results files: each is read, passed through ``convert(path, doc)``
+    (none: as it is) and validated, one line each; exit 2 when any file failed (its line on
+    stderr names why)."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("files", nargs="+", type=Path)
     args = parser.parse_args(argv)
     status = 0
     for path in args.files:
         try:
-            print(f"{path}: {validate(json.loads(path.read_text()))}, valid")
+            doc = json.loads(path.read_text())
+            if convert is not None:
+                doc = convert(path, doc)
+            print(f"{path}: {validate(doc)}, valid")
         except (OSError, json.JSONDecodeError, SchemaError) as exc:
             print(f"{path}: {exc}", file=sys.stderr)
             status = 2
     return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return files_command("python -m experiments.results_schema",
+                         "Validate results documents against the JSON Schema each names "
+                         "(exit 2 naming the first field that does not fit).", argv)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,8 @@ from them, as a run of this version would (the pages stay the same)::
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,7 +22,7 @@ from experiments.results_schema import (
     OLDER,
     ROBUSTNESS,
     SchemaError,
-    validate,
+    files_command,
 )
 
 
@@ -85,25 +83,19 @@ def upgrade(doc: dict[str, Any]) -> dict[str, Any]:
     return _UPGRADES[name](doc)
 
 
+def _upgrade_file(path: Path, doc: dict[str, Any]) -> dict[str, Any]:
+    """The file's document upgraded, the file rewritten when it changed."""
+    new = upgrade(doc)
+    if new is not doc:
+        path.write_text(json.dumps(new, indent=1) + "\n")
+    return new
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m experiments.upgrade_results",
-        description="Upgrade results documents of an earlier schema version to the present "
-                    "one (each file rewritten), then validate them.")
-    parser.add_argument("files", nargs="+", type=Path)
-    args = parser.parse_args(argv)
-    status = 0
-    for path in args.files:
-        try:
-            doc = json.loads(path.read_text())
-            new = upgrade(doc)
-            if new is not doc:
-                path.write_text(json.dumps(new, indent=1) + "\n")
-            print(f"{path}: {validate(new)}, valid")
-        except (OSError, json.JSONDecodeError, SchemaError) as exc:
-            print(f"{path}: {exc}", file=sys.stderr)
-            status = 2
-    return status
+    return files_command("python -m experiments.upgrade_results",
+                         "Upgrade results documents of an earlier schema version to the "
+                         "present one (each file rewritten), then validate them.", argv,
+                         _upgrade_file)
 
 
 if __name__ == "__main__":
