@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.results_schema import ROBUSTNESS, SchemaError
+from experiments.results_schema import ROBUSTNESS, require
 from experiments.statistics import (
     INTERVAL_LEGEND,
     Spread,
@@ -473,7 +473,7 @@ def _box_plot(doc: dict[str, Any], path: Path) -> Path:
     fig.suptitle("The robustness protocol per reference: blue tuned gains, orange the common "
                  f"(w = {doc['common_gains']['omega']:.2f} rad/s, zeta = "
                  f"{doc['common_gains']['zeta']:g})")
-    return Path(figures.save(fig, path))
+    return figures.save(fig, path)
 
 
 # --- page ----------------------------------------------------------------------------------
@@ -481,9 +481,9 @@ def _box_plot(doc: dict[str, Any], path: Path) -> Path:
 def page(doc: dict[str, Any], png_name: str = "robustness.png",
          rows: list[Summary] | None = None, norms: list[Normalised] | None = None) -> str:
     """The markdown page of a comparison document (schema
-    :data:`~experiments.results_schema.ROBUSTNESS`; :class:`~experiments.results_schema.
-    SchemaError` for another, an older one with how to upgrade it)."""
-    check_schema(doc)
+    :data:`~experiments.results_schema.ROBUSTNESS`; another is refused by
+    :func:`~experiments.results_schema.require`, an older one with how to upgrade it)."""
+    require(doc, ROBUSTNESS)
     common = doc["common_gains"]
     rows = summaries(doc) if rows is None else rows
     norms = normalised(doc) if norms is None else norms
@@ -518,18 +518,6 @@ def page(doc: dict[str, Any], png_name: str = "robustness.png",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |", cond_rows, "",
         "References: " + ", ".join(f"`{r['name']}` ({r['family']})" for r in doc["references"])
         + ".", ""])
-
-
-def check_schema(doc: dict[str, Any]) -> None:
-    """:class:`~experiments.results_schema.SchemaError` unless ``doc`` is a comparison
-    document of the present version."""
-    name = doc.get("schema")
-    if name != ROBUSTNESS:
-        hint = (" (an older version: python -m experiments.upgrade_results FILE converts "
-                "it)" if isinstance(name, str) and name.startswith("prs3-robustness/")
-                else "")
-        raise SchemaError(f"a comparison document has schema {ROBUSTNESS!r}, this one "
-                          f"{name!r}{hint}")
 
 
 def document_summaries(doc: dict[str, Any]) -> dict[str, Any]:

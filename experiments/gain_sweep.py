@@ -41,6 +41,7 @@ from experiments.statistics import (
     verdict,
 )
 from experiments.tuning import OMEGA_GRID, GainCandidate
+from prs3_env import figures
 
 
 def run(conditions: int = 8, random_references: int = 1, omegas: tuple[float, ...] = OMEGA_GRID,
@@ -181,8 +182,6 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
     """Median error against w per law, one panel per reference, with the 95 % intervals as
     bars; open markers where the drives saturate, crosses where an episode failed; the tuned
     w of each law as a star (:mod:`prs3_env.figures`: PNG, PDF and SVG)."""
-    from prs3_env import figures
-
     with figures.style():
         fig, axes = figures.subplots(1, len(doc["references"]),
                                      figsize=(6.5 * len(doc["references"]), 6.0), squeeze=False)
@@ -191,8 +190,6 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
 
 
 def _draw_sweep(axes: Any, doc: dict[str, Any]) -> None:
-    from prs3_env import figures
-
     refs, omegas = doc["references"], np.array(doc["omegas"])
     for ax, ref in zip(axes, refs, strict=True):
         for k, law in enumerate(doc["laws"]):

@@ -72,7 +72,6 @@ from experiments.comparison_report import seed_of
 from experiments.harness import EpisodeResult, Task, Trace, metrics, trace_of, trace_row
 from prs3_env import figures
 from prs3_env.envs.base import PRS3BaseEnv
-from prs3_env.figures import OKABE_ITO
 
 #: The JSON document's format (the benchmark of issue 23; the earlier file had none).
 FORMAT = 2
@@ -107,14 +106,14 @@ TD3_EXPLORATION_STD = 0.1
 #: warm-up sets 10,000 with the noise above; stable-baselines3's default is 100.
 RL_ZOO_TD3_LEARNING_STARTS = 10_000
 ALGORITHMS = {
-    "ppo": Algorithm("PPO", "PPO", 200_000, OKABE_ITO["blue"]),
-    "sac": Algorithm("SAC", "SAC", 100_000, OKABE_ITO["orange"]),
-    "td3": Algorithm("TD3", "TD3", 100_000, OKABE_ITO["green"]),
+    "ppo": Algorithm("PPO", "PPO", 200_000, figures.OKABE_ITO["blue"]),
+    "sac": Algorithm("SAC", "SAC", 100_000, figures.OKABE_ITO["orange"]),
+    "td3": Algorithm("TD3", "TD3", 100_000, figures.OKABE_ITO["green"]),
     "td3_noise": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}) exploration", 100_000,
-                           OKABE_ITO["purple"], TD3_EXPLORATION_STD),
+                           figures.OKABE_ITO["purple"], TD3_EXPLORATION_STD),
     "td3_zoo": Algorithm("TD3", f"TD3 + N(0, {TD3_EXPLORATION_STD}), "
                          f"{RL_ZOO_TD3_LEARNING_STARTS // 1000}k random steps first (RL Zoo)",
-                         100_000, OKABE_ITO["sky_blue"], TD3_EXPLORATION_STD,
+                         100_000, figures.OKABE_ITO["sky_blue"], TD3_EXPLORATION_STD,
                          RL_ZOO_TD3_LEARNING_STARTS),
 }
 ALGOS = tuple(ALGORITHMS)
@@ -691,8 +690,6 @@ def plot(doc: dict[str, Any], path: Path) -> Path:
     median over seeds, a min-max band and thin per-seed lines (a cross: an evaluation with a
     failure); the goal dashed; a = 0 and Paden-Panja as horizontal lines; the legend under
     each panel (:mod:`prs3_env.figures`: PNG, PDF and SVG)."""
-    from prs3_env import figures
-
     summary = summarize(doc)
     with figures.style():
         fig, axes = figures.subplots(1, len(summary), figsize=(6.4 * len(summary), 6.6),

@@ -13,6 +13,7 @@ from typing import Any
 
 from experiments.harness import EpisodeResult, Task
 from experiments.results_schema import EPISODES
+from experiments.statistics import to_json
 
 
 def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
@@ -36,10 +37,11 @@ def table_rows(results: Iterable[EpisodeResult]) -> list[dict[str, Any]]:
 
 
 def _finite_or_inf(value: Any) -> Any:
-    """A metric for JSON: infinity as ``"inf"`` (a step never settled), lists element-wise."""
+    """A metric for JSON: a float as :func:`~experiments.statistics.to_json` writes it
+    (infinity, a step never settled, as ``"inf"``), lists element-wise, the rest as it is."""
     if isinstance(value, list):
         return [_finite_or_inf(v) for v in value]
-    return "inf" if isinstance(value, float) and value == math.inf else value
+    return to_json(value) if isinstance(value, float) else value
 
 
 def episodes_document(results: Iterable[EpisodeResult]) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from prs3_env import figures
 
 def plot_joints(results: list[EpisodeResult], path: Path, title: str) -> Path:
     """Figs. 8 and 9: per slider and law, the position against the reference [m], under it
-    the error ``q - q_d`` [mm] and the control action [V], against time (the harness's
+    the error ``q - q_d`` [mm] and the command [V], against time (the harness's
     joint-response figure, :func:`experiments.outputs.plot_joint_responses`, with the paper's
     names of the laws)."""
     from experiments.outputs import plot_joint_responses

@@ -55,6 +55,20 @@ def load_schema(name: str) -> dict[str, Any]:
     return dict(json.loads(text))
 
 
+def require(doc: Any, name: str) -> None:
+    """:class:`SchemaError` unless ``doc`` names the schema ``name`` (a reader's check, with
+    no JSON Schema needed); an older version's message says how to upgrade it."""
+    found = doc.get("schema") if isinstance(doc, dict) else None
+    if found != name:
+        raise SchemaError(f"expected a {name!r} document, got schema {found!r}"
+                          + _older_hint(found))
+
+
+def _older_hint(name: Any) -> str:
+    return (": an older version, upgrade the file with python -m experiments.upgrade_results "
+            "FILE" if name in OLDER else "")
+
+
 def validate(doc: Any) -> str:
     """Check ``doc`` against the JSON Schema its ``"schema"`` field names; returns that name.
     :class:`SchemaError` naming the first offending field (its path in the document) and what
@@ -69,11 +83,9 @@ def validate(doc: Any) -> str:
     if not isinstance(name, str):
         raise SchemaError("the document has no \"schema\" field naming its schema and "
                           f"version (this kit writes {', '.join(CURRENT)})")
-    if name not in CURRENT:
-        if name in OLDER:
-            raise SchemaError(f"schema {name!r} is an older version: upgrade the file with "
-                              "python -m experiments.upgrade_results FILE")
-        schema_file(name)  # raises, naming the schemas this kit writes
+    if name in OLDER:
+        raise SchemaError(f"schema {name!r}" + _older_hint(name))
+    schema_file(name)  # raises for a schema this kit does not write, naming those it does
     registry: Registry = Registry().with_resources(
         (schema_file(other), Resource.from_contents(load_schema(other))) for other in CURRENT)
     validator = Draft202012Validator(load_schema(name), registry=registry)

@@ -5,8 +5,8 @@ and margins.
 ``eval`` set (:mod:`experiments.protocol`); ``prs3 compare`` runs every law twice, at its tuned
 gains and at the common (w, zeta) of :func:`common_gains` (:func:`common_gain_policies`).
 :func:`delay_margin` and :func:`model_margin` measure on the nominal condition how much loop
-delay and how much model error each law stands. :func:`report` writes the episodes and margins
-as JSON (:func:`document`) and, computed from that document alone
+delay and how much model error each law stands. :func:`write_report` writes the episodes and
+margins as JSON (:func:`document`, with its summaries) and, computed from that document alone
 (:mod:`experiments.comparison_report`), the markdown page with its per-reference summaries,
 its per-episode ratios, its findings, and box plots with every episode drawn.
 """
@@ -28,8 +28,6 @@ from experiments.comparison_report import (
     COMMON,
     REFERENCE_LAW,
     TUNED,
-    Normalised,
-    Summary,
     box_plot,
     normalised,
     page,
@@ -48,6 +46,7 @@ from experiments.protocol import (
     tasks,
 )
 from experiments.results_schema import ROBUSTNESS as ROBUSTNESS_SCHEMA
+from experiments.statistics import to_json
 from experiments.tuning import GainCandidate
 from prs3_env.references import periods_in
 from prs3_env.references.presets import fig7_tracking
@@ -139,10 +138,6 @@ def common_gain_policies(laws: Sequence[str], gains: GainSet = "tuned") -> list[
     return [CommonGains(law, omega, zeta) for law in laws]
 
 
-def _json_value(v: float) -> float | str:
-    return "inf" if v == math.inf else float(v)
-
-
 def episode_record(r: EpisodeResult, refs: Sequence[NamedReference],
                    agents: Sequence[str]) -> dict[str, Any]:
     """One episode as the comparison's JSON stores it: policy, gain set (``tuned``,
@@ -157,8 +152,8 @@ def episode_record(r: EpisodeResult, refs: Sequence[NamedReference],
     heave = math.inf if m["failure"] else m["heave_rms_m"]
     return {"policy": policy, "gains": gains, "condition": condition, "reference": reference,
             "family": family_of(r.task, refs), "failure": m["failure"],
-            "rms_joint_m": _json_value(_rms_joint(r)), "heave_rms_m": _json_value(heave),
-            "tilt_rms_rad": _json_value(_tilt_rad(r)), "effort_rms_v": m["effort_rms_v"],
+            "rms_joint_m": to_json(_rms_joint(r)), "heave_rms_m": to_json(heave),
+            "tilt_rms_rad": to_json(_tilt_rad(r)), "effort_rms_v": m["effort_rms_v"],
             "effort_change_rms_v": m["effort_change_rms_v"],
             "saturation_fraction": m["saturation_fraction"]}
 
@@ -294,17 +289,9 @@ def document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
              refs: Sequence[NamedReference], delays: dict[str, float],
              models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
              gains: GainSet = "tuned") -> dict[str, Any]:
-    """The comparison's JSON document: every episode, the margins, the gain sets (the laws
-    ran at ``gains``: a set's name or a gain file); the page and its summaries are computed
-    from it (:mod:`experiments.comparison_report`)."""
-    return _document(results, conditions, refs, delays, models, agents, gains)[0]
-
-
-def _document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
-             refs: Sequence[NamedReference], delays: dict[str, float],
-             models: dict[str, tuple[float, float]], agents: Sequence[str] = ("rl_agent",),
-             gains: GainSet = "tuned") -> tuple[dict[str, Any], list[Summary], list[Normalised]]:
-    """The document (:func:`document`), its summaries and its normalised summaries."""
+    """The comparison's JSON document before its summaries: every episode, the margins, the
+    gain sets (the laws ran at ``gains``: a set's name or a gain file); the summaries, the page
+    and its findings are computed from it (:mod:`experiments.comparison_report`)."""
     from baselines.gains import gain_provenance
     from baselines.registry import NAMES
 
@@ -324,9 +311,7 @@ def _document(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
         "conditions": [c.describe() for c in conditions],
         "references": [{"name": r.name, "family": r.family} for r in refs],
         "episodes": [episode_record(r, refs, agents) for r in results]}
-    rows, norms = summaries(doc), normalised(doc)
-    doc.update(summaries_json(rows, norms))
-    return doc, rows, norms
+    return doc
 
 
 @dataclass(frozen=True)
@@ -348,7 +333,9 @@ def write_report(results: Sequence[EpisodeResult], conditions: Sequence[Conditio
     JSON, the page and the printed tables alike."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    doc, rows, norms = _document(results, conditions, refs, delays, models, agents, gains)
+    doc = document(results, conditions, refs, delays, models, agents, gains)
+    rows, norms = summaries(doc), normalised(doc)
+    doc.update(summaries_json(rows, norms))
     js = out / "robustness.json"
     js.write_text(json.dumps(doc, indent=1) + "\n")
     png = box_plot(doc, out / "robustness.png")
@@ -356,11 +343,3 @@ def write_report(results: Sequence[EpisodeResult], conditions: Sequence[Conditio
     md.write_text(page(doc, png.name, rows, norms))
     return Report({"markdown": md, "json": js, "plot": png}, tables(doc, rows, norms))
 
-
-def report(results: Sequence[EpisodeResult], conditions: Sequence[Condition],
-           refs: Sequence[NamedReference], delays: dict[str, float],
-           models: dict[str, tuple[float, float]], out_dir: str | Path,
-           agents: Sequence[str] = ("rl_agent",), gains: GainSet = "tuned") -> dict[str, Path]:
-    """:func:`write_report`'s paths."""
-    return write_report(results, conditions, refs, delays, models, out_dir, agents,
-                        gains).paths

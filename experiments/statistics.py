@@ -75,11 +75,11 @@ class Interval:
     level: float = LEVEL
 
     def to_dict(self) -> dict:
-        return {"low": _json(self.low), "high": _json(self.high), "method": self.method,
+        return {"low": to_json(self.low), "high": to_json(self.high), "method": self.method,
                 "level": self.level}
 
 
-def _json(v: float) -> float | str:
+def to_json(v: float) -> float | str:
     """A float for JSON; infinity as the string ``"inf"`` (JSON has no infinity)."""
     return "inf" if v == math.inf else float(v)
 
@@ -148,9 +148,9 @@ class Spread:
                 f"{fmt(ci.high, scale, digits)}]{mark}")
 
     def to_dict(self) -> dict:
-        return {"median": _json(self.median), "median_ci95": self.median_ci.to_dict(),
-                "p90": _json(self.p90), "p90_ci95": self.p90_ci.to_dict(),
-                "worst": _json(self.worst), "n": self.n, "failures": self.failures}
+        return {"median": to_json(self.median), "median_ci95": self.median_ci.to_dict(),
+                "p90": to_json(self.p90), "p90_ci95": self.p90_ci.to_dict(),
+                "worst": to_json(self.worst), "n": self.n, "failures": self.failures}
 
 
 #: The legend of :meth:`Spread.text`'s marks, for the pages.

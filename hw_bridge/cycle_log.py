@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hw_bridge.log_writer import NUMBERS, FileFault, RowWriter, open_log_file
+from prs3_env import figures
 from prs3_env.robot.params import RobotParams
 from prs3_env.robot.run_log import RunLog
 
@@ -225,8 +226,6 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
     and the applied voltages, against time; the policy's cycles (mode ``run``) shaded, the rise
     and the stop on either side of them (:mod:`prs3_env.figures`: PDF and SVG beside the
     PNG)."""
-    from prs3_env import figures
-
     with open(csv_path) as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
@@ -242,8 +241,6 @@ def plot_run(csv_path: str | Path, png_path: str | Path | None = None) -> Path:
 
 
 def _draw_run(axes: Any, rows: list[dict[str, str]], t: np.ndarray, run: np.ndarray) -> None:
-    from prs3_env import figures
-
     for i in range(3):
         q = np.array([float(r[f"q{i}"]) for r in rows])
         ref = np.array([float(r[f"q_ref{i}"]) for r in rows])

@@ -485,8 +485,9 @@ class _Run:
             elif read_fault and self.stop is not None and self.stop.kind == CONTROLLED:
                 self._switch_to_sensing(read_fault, q, qd_good)
             volts, desired, ref, spent, phase = self.command(q, pose, qd_good)
-            if not phase.startswith(self._announced or "-"):  # this cycle's phase, as logged
-                self._announce_mode(phase.split(":")[0], t)
+            mode = phase.partition(":")[0]  # this cycle's mode, as the log records it
+            if mode != self._announced:
+                self._announce_mode(mode, t)
             out = np.zeros(3) if self.dry_run else volts
             codes = backend.write(out)
             self.write_late.append(backend.elapsed() - (schedule + self.cycle * dt))
@@ -498,7 +499,7 @@ class _Run:
             self.logger.add([self.cycle, t, *counts.tolist(), *np.asarray(codes).tolist(),
                              *q.tolist(), *qd_log.tolist(), *ref.tolist(), *desired.tolist(),
                              *self.applied.tolist(), wake_late, self.write_late[-1], spent,
-                             phase.split(":")[0], phase], counts, np.asarray(codes),
+                             mode, phase], counts, np.asarray(codes),
                             backend.dac_delay())
             if self.mode == "stop":
                 self.stop_rows.append((t, q.copy()))

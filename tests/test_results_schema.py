@@ -83,7 +83,8 @@ def _as_version_2(doc: dict) -> dict:
 def test_an_older_robustness_document_upgrades_to_the_same_page():
     doc = _load(PROTOCOLS[0])
     old = _as_version_2(doc)
-    with pytest.raises(SchemaError, match="older version: upgrade the file with"):
+    with pytest.raises(SchemaError, match="an older version, upgrade the file with python -m "
+                       "experiments.upgrade_results"):
         validate(old)
     with pytest.raises(SchemaError, match="python -m experiments.upgrade_results FILE"):
         comparison_report.page(old)

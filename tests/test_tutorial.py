@@ -51,3 +51,6 @@ def test_the_tutorial_runs_from_an_empty_folder(tmp_path, monkeypatch, capsys):
         assert (tmp_path / "results/tutorial" / name).exists(), name
     assert (tmp_path / "results/tutorial/rehearsal.png").stat().st_size > 30_000
     assert "landed on the lower stops" in out and "plot: results/tutorial/rehearsal.png" in out
+    # the rehearsal told of its phases as the loop entered them
+    assert "prs3 deploy: run: the policy along the reference" in out
+    assert "prs3 deploy: landing: controlled stop" in out

@@ -274,3 +274,27 @@ def test_point_to_point_transition_is_checked_alike_single_and_batched():
                 build(bad)
     ref = random_set_points(params, np.random.default_rng(0), 0.5)
     assert ref.transition == 0.5 and ref.hold == pytest.approx(1.5)
+
+
+def test_a_longer_reference_after_steps_is_stepped_on_its_own_rows():
+    """The step's compiled entry point is bound to the batch's arrays: a reset to a longer
+    reference grows the reference tables after steps were taken, and the steps after it read
+    the new tables (the environment steps as a fresh one reset to that reference does)."""
+    from prs3_env.references import HeaveSine
+    from prs3_env.robot.params import RobotParams
+
+    home = RobotParams.default().home_pose
+    short = HeaveSine(amplitude=0.005, period=1.0, duration=0.5, center=home)
+    long = HeaveSine(amplitude=0.01, period=2.0, duration=8.0, center=home)
+    env = gym.make("PRS3-TrackNormalized-v0")   # a = 0: the gravity hold
+    fresh = gym.make("PRS3-TrackNormalized-v0")
+    env.reset(seed=0, options={"reference": short})
+    for _ in range(20):
+        env.step(np.zeros(3, dtype=np.float32))
+    got = [env.reset(seed=1, options={"reference": long})[0]]
+    want = [fresh.reset(seed=1, options={"reference": long})[0]]
+    for k in range(300):
+        a = np.full(3, 0.1 * np.sin(0.05 * k), dtype=np.float32)
+        got.append(env.step(a)[0])
+        want.append(fresh.step(a)[0])
+    np.testing.assert_array_equal(np.array(got), np.array(want))

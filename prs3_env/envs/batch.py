@@ -240,9 +240,10 @@ class EnvBatch:
                                  self.obs_state, self.ref_scaled, self.ref_raw, self.true,
                                  self.obs, self.out)
 
-    def _compiled(self, function: Any) -> tuple[Callable[..., None], Any]:
-        """``function``'s compiled entry point for this batch's arrays, and those arrays
-        (:meth:`arrays`, made again after the tables change: :meth:`_forget_arrays`).
+    def _compiled(self, function: Any, *tail: Any) -> tuple[Callable[..., None], Any]:
+        """``function``'s compiled entry point for a call ``(lo, hi, arrays, *tail)`` on this
+        batch's arrays, and those arrays (:meth:`arrays`, made again after the tables change:
+        :meth:`_forget_arrays`).
 
         numba finds the types of a call's arguments on every call; for a named tuple of
         arrays it does so in Python, about 8 us a call (measured: 12 us against the 4 us of
@@ -253,8 +254,7 @@ class EnvBatch:
             self._step_arrays, self._entries = self.arrays(), {}
         entry = self._entries.get(function)
         if entry is None:
-            args = (0, 0, self._step_arrays) + (
-                (self._action_map,) if function is not kernel.measure_rows else ())
+            args = (0, 0, self._step_arrays, *tail)
             entry = function.compile(tuple(function.typeof_pyval(x) for x in args))
             self._entries[function] = entry
         return entry, self._step_arrays
@@ -471,7 +471,7 @@ class EnvBatch:
             self._write_reference(i)
         self.out[:, _ACTION] = actions
         if self._noisy:
-            physics, arrays = self._compiled(kernel.physics_rows)
+            physics, arrays = self._compiled(kernel.physics_rows, self._action_map)
             self._run(physics, arrays, self._action_map)
             res = self.params.encoder_resolution
             for i in self._noisy:  # the encoders are read only after a period that held
@@ -481,7 +481,7 @@ class EnvBatch:
             measure, arrays = self._compiled(kernel.measure_rows)
             self._run(measure, arrays)
         else:
-            step, arrays = self._compiled(kernel.step_rows)
+            step, arrays = self._compiled(kernel.step_rows, self._action_map)
             self._run(step, arrays, self._action_map)
         failures = self.failures
         for i in np.flatnonzero(ints[:, INT.failure] * ints[:, INT.active]).tolist():
@@ -507,7 +507,7 @@ class EnvBatch:
         if self._noisy:
             self.step(out[:, _ACTION].copy())
             return
-        step, arrays = self._compiled(kernel.step_rows)
+        step, arrays = self._compiled(kernel.step_rows, self._action_map)
         step(0, 1, arrays, self._action_map)
         self.failures[0] = self._failure_message(0) if ints[0, INT.failure] else ""
 
