@@ -93,6 +93,7 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         lambda i: model.inverse_dynamics(qs[:m], qd[:m], qd[:m]), 1, repeats) / m
     res.update(controller_benchmark())
     res["sensing_stop_plan_ms"] = sensing_stop_benchmark()
+    res["bridge_cycle_ms"] = bridge_cycle_benchmark()
     iters = [kinematics.forward_solve(params, q).iterations for q in qs[:200]]
     res["forward_cold_iterations_mean"] = float(np.mean(iters))
     worst = float(np.max(np.abs(kinematics.forward(params, qs) - poses)))
@@ -128,6 +129,7 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         "kinematics": res,
         "targets_us": TARGETS_US,
         "plant": plant_figures,
+        "helpers": helper_start_benchmark(max(repeats // 2, 1)),
         "speed": run_speed_benchmark(steps=env_steps, rounds=repeats, threads=threads)
         if env_steps else None,
         "imports": import_benchmark(repeats=max(repeats // 2, 1)),
@@ -236,6 +238,59 @@ def sensing_stop_benchmark(repeats: int = 20) -> float:
     return 1e3 * _median_time(lambda: SensingStop(model, config, q, np.zeros(3), hold), repeats)
 
 
+def bridge_cycle_benchmark(runs: int = 3) -> float:
+    """Median wall time [ms] of one cycle of the bridge's loop on the emulated cards in this
+    process: the kill sweep's run without a kill (Paden-Panja, a rise, 1 s of tracking and the
+    landing: 830 cycles of the loop, its checks, predictions, log and the plant's period)."""
+    from experiments.kill_sweep import schedule
+
+    schedule()  # the kernels' first calls
+    times, cycles = [], 0
+    for _ in range(runs):
+        start = time.perf_counter()
+        cycles = len(schedule())
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times) / cycles
+
+
+_HELPER_STARTS = """
+import json, os, statistics, sys, time
+from hw_bridge.card_server import EmulatorSpec, start_card_server, stop_card_server
+from hw_bridge.motion import rest_pose
+from prs3_env.robot.params import RobotParams
+
+def main():
+    p = RobotParams.default()
+    spec = EmulatorSpec(p.to_toml_string(), tuple(float(x) for x in rest_pose(p)), {})
+    times = []
+    for _ in range(int(sys.argv[1]) + 1):
+        start = time.perf_counter()
+        process, address = start_card_server(spec)
+        times.append(time.perf_counter() - start)
+        stop_card_server(process, address)
+    print(json.dumps({"first_s": times[0], "next_s": statistics.median(times[1:])}))
+
+if __name__ == "__main__":
+    main()
+"""
+
+
+def helper_start_benchmark(repeats: int = 3) -> dict[str, dict[str, float]]:
+    """Wall time [s] from starting one of the bridge's helper processes (a card server) to its
+    being ready, in a fresh interpreter, by each start method (:mod:`hw_bridge.processes`):
+    the first helper (with the fork server: its own start and preload) and the median of the
+    ``repeats`` after it."""
+    from hw_bridge.processes import START_VARIABLE
+
+    out = {}
+    for method in ("spawn", "forkserver"):
+        res = subprocess.run([sys.executable, "-c", _HELPER_STARTS, str(repeats)],
+                             capture_output=True, text=True, check=True,
+                             env={**os.environ, START_VARIABLE: method})
+        out[method] = json.loads(res.stdout.strip().splitlines()[-1])
+    return out
+
+
 def format_report(report: dict) -> str:
     k = report["kinematics"]
     lines = [
@@ -262,6 +317,10 @@ def format_report(report: dict) -> str:
         "the bridge, milliseconds:",
         f"  a sensing stop's plan (inside the period of the fault)"
         f" {k['sensing_stop_plan_ms']:6.2f}",
+        f"  one cycle of the loop on the emulated cards (a 10 ms period)"
+        f" {k['bridge_cycle_ms']:6.2f}",
+        *(f"  a helper process ready, {method:10s}: first {fig['first_s'] * 1e3:7.0f}, "
+          f"next {fig['next_s'] * 1e3:6.0f}" for method, fig in report["helpers"].items()),
         "plant (MuJoCo, one control period = 10 ms of simulated time per step):",
     ]
     for label, fig in report["plant"].items():

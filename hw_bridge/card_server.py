@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing as mp
 import os
 import secrets
 import signal
@@ -35,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hw_bridge.ports import JournalEntry, check_port, check_value
+from hw_bridge.processes import helper_context
 from prs3_env.robot.params import RobotParams
 
 
@@ -188,7 +188,7 @@ def start_card_server(spec: EmulatorSpec, journal_path: str | None = None,
     pcl_base = int(spec.options.get("pcl_base", 0x300))
     address = ServerAddress(os.path.join(folder, "cards.sock"), secrets.token_bytes(16),
                             pci_base, pcl_base)
-    ctx = mp.get_context("spawn")
+    ctx = helper_context()
     ready_r, ready_w = ctx.Pipe(duplex=False)
     process = ctx.Process(target=_serve, name="prs3-cards",
                           args=(spec, address, journal_path, state_path, idle_timeout, ready_w,

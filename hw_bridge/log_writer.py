@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import errno as errno_codes
 import mmap
-import multiprocessing as mp
 import os
 import signal
 import struct
@@ -33,6 +32,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import IO, Any
+
+from hw_bridge.processes import helper_context
 
 #: ring header: head (rows published), tail (rows on disk), errno of the failure (0: none),
 #: then the failure's message (UTF-8, NUL padded)
@@ -257,7 +258,7 @@ class RowWriter:
         os.close(fd)
         try:
             self.ring = RowRing(slots, ring_path)
-            ctx = mp.get_context("spawn")
+            ctx = helper_context()
             self._conn, child = ctx.Pipe(duplex=True)
             self._process = ctx.Process(target=_writer_process, name="prs3-log-writer",
                                         daemon=True, args=(child, ring_path, slots, self.path,

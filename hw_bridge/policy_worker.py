@@ -17,7 +17,6 @@ compute time [s] on the loop's clock.
 from __future__ import annotations
 
 import ctypes
-import multiprocessing as mp
 import signal
 import sys
 import time
@@ -29,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from hw_bridge.processes import helper_context
 from hw_bridge.realtime import Clock
 from prs3_env.observation import ObsLayout
 from prs3_env.policy import Policy
@@ -168,7 +168,7 @@ class ProcessRunner:
         self.clock = clock
         self.hang_timeout = hang_timeout
         self.start_timeout = start_timeout
-        ctx = mp.get_context("spawn")
+        ctx = helper_context()
         self._conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, factory, realtime),
                                    name="prs3-policy", daemon=True)

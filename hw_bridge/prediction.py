@@ -64,20 +64,31 @@ class SliderPredictor:
         #: the back-EMF per slider speed [V s/m] and the slider force per winding volt [N/V]
         self._emf = p.motor_back_emf_constant * p.screw_ratio
         self._force_per_winding_volt = p.force_per_current / p.motor_winding_resistance
+        self._bus = float(p.amplifier_bus_voltage)
+        self._q_min, self._q_max = float(p.slider_min), float(p.slider_max)
+        self._mass = self.mass.tolist()
 
     def bus_limited_speed(self, volts: ArrayLike, load: ArrayLike) -> NDArray[np.float64]:
         """The speed [m/s] (signed, along each command's push) at which the bus voltage is used
         up and the drive's force balances ``load`` [N] (gravity and friction, slider
         coordinates): ``s V_bus / (K_e r) - R load / (k_f K_e r)``; 0 where the command is 0."""
-        sign = np.sign(np.asarray(volts, dtype=float))
-        bus = self.params.amplifier_bus_voltage
-        return np.where(sign != 0.0, (sign * bus - np.asarray(load, dtype=float)
-                                      / self._force_per_winding_volt) / self._emf, 0.0)
+        v, f = _three(volts), _three(load)
+        return np.array([self._bus_speed(_sign(v[i]), f[i]) for i in range(3)])
+
+    def _bus_speed(self, sign: float, load: float) -> float:
+        """:meth:`bus_limited_speed` of one slider whose command has ``sign``."""
+        if sign == 0.0:
+            return 0.0
+        return (sign * self._bus - load / self._force_per_winding_volt) / self._emf
 
     def over(self, q: ArrayLike, qd: ArrayLike, volts: ArrayLike, gravity: ArrayLike,
              duration: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Positions [m] and velocities [m/s] ``duration`` [s] after (q, qd) with ``volts``
-        [V] held and gravity force ``gravity`` [N]."""
+        [V] held and gravity force ``gravity`` [N].
+
+        Three sliders of floats, one after the other (a few microseconds; the same arithmetic
+        in the same order as on arrays): the model's drive force and friction, then the dry
+        friction, the bus voltage and the end stops."""
         h = float(duration)
         if not (math.isfinite(h) and h >= 0.0):
             raise ValueError(f"duration must be a non-negative time [s], got {duration!r}")
@@ -85,25 +96,35 @@ class SliderPredictor:
         v0 = np.array(qd, dtype=float)
         if h == 0.0:
             return q0, v0
-        drive = self.model.volts_to_force(volts) - np.asarray(gravity, dtype=float)
-        v1 = v0 + (drive - self.model.friction(v0)) / self.mass * h
-        # dry friction holds a slider that comes to rest (or starts from rest) under a drive
-        # force below the breakaway level
-        weak = np.abs(drive) < self.breakaway
-        v1 = np.where(weak & (np.sign(v1) != np.sign(v0)), 0.0, v1)
-        # the bus voltage: a push cannot drive a slider on beyond the back-EMF's speed
-        sign = np.sign(np.asarray(volts, dtype=float))
-        limit = self.bus_limited_speed(volts, np.asarray(gravity, dtype=float)
-                                       + self.model.friction(v0))
-        v1 = np.where((sign != 0.0) & (sign * v1 > sign * limit), limit, v1)
-        q1 = q0 + 0.5 * (v0 + v1) * h
-        # the end stops hold a slider that reaches them; an estimate already beyond one stays
-        # where it is (the encoders or the stops disagree with the robot file: for the checks
-        # of the motions to see, not for the prediction to hide)
-        lo = np.minimum(self.params.slider_min, q0)
-        hi = np.maximum(self.params.slider_max, q0)
-        v1 = np.where(((q1 <= lo) & (v1 < 0.0)) | ((q1 >= hi) & (v1 > 0.0)), 0.0, v1)
-        return np.clip(q1, lo, hi), v1
+        us, g = _three(volts), _three(gravity)
+        force = self.model.volts_to_force(us).tolist()
+        friction = self.model.friction(v0).tolist()
+        qs, vs, mass = q0.tolist(), v0.tolist(), self._mass
+        q_out, v_out = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        for i in range(3):
+            drive = force[i] - g[i]
+            v = vs[i]
+            v1 = v + (drive - friction[i]) / mass[i] * h
+            # dry friction holds a slider that comes to rest (or starts from rest) under a
+            # drive force below the breakaway level
+            if abs(drive) < self.breakaway and _sign(v1) != _sign(v):
+                v1 = 0.0
+            # the bus voltage: a push cannot drive a slider on beyond the back-EMF's speed
+            sign = _sign(us[i])
+            if sign != 0.0:
+                limit = self._bus_speed(sign, g[i] + friction[i])
+                if sign * v1 > sign * limit:
+                    v1 = limit
+            q1 = qs[i] + 0.5 * (v + v1) * h
+            # the end stops hold a slider that reaches them; an estimate already beyond one
+            # stays where it is (the encoders or the stops disagree with the robot file: for
+            # the checks of the motions to see, not for the prediction to hide)
+            lo, hi = min(self._q_min, qs[i]), max(self._q_max, qs[i])
+            if (q1 <= lo and v1 < 0.0) or (q1 >= hi and v1 > 0.0):
+                v1 = 0.0
+            q_out[i] = lo if q1 < lo else (hi if q1 > hi else q1)
+            v_out[i] = v1
+        return np.array(q_out), np.array(v_out)
 
     def period_ahead(self, q: ArrayLike, qd: ArrayLike, volts: ArrayLike, gravity: ArrayLike,
                      previous: ArrayLike | None = None,
@@ -116,6 +137,17 @@ class SliderPredictor:
             return self.over(q, qd, volts, gravity, self.period)
         q1, v1 = self.over(q, qd, previous, gravity, d)
         return self.over(q1, v1, volts, gravity, self.period - d)
+
+
+def _three(x: ArrayLike) -> list[float]:
+    """Three floats: one per slider (one number: the same for each)."""
+    a = np.asarray(x, dtype=float)
+    return (a if a.shape == (3,) else np.broadcast_to(a, (3,))).tolist()
+
+
+def _sign(x: float) -> float:
+    """numpy's ``sign`` of one float: -1, 0 or +1 (NaN for NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else x)
 
 
 __all__ = ["SliderPredictor", "check_delay"]

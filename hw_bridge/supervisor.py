@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import signal
 import sys
@@ -63,6 +62,7 @@ from hw_bridge.cycle_log import CycleLog
 from hw_bridge.heartbeat import Beat, Heartbeat, heartbeat_path
 from hw_bridge.motion import MotionConfig, ServoMotion, model_for
 from hw_bridge.observer import SliderObserver
+from hw_bridge.processes import helper_context
 from hw_bridge.realtime import Clock, MonotonicClock, realtime_setup
 from hw_bridge.safety import SafetyConfig, SafetyLayer
 from hw_bridge.stopping import CONTROLLED, ControlledStop, SensingStop, largest_speed
@@ -419,7 +419,7 @@ class Supervisor:
         settings = SupervisorSettings(params.to_toml_string(), motion, safety,
                                       None if log_path is None else str(log_path), timeout, cpu,
                                       os.getpid())
-        ctx = mp.get_context("spawn")
+        ctx = helper_context()
         # a socket pair: the supervisor's end reads end of file once this process is gone,
         # however it ends, and this end once the supervisor is; the supervisor says on it that
         # it watches

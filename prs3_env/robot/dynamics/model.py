@@ -75,6 +75,8 @@ class DynamicModel:
     metadata: dict[str, Any] | None = None
     _kernel: KernelConstants | None = field(init=False, repr=False, compare=False)
     _drives: dict[str, NDArray[np.float64]] = field(init=False, repr=False, compare=False)
+    _last_gravity: tuple[bytes, NDArray[np.float64]] | None = field(init=False, repr=False,
+                                                                    compare=False)
 
     def __post_init__(self) -> None:
         values = np.array(self.values, dtype=float)  # its own copy, read-only: the caches
@@ -84,6 +86,7 @@ class DynamicModel:
         object.__setattr__(self, "values", values)
         object.__setattr__(self, "_kernel", None)
         object.__setattr__(self, "_drives", {})
+        object.__setattr__(self, "_last_gravity", None)
 
     @classmethod
     def from_params(cls, params: RobotParams) -> DynamicModel:
@@ -135,7 +138,14 @@ class DynamicModel:
         if q.ndim == 2:
             poses = [None] * len(q) if pose is None else np.asarray(pose, dtype=float)
             return np.array([self.gravity(qi, pi) for qi, pi in zip(q, poses, strict=True)])
-        return self.terms(q, np.zeros(3), pose, coriolis=False).gravity
+        # the bridge asks for G at one state several times a cycle (its checks, motions and
+        # predictions): the last one is kept, keyed by the state's bytes
+        key = q.tobytes() + (b"" if pose is None else np.asarray(pose, dtype=float).tobytes())
+        last = self._last_gravity
+        if last is None or last[0] != key:
+            last = (key, self.terms(q, np.zeros(3), pose, coriolis=False).gravity)
+            object.__setattr__(self, "_last_gravity", last)
+        return last[1].copy()
 
     def mass_matrix(self, q: ArrayLike, pose: ArrayLike | None = None) -> NDArray[np.float64]:
         """M(q) [kg] (3, 3), rotor inertia included (eqs. 14-17)."""
@@ -187,8 +197,8 @@ class DynamicModel:
     def volts_to_force(self, volts: ArrayLike) -> NDArray:
         """Slider forces [N] for amplifier commands [V] (saturation at the peak current)."""
         v = np.asarray(volts, dtype=float)
-        current = np.clip(v * self.params.amplifier_gain, -self.params.amplifier_peak_current,
-                          self.params.amplifier_peak_current)
+        peak = self.params.amplifier_peak_current
+        current = np.minimum(np.maximum(v * self.params.amplifier_gain, -peak), peak)
         return current * self.params.force_per_current
 
     # --- files -----------------------------------------------------------------------------
