@@ -17,7 +17,10 @@
    random normalised actions: what :class:`~prs3_env.observation.ObsLayout`'s scales aim at
    order one for.
 
-Writes ``docs/results/action_span.json`` (``--out`` another folder) and prints the figures.
+Writes ``docs/results/action_span.json`` (``--out`` another folder; schema
+:data:`~experiments.results_schema.ACTION_SPAN`: volts in ``_v`` keys, survival in steps, the
+spreads dimensionless as the observation stores them) and prints the figures
+(:func:`printout`).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from numpy.typing import NDArray
 
 import baselines
 from experiments.protocol import draw_conditions, references
+from experiments.results_schema import ACTION_SPAN, require
 from prs3_env.action import NormalizedAction
 from prs3_env.envs.vector import PRS3TrackVectorEnv, PRS3VectorEnv
 from prs3_env.observation import ObsLayout
@@ -133,21 +137,40 @@ def spreads(span: float, episodes: int = 8) -> dict[str, dict[str, float]]:
 
 def measure(conditions: int = 3, refs_per_family: int = 2,
             duration: float = 4.0) -> dict[str, Any]:
-    """Every figure of the module docstring, as written to ``action_span.json``."""
+    """Every figure of the module docstring, as written to ``action_span.json``: the
+    baselines' deviation from the hold (its samples and their percentiles [V]), the span [V],
+    random actions' survival per span [steps] and the fields' spreads (dimensionless)."""
     dev = baseline_deviations(conditions, refs_per_family, duration)
     pct = {f"p{p:g}": float(np.percentile(dev, p)) for p in PERCENTILES}
     span = math.ceil(pct["p99.9"] * 10.0 - 1e-9) / 10.0
-    survival = {f"{s:g}": random_survival(s) for s in (span, FORMER_SPAN)}
+    survival = [(s, random_survival(s)) for s in (span, FORMER_SPAN)]
     return {
+        "schema": ACTION_SPAN,
         "command": "python -m experiments.action_span",
-        "deviation_v": {"samples": int(dev.size), "conditions": conditions,
-                        "references_per_family": refs_per_family,
-                        "tracking_duration_s": duration, **pct},
+        "deviation": {"samples": int(dev.size), "conditions": conditions,
+                      "references_per_family": refs_per_family,
+                      "tracking_duration_s": duration, "percentiles_v": pct},
         "span_v": span,
-        "random_survival_steps": {k: {"median": float(np.median(v)), "episodes": v}
-                                  for k, v in survival.items()},
+        "random_survival": [{"span_v": s, "median_steps": float(np.median(v)),
+                             "episode_steps": v} for s, v in survival],
         "spread": spreads(span),
     }
+
+
+def printout(doc: dict[str, Any]) -> str:
+    """The figures of a :data:`~experiments.results_schema.ACTION_SPAN` document as printed
+    (volts and steps); :class:`~experiments.results_schema.SchemaError` for another."""
+    require(doc, ACTION_SPAN)
+    d = doc["deviation"]
+    lines = [f"baselines' |volts - hold| over {d['samples']} samples: "
+             + ", ".join(f"{k} {v:.3f} V" for k, v in d["percentiles_v"].items()),
+             f"span: {doc['span_v']} V"]
+    lines += [f"random actions at {r['span_v']:g} V: median survival {r['median_steps']:g} steps"
+              for r in doc["random_survival"]]
+    lines += ["| field | std, Paden-Panja | std, random actions |", "| --- | --- | --- |"]
+    lines += [f"| `{name}` | {value:.3g} | {doc['spread']['random'][name]:.3g} |"
+              for name, value in doc["spread"]["paden_panja"].items()]
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -161,16 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     doc = measure(args.conditions, args.refs)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "action_span.json").write_text(json.dumps(doc, indent=1) + "\n")
-    d = doc["deviation_v"]
-    print(f"baselines' |volts - hold| over {d['samples']} samples: "
-          + ", ".join(f"{k} {d[k]:.3f} V" for k in d if k.startswith("p")))
-    print(f"span: {doc['span_v']} V")
-    for k, v in doc["random_survival_steps"].items():
-        print(f"random actions at {k} V: median survival {v['median']:g} steps")
-    print("| field | std, Paden-Panja | std, random actions |")
-    print("| --- | --- | --- |")
-    for name, value in doc["spread"]["paden_panja"].items():
-        print(f"| `{name}` | {value:.3g} | {doc['spread']['random'][name]:.3g} |")
+    print(printout(doc))
 
 
 if __name__ == "__main__":

@@ -39,8 +39,9 @@ failed episode counts as an infinite error), its 95 % interval by a two-level bo
 (:func:`iqm_interval`), the median, and the seeds that reach the goal (under 1 mm, no
 failure). The goal is met when at least two thirds of the seeds (2 of 3) reach it.
 
-Writes ``learning_curves.json`` (every evaluation's episodes, the summaries, the settings, the
-machine, wall times, the command), ``learning_curves.md`` (the tables) and
+Writes ``learning_curves.json`` (schema :data:`~experiments.results_schema.LEARNING_CURVES`:
+every evaluation's episodes, the summaries, the settings, the machine, wall times [s], the
+command), ``learning_curves.md`` (the tables) and
 ``learning_curves.png`` (RMS error against steps, one panel per task) into ``--out``, and
 each job's own document into ``--out/jobs/`` as it ends (``--merge`` joins documents). A line
 per evaluation is printed as it happens. A benchmark, not a test: hours of CPU at the default
@@ -70,11 +71,10 @@ import scipy.stats as st
 import prs3_env  # noqa: F401  (registers the environments)
 from experiments.comparison_report import seed_of
 from experiments.harness import EpisodeResult, Task, Trace, metrics, trace_of, trace_row
+from experiments.results_schema import LEARNING_CURVES, require
 from prs3_env import figures
 from prs3_env.envs.base import PRS3BaseEnv
 
-#: The JSON document's format (the benchmark of issue 23; the earlier file had none).
-FORMAT = 2
 EVAL_SEED_BASE = 3_000_000     # held-out references: far from training and other evaluations
 GOAL_RMS = 1e-3                # m: the goal, under 1 mm RMS slider error with no failure
 GOAL_SEED_FRACTION = 2 / 3     # the goal is met when this share of the seeds reach it
@@ -558,7 +558,10 @@ def aggregate(runs: Sequence[Sequence[dict[str, Any]]], labels: Sequence[str]
 def summarize(doc: dict[str, Any]) -> dict[str, Any]:
     """Every figure of the page, from the document's runs and reference lines alone: per task,
     per run, per algorithm (with its median curve and min-max band over seeds) and per
-    reference line."""
+    reference line. :class:`~experiments.results_schema.SchemaError` unless ``doc`` is a
+    :data:`~experiments.results_schema.LEARNING_CURVES` document (an older one: how to upgrade
+    it)."""
+    require(doc, LEARNING_CURVES)
     out: dict[str, Any] = {}
     for task in doc["tasks"]:
         runs = [r for r in doc["runs"] if r["spec"]["task"] == task]
@@ -751,8 +754,8 @@ def _versions() -> dict[str, str]:
 def document(results: Sequence[dict[str, Any]], tasks: Sequence[str], command: str,
              settings: dict[str, Any], wall_time_s: float) -> dict[str, Any]:
     """The JSON document of a benchmark: runs, reference lines, settings, machine, summary."""
-    doc = {"format": FORMAT, "command": command, "settings": settings, "tasks": list(tasks),
-           "task_ids": {t: asdict(TASKS[t]) for t in tasks},
+    doc = {"schema": LEARNING_CURVES, "command": command, "settings": settings,
+           "tasks": list(tasks), "task_ids": {t: asdict(TASKS[t]) for t in tasks},
            "eval_seed_base": EVAL_SEED_BASE, "goal_rms_m": GOAL_RMS,
            "machine": {"machine": platform.machine(), "cpus": os.cpu_count(),
                        "versions": _versions()},
@@ -772,14 +775,14 @@ def merge(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     a machine shared in turn): their runs together, each reference line once, the commands
     joined by "; ", the wall times added. ``ValueError`` names the setting when their
     evaluation protocols differ, or a task's reference line when two documents measured it
-    differently (the same references must give the same numbers)."""
+    differently (the same references must give the same numbers);
+    :class:`~experiments.results_schema.SchemaError` (a ``ValueError``) a document that is not
+    of :data:`~experiments.results_schema.LEARNING_CURVES` (an older one: how to upgrade it)."""
     if not docs:
         raise ValueError("merge needs at least one benchmark document")
     first = docs[0]
     for doc in docs:
-        if doc.get("format") != FORMAT:
-            raise ValueError(f"a benchmark document of format {doc.get('format')!r}; this "
-                             f"version merges format {FORMAT}")
+        require(doc, LEARNING_CURVES)
         for setting in COMPARABLE:
             if doc["settings"].get(setting) != first["settings"].get(setting):
                 raise ValueError(f"documents evaluated differently: {setting} "

@@ -11,7 +11,9 @@ the real loop's timing, and compares with the true forces (see
   that equals its drawing comes out the same to 0.1 %, which is what the kit's earlier bundled
   model was).
 
-It writes ``docs/results/model_error.md`` and ``.json``.
+It writes ``docs/results/model_error.md`` and ``.json`` (schema
+:data:`~experiments.results_schema.MODEL_ERROR`: per model, by its identifier in
+:data:`MODELS`, its label and force errors in newtons, :func:`document`).
 """
 
 from __future__ import annotations
@@ -19,15 +21,20 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from experiments.results_schema import MODEL_ERROR, require
 from prs3_env.identification import design_excitation
 from prs3_env.identification.truth import ForceError, force_error, record_truth
 from prs3_env.robot.dynamics import DynamicModel, base_parameters
 from prs3_env.robot.params import RobotParams
 
 COMMAND = "python -m experiments.model_error"
+#: The models compared: identifier (the JSON document's key) -> label (the page's).
+MODELS = {"bundled_identified": "bundled identified model",
+          "drawing": "the drawing's model (robot file)"}
 
 
 def validation_reference(params: RobotParams):
@@ -43,13 +50,36 @@ def measure(plant: RobotParams | None = None) -> dict[str, ForceError]:
     design = RobotParams.default()
     plant = plant or RobotParams.default_as_built()
     truth = record_truth(plant, validation_reference(design))
-    return {"bundled identified model": force_error(DynamicModel.default(), truth),
-            "the drawing's model (robot file)": force_error(DynamicModel.from_params(design),
-                                                            truth)}
+    return {MODELS["bundled_identified"]: force_error(DynamicModel.default(), truth),
+            MODELS["drawing"]: force_error(DynamicModel.from_params(design), truth)}
+
+
+def document(errors: dict[str, ForceError]) -> dict[str, Any]:
+    """The JSON document of :func:`measure`'s errors (keyed by label): per model, by its
+    identifier in :data:`MODELS`, its label and figures (:meth:`ForceError.summary`: errors
+    and the true force's RMS in newtons, relative ones as fractions)."""
+    ids = {label: key for key, label in MODELS.items()}
+    unknown = sorted(set(errors) - set(ids))
+    if unknown:
+        raise ValueError(f"models {unknown} have no identifier: add them to MODELS")
+    return {"schema": MODEL_ERROR, "command": COMMAND,
+            "models": {ids[label]: {"label": label, **e.summary()}
+                       for label, e in errors.items()}}
+
+
+def table_rows(doc: dict[str, Any]) -> list[str]:
+    """The page's table rows of a :data:`~experiments.results_schema.MODEL_ERROR` document
+    (forces in N, relative errors in %); :class:`~experiments.results_schema.SchemaError` for
+    another."""
+    require(doc, MODEL_ERROR)
+    return [f"| {m['label']} | {', '.join(f'{x:.2f}' for x in m['rms_error_n'])} | "
+            f"{100 * m['relative_rms_error']:.2f} % | "
+            f"{100 * m['relative_rms_error_moving']:.2f} % | {m['max_error_n']:.1f} |"
+            for m in doc["models"].values()]
 
 
 def report(errors: dict[str, ForceError]) -> str:
-    """Markdown table of the figures."""
+    """Markdown table of the figures (its rows those of :func:`document`'s, :func:`table_rows`)."""
     any_error = next(iter(errors.values()))
     rms_force = np.sqrt(np.mean(any_error.truth.force ** 2, axis=0))
     lines = [
@@ -64,11 +94,7 @@ def report(errors: dict[str, ForceError]) -> str:
         f"{', '.join(f'{f:.1f}' for f in rms_force)} N.",
         "",
         "| model | RMS error per slider [N] | of RMS force | moving only | largest [N] |",
-        "| --- | --- | ---: | ---: | ---: |"]
-    for name, e in errors.items():
-        lines.append(f"| {name} | {', '.join(f'{x:.2f}' for x in e.rms_error)} | "
-                     f"{100 * e.relative_rms_error:.2f} % | "
-                     f"{100 * e.relative_rms_error_moving:.2f} % | {e.max_error:.1f} |")
+        "| --- | --- | ---: | ---: | ---: |", *table_rows(document(errors))]
     return "\n".join(lines) + "\n"
 
 
@@ -83,8 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "model_error.md").write_text(text)
-    (out / "model_error.json").write_text(json.dumps(
-        {name: e.summary() for name, e in errors.items()}, indent=1) + "\n")
+    (out / "model_error.json").write_text(json.dumps(document(errors), indent=1) + "\n")
     print(text)
     print(f"wrote {out / 'model_error.md'}, {out / 'model_error.json'}")
     return 0

@@ -12,10 +12,11 @@ cycles) and reads every cycle's timing from its log. The loads:
   run over and over, unpinned, as ``make test`` loads the host.
 
 Figures per run: the wake-up lateness and the DAC write's lateness against the cycle's deadline
-(median, p99, p99.9, worst, in ms), deadlines missed (a DAC write more than half a period late),
-how the run ended; what :func:`hw_bridge.realtime.check_host_timing` (the check ``prs3
-deploy --realtime`` makes before moving) measured under the same load, and the emulated cards'
-round trips (:func:`card_round_trips`). Written as JSON.
+(median, p99, p99.9, worst, in seconds; printed in ms), deadlines missed (a DAC write more than
+half a period late), how the run ended; what :func:`hw_bridge.realtime.check_host_timing` (the
+check ``prs3 deploy --realtime`` makes before moving) measured under the same load, and the
+emulated cards' round trips (:func:`card_round_trips`). Written as JSON (schema
+:data:`~experiments.results_schema.PACED_TIMING`, :func:`document`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from experiments.results_schema import PACED_TIMING, require
 
 LOADS = ("none", "busy", "tests")
 _BUSY = "import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass\n"
@@ -63,19 +66,20 @@ def stop(processes: list[subprocess.Popen]) -> None:
         proc.wait(30)
 
 
-def _stats_ms(values: np.ndarray) -> dict[str, float]:
-    v = 1e3 * values
-    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)),
-            "p99.9": float(np.percentile(v, 99.9)), "worst": float(v.max())}
+def _stats_s(values: np.ndarray) -> dict[str, float]:
+    """Median, p99, p99.9 and worst of lateness ``values`` [s], in seconds."""
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)),
+            "p99.9": float(np.percentile(values, 99.9)), "worst": float(values.max())}
 
 
 def read_log(path: str | Path, period: float) -> dict[str, Any]:
-    """Timing figures of a deploy log (its ``lateness_s`` and ``write_late_s`` columns)."""
+    """Timing figures of a deploy log (its ``lateness_s`` and ``write_late_s`` columns [s]):
+    the cycles, the wake-up's and the DAC write's lateness [s], the missed deadlines."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     wake = np.array([float(r["lateness_s"]) for r in rows])
     write = np.array([float(r["write_late_s"]) for r in rows])
-    return {"cycles": len(rows), "wake_ms": _stats_ms(wake), "write_ms": _stats_ms(write),
+    return {"cycles": len(rows), "wake_s": _stats_s(wake), "write_s": _stats_s(write),
             "missed": int(np.sum(write > 0.5 * period)),
             "missed_share": float(np.mean(write > 0.5 * period))}
 
@@ -161,11 +165,19 @@ def measure(load: str, duration: float, with_stops: bool, check_seconds: float,
             "check": check.as_dict(), "not_granted": missing, "cards": cards}
 
 
+def document(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The JSON document of the runs (:func:`measure`'s, times in seconds)."""
+    return {"schema": PACED_TIMING, "runs": runs}
+
+
 def format_result(r: dict[str, Any]) -> str:
-    if "write_ms" not in r:
+    """A run's figures as printed, times in ms (the cards' line when it measured them)."""
+    if "write_s" not in r:
         return f"{r['load']}: no log ({r['ended']})"
-    w, k, c = r["wake_ms"], r["write_ms"], r["check"]
-    return (f"{r['load']:5s} load avg {r['loadavg'][0]:.1f}-{r['loadavg'][1]:.1f}: "
+    w = {k: 1e3 * v for k, v in r["wake_s"].items()}
+    k = {key: 1e3 * v for key, v in r["write_s"].items()}
+    c = r["check"]
+    text = (f"{r['load']:5s} load avg {r['loadavg'][0]:.1f}-{r['loadavg'][1]:.1f}: "
             f"{r['cycles']} cycles; wake-up median {w['median']:.3f} p99 {w['p99']:.2f} "
             f"p99.9 {w['p99.9']:.1f} worst {w['worst']:.0f} ms; DAC write median "
             f"{k['median']:.2f} p99 {k['p99']:.2f} p99.9 {k['p99.9']:.1f} worst "
@@ -173,10 +185,20 @@ def format_result(r: dict[str, Any]) -> str:
             f"{r['ended']}\n      start-up check ({c['periods']} periods): missed "
             f"{c['missed']} ({100 * c['missed_share']:.2f} %), sample-to-write median "
             f"{1e3 * c['latency_median_s']:.3f} p99 {1e3 * c['latency_p99_s']:.2f} worst "
-            f"{1e3 * c['latency_worst_s']:.1f} ms\n      emulated cards: counter read median "
+            f"{1e3 * c['latency_worst_s']:.1f} ms")
+    if "cards" not in r:  # the runs made before the script measured them
+        return text
+    return (f"{text}\n      emulated cards: counter read median "
             f"{1e3 * r['cards']['read_median_s']:.2f} p99 {1e3 * r['cards']['read_p99_s']:.2f} "
             f"ms, DAC write median {1e3 * r['cards']['write_median_s']:.2f} p99 "
             f"{1e3 * r['cards']['write_p99_s']:.2f} ms")
+
+
+def format_document(doc: dict[str, Any]) -> str:
+    """Every run of a :data:`~experiments.results_schema.PACED_TIMING` document as printed
+    (:func:`format_result`); :class:`~experiments.results_schema.SchemaError` for another."""
+    require(doc, PACED_TIMING)
+    return "\n".join(format_result(r) for r in doc["runs"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -197,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                                args.cpu))
         print(format_result(results[-1]), flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(results, indent=1))
+    Path(args.out).write_text(json.dumps(document(results), indent=1) + "\n")
     print(f"saved to {args.out}")
     return 0
 

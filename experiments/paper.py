@@ -19,18 +19,23 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from experiments.paper_figures import draw_all
 from experiments.paper_page import render
 from experiments.paper_prose import ablation_table, findings_by_condition
 from experiments.paper_runs import AblationRow, run_all
+from experiments.results_schema import PAPER_LAB
 
 
-def _ablation_json(rows: list[AblationRow]) -> list[dict]:
-    return [{"name": r.name, "description": r.description, "table5": r.table5,
-             "table6": r.table6, "fig10_feasible_slope_ratio": r.fig10["feasible_slope_ratio"],
-             "fig10_slope_ratio": r.fig10["slope_ratio"], "failures": r.failures}
-            for r in rows]
+def _ablation_json(rows: list[AblationRow]) -> dict[str, Any]:
+    """``paper_lab.json`` (schema :data:`~experiments.results_schema.PAPER_LAB`): per condition
+    of the ablation, Tables 5 and 6 (per law, the mean and RMS slider errors [m] per slider)
+    and Fig. 10's slope ratios PID / Paden-Panja (dimensionless)."""
+    return {"schema": PAPER_LAB, "conditions": [
+        {"name": r.name, "description": r.description, "table5": r.table5, "table6": r.table6,
+         "fig10_feasible_slope_ratio": r.fig10["feasible_slope_ratio"],
+         "fig10_slope_ratio": r.fig10["slope_ratio"], "failures": r.failures} for r in rows]}
 
 
 def reproduce(out_dir: str | Path = "results/paper", workers: int | None = None,

@@ -15,6 +15,7 @@ import pytest
 
 from experiments import learning_curves as lc
 from experiments.harness import EpisodeResult
+from experiments.results_schema import LEARNING_CURVES, SchemaError, validate
 from prs3_env.references import HeaveSine
 from prs3_env.robot.params import RobotParams
 
@@ -157,14 +158,13 @@ def test_the_page_is_rendered_from_the_json_alone(tmp_path):
     doc = json.loads(paths["json"].read_text())
     md = paths["md"].read_text()
     check_page(doc, md)
+    assert validate(doc) == LEARNING_CURVES
     assert "| PPO | 2 | 20480 | 0.896 | 0 / 4 | 20000 |" in md
     assert "| SAC | 20000 | 3 x 4 |" in md and "| 1 / 3 | no |" in md
     assert "| Paden-Panja (`PRS3-Track-v0`) | - | 1 x 4 |" in md
     assert paths["png"].stat().st_size > 20_000
     if COMMITTED.exists():
-        committed = json.loads(COMMITTED.read_text())
-        if committed.get("format") == lc.FORMAT:  # the benchmark's own (not an earlier) file
-            check_page(committed, COMMITTED.with_suffix(".md").read_text())
+        check_page(json.loads(COMMITTED.read_text()), COMMITTED.with_suffix(".md").read_text())
 
 
 def test_the_evaluation_measures_the_rms_slider_error_of_the_true_motion():
@@ -298,6 +298,7 @@ def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(
                     "2048", "--eval-every", "1024", "--eval-episodes", "1", "--final-episodes",
                     "1", "--episode-steps", "60", "--out", str(out)]) == 0
     doc = json.loads((out / "learning_curves.json").read_text())
+    assert validate(doc) == LEARNING_CURVES
     # the machine's directory is not part of the recorded command
     assert doc["command"] == ("python -m experiments.learning_curves --tasks tracking --algos "
                               "ppo --seeds 0 --ppo-steps 2048 --eval-every 1024 "
@@ -313,6 +314,7 @@ def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(
     assert [j.name for j in jobs] == ["tracking_paden_panja.json", "tracking_ppo_seed_0.json",
                                       "tracking_zero_action.json"]
     merged = lc.merge([json.loads(j.read_text()) for j in jobs])
+    assert {validate(json.loads(j.read_text())) for j in jobs} == {LEARNING_CURVES}
     assert merged["summary"] == doc["summary"] and merged["command"] == doc["command"]
     check_page(doc, (out / "learning_curves.md").read_text())
     [run] = doc["runs"]
@@ -330,7 +332,7 @@ def test_the_script_on_a_tiny_budget_writes_curves_reference_lines_and_its_page(
     assert (out / "learning_curves.png").stat().st_size > 20_000
 
 
-def test_documents_made_apart_merge_into_the_page_of_one_run(tmp_path):
+def test_documents_made_apart_merge_into_the_page_of_one_run(tmp_path, capsys):
     """Split the synthetic benchmark into its tracking and point-to-point halves (as runs made
     on a shared machine in turn are): merged, they give the same summary as the whole; a
     different evaluation protocol, or one reference line measured differently, is refused."""
@@ -353,8 +355,25 @@ def test_documents_made_apart_merge_into_the_page_of_one_run(tmp_path):
     moved["references"][0]["final"]["episodes"][0]["rms_error_m"] *= 2
     with pytest.raises(ValueError, match="differs"):
         lc.merge([whole, moved])
+    # a document of another schema (here the unversioned format 2) is refused, in one line
+    # that says how to upgrade it
+    old = {"format": 2, **{k: v for k, v in halves[1].items() if k != "schema"}}
+    with pytest.raises(SchemaError, match="expected a 'prs3-learning-curves/1' document, got no "
+                       "\"schema\" field .*upgrade the file with python -m "
+                       "experiments.upgrade_results FILE"):
+        lc.merge([halves[0], old])
+    with pytest.raises(SchemaError, match="got schema 'prs3-robustness/3'"):
+        lc.merge([{**halves[0], "schema": "prs3-robustness/3"}])
     (tmp_path / "a.json").write_text(json.dumps(halves[0]))
     (tmp_path / "b.json").write_text(json.dumps(halves[1]))
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    with pytest.raises(SystemExit) as exit_info:
+        lc.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "old.json"),
+                 "--out", str(tmp_path / "refused")])
+    assert exit_info.value.code == 2
+    [message] = [line for line in capsys.readouterr().err.splitlines() if "error: --merge" in line]
+    assert "prs3-learning-curves/0" in message and "upgrade_results" in message
+    assert not (tmp_path / "refused").exists()
     assert lc.main(["--merge", str(tmp_path / "a.json"), str(tmp_path / "b.json"),
                     "--out", str(tmp_path / "page")]) == 0
     check_page(json.loads((tmp_path / "page" / "learning_curves.json").read_text()),
