@@ -93,7 +93,7 @@ def run_benchmarks(params: RobotParams | None = None, n: int = 2000, repeats: in
         lambda i: model.inverse_dynamics(qs[:m], qd[:m], qd[:m]), 1, repeats) / m
     res.update(controller_benchmark())
     res["sensing_stop_plan_ms"] = sensing_stop_benchmark()
-    res["bridge_cycle_ms"] = bridge_cycle_benchmark()
+    res["bridge_cycle_ms"] = bridge_cycle_benchmark(max(repeats // 2, 1))
     iters = [kinematics.forward_solve(params, q).iterations for q in qs[:200]]
     res["forward_cold_iterations_mean"] = float(np.mean(iters))
     worst = float(np.max(np.abs(kinematics.forward(params, qs) - poses)))
@@ -244,7 +244,7 @@ def bridge_cycle_benchmark(runs: int = 3) -> float:
     landing: 830 cycles of the loop, its checks, predictions, log and the plant's period)."""
     from experiments.kill_sweep import schedule
 
-    schedule()  # the kernels' first calls
+    schedule(duration=0.1)  # the kernels' first calls
     times, cycles = [], 0
     for _ in range(runs):
         start = time.perf_counter()

@@ -124,7 +124,7 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
                         if kind == "read":
                             reply: Any = emulator.read8(op[1])
                         elif kind == "read_many":
-                            reply = [emulator.read8(port) for port in op[1]]
+                            reply = emulator.read_many(op[1])
                         elif kind == "advance":
                             emulator.advance(op[1])
                             reply = None
@@ -145,8 +145,9 @@ def _serve(spec: EmulatorSpec, address: ServerAddress, journal_path: str | None,
                             reply = ValueError(f"unknown card-server request {kind!r}")
                     except Exception as exc:  # the client gets the error, the server goes on
                         reply = exc
+                    now = emulator.clock()
                 try:
-                    conn.send(reply)
+                    conn.send((reply, now))  # every answer carries the emulator's clock
                 except (OSError, BrokenPipeError):
                     return
 
@@ -212,11 +213,13 @@ class RemoteCards:
         self._conn = Client(address.path, family="AF_UNIX", authkey=address.authkey)
         self._writes: list[tuple[int, int]] = []
         self._dac_delay: float | None = None
+        self._clock: float | None = None
+        self._drives = False  # this client has advanced the plant: the clock it saw stands
 
     def _ask(self, *op: Any) -> Any:
         writes, self._writes = self._writes, []
         self._conn.send((writes, op))
-        reply = self._conn.recv()
+        reply, self._clock = self._conn.recv()
         if isinstance(reply, Exception):
             raise reply
         return reply
@@ -243,10 +246,19 @@ class RemoteCards:
 
     # the emulator's time
     def clock(self) -> float:
-        return float(self._ask("clock"))
+        """The emulator's simulated time [s]. Only an ``advance`` moves it, and one process at
+        a time drives the plant (the loop, or the supervisor after it): once this client has
+        advanced it, the clock every answer carries is the time until its next advance, and
+        the loop's cycle needs no request of its own for it; a client that has not (the
+        supervisor while it watches) asks."""
+        if not self._drives:
+            self._ask("clock")
+        assert self._clock is not None
+        return self._clock
 
     def advance(self, dt: float | None = None) -> None:
         self._ask("advance", dt)
+        self._drives = True
 
     @property
     def dac_delay(self) -> float:

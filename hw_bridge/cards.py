@@ -234,7 +234,8 @@ class PCL833:
 
     def _read_counters(self, channels: list[int]) -> list[int]:
         """One 24-bit value per counter, its bytes read top, low, middle. A port that offers
-        ``read_many`` (the card server's client) does the reads, in that order, at once."""
+        ``read_many`` (the emulator, the card server's client) does the reads, in that
+        order, at once."""
         ports = self._ports(channels)
         many = getattr(self.io, "read_many", None)
         data = many(ports) if many is not None else [self.io.read8(p) for p in ports]
@@ -255,7 +256,8 @@ class PCL833:
         ``tear_tolerance`` counts; :class:`TornReadError` after ``max_reads`` disagreeing
         reads."""
         channels = list(range(self.N_CHANNELS))
-        first, second = self._read_counters(channels), self._read_counters(channels)
+        both = self._read_counters(channels * 2)  # each counter, then each again
+        first, second = both[:self.N_CHANNELS], both[self.N_CHANNELS:]
         out = []
         for c in channels:
             previous, value = first[c], second[c]

@@ -159,7 +159,7 @@ class CardEmulator(PortIO):
         self._frozen: list[int | None] = [None, None, None]
         self._reset_held = 0
         self._latch = [0, 0, 0]
-        self._registers_of: tuple[tuple[Any, ...], NDArray[np.int64]] | None = None
+        self._registers_of: tuple[tuple[Any, ...], list[int]] | None = None
         self.pcl_registers: dict[int, int] = {}
         self._check_unsafe()
         # what the amplifiers have been given since the present period began
@@ -319,10 +319,15 @@ class CardEmulator(PortIO):
         """The 24-bit register values now (wrapped counts), a new array. A driver reads them
         a byte at a time, a dozen reads per sample with the plant still: they are computed
         once per state (:meth:`_encoder_state`)."""
+        return np.array(self._register_values(), dtype=np.int64)
+
+    def _register_values(self) -> list[int]:
+        """:meth:`registers` as a list of ints (the cached one: not to be changed)."""
         state = self._encoder_state()
         if self._registers_of is None or self._registers_of[0] != state:
-            self._registers_of = (state, sensors.wrap_counts(self.params, self.counts()))
-        return self._registers_of[1].copy()
+            values = sensors.wrap_counts(self.params, self.counts())
+            self._registers_of = (state, [int(v) for v in values])
+        return self._registers_of[1]
 
     def _rebase(self, ch: int) -> None:
         """Keep channel ch's count where it is from now on (before its mode or origin changes)."""
@@ -358,15 +363,18 @@ class CardEmulator(PortIO):
                         self._frozen[ch] = 0
             self._reset_held = value & 0x07
 
-    def _read_pcl(self, off: int) -> int:
+    def _read_pcl(self, off: int, registers: list[int] | None = None) -> int:
+        """One byte of the PCL-833 at offset ``off``; ``registers``: the register values of a
+        batch of reads that nothing changes between (None: computed for this read)."""
         if off in (0, 1, 2, 4, 5, 6, 8, 9, 10):
             ch, byte = off // 4, off % 4
+            regs = self._register_values() if registers is None else registers
             if self.latch == "top":
                 if byte == 2:
-                    self._latch[ch] = int(self.registers()[ch])
+                    self._latch[ch] = regs[ch]
                 value = self._latch[ch]
             else:
-                value = int(self.registers()[ch])
+                value = regs[ch]
             if self.drift_per_read[ch]:
                 self.glitch_encoder(ch, self.drift_per_read[ch])
             return value >> (8 * byte) & 0xFF
@@ -374,9 +382,19 @@ class CardEmulator(PortIO):
 
     # --- PortIO -----------------------------------------------------------------------------
     def read8(self, port: int) -> int:
+        return self._read(port, None)
+
+    def read_many(self, ports: list[int]) -> list[int]:
+        """The reads of ``ports``, in that order, exactly as as many :meth:`read8` (the
+        registers found once for them: between byte reads only a drift, ``drift_per_read``,
+        changes a count, and then each read finds them again)."""
+        registers = None if any(self.drift_per_read) else self._register_values()
+        return [self._read(port, registers) for port in ports]
+
+    def _read(self, port: int, registers: list[int] | None) -> int:
         p = check_port(port)
         if self.pcl_base <= p < self.pcl_base + self.PCL_SIZE:
-            return self._read_pcl(p - self.pcl_base)
+            return self._read_pcl(p - self.pcl_base, registers)
         if self.pci_base <= p < self.pci_base + self.PCI_SIZE:
             return self._read_pci(p - self.pci_base)
         return 0xFF

@@ -108,8 +108,13 @@ def save(fig: Any, path: str | Path, formats: Sequence[str] = FORMATS) -> Path:
     path = Path(path)
     out = [path.with_suffix("." + fmt) for fmt in formats]
     try:
-        for file in out:
+        for k, file in enumerate(out):
             fig.savefig(file, dpi=DPI)
+            if k == 0:
+                # the first file's layout holds for the others: the three formats are laid out
+                # alike, and the constrained layout is not solved again for each (a quarter of
+                # the time of a figure of nine axes)
+                fig.set_layout_engine("none")
     finally:
         plt.close(fig)
     return out[0]
