@@ -175,6 +175,7 @@ sys.meta_path.insert(0, Block())
 '''
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", ["pd_g", "agents/pretrained/track_residual_sac.zip"])
 def test_deploy_on_the_ports_runs_without_mujoco_or_gymnasium(tmp_path, policy):
     """``prs3 deploy --backend devport`` with a baseline or the shipped agent file, where

@@ -77,6 +77,7 @@ def test_the_joint_responses_have_an_error_panel_and_a_distinct_reference(tmp_pa
     _check_files(png, fig["size"])
 
 
+@pytest.mark.slow
 def test_the_paper_figures_are_drawn_in_the_style(tmp_path, drawn):
     from experiments.paper_figures import plot_fig10, plot_joints, plot_task
 

@@ -124,12 +124,11 @@ def assemble(params: RobotParams, q: ArrayLike, guess: ArrayLike | None = None,
 
 
 def _rigid_fit(local: NDArray, world: NDArray) -> tuple[NDArray, NDArray]:
-    """Rotation R and origin p with ``world_i = p + R local_i``: the rotation that best aligns
-    the centred points (scipy's ``Rotation.align_vectors``, the Kabsch solution; exact for a
-    rigid triangle), then the centroids."""
-    from scipy.spatial.transform import Rotation  # only a built robot's assembly needs it
-
+    """Rotation R and origin p with ``world_i = p + R local_i`` (Kabsch; exact for a rigid
+    triangle)."""
     lc, wc = local.mean(axis=0), world.mean(axis=0)
-    fit, _ = Rotation.align_vectors(world - wc, local - lc)
-    rotation = fit.as_matrix()
+    h = (local - lc).T @ (world - wc)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     return rotation, wc - rotation @ lc
