@@ -5,9 +5,10 @@ Each is a fresh process, not a fork of the loop (a fork would inherit the loop's
 and open cards): :func:`helper_context` gives multiprocessing's ``forkserver`` context, whose
 server is started once per run (``spawn``: a new interpreter) with this kit's modules imported
 and its compiled kernels loaded (:mod:`hw_bridge.preload`), and forks every helper from that
-clean, single-threaded process. A helper then starts in tens of milliseconds where a ``spawn``
-of its own took one to three seconds of the host's CPU (Python's imports, numba's start-up and
-its cache: ``prs3 bench`` measures both). Like a spawned one, a helper
+clean, single-threaded process. A helper then starts in tens of milliseconds (a card server,
+which imports its simulation itself, in a fifth of a second) where a ``spawn`` of its own took
+one to three seconds of the host's CPU (Python's imports, numba's start-up and its cache:
+``prs3 bench`` measures both). Like a spawned one, a helper
 inherits nothing of the loop but the arguments it is given, and it outlives the loop and the
 fork server alike: the supervisor lands the platform after a SIGKILL of the loop, whose fork
 server then ends with it.

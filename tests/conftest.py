@@ -31,8 +31,9 @@ def robot() -> RobotParams:
 #: simulation; ``make test`` runs every test either way.
 FAST_MODULES = frozenset({
     "test_agent_files", "test_as_built", "test_baselines", "test_cli_errors", "test_divergence",
-    "test_drive", "test_env_options", "test_formulas_once", "test_hw_cards", "test_hw_realtime",
-    "test_hw_safety", "test_identification_reliability", "test_kinematics", "test_laws",
+    "test_drive", "test_env_options", "test_formulas_once", "test_hw_cards", "test_hw_processes",
+    "test_hw_realtime", "test_hw_safety", "test_identification_reliability", "test_kinematics",
+    "test_laws",
     "test_observation", "test_packaging", "test_paper_page", "test_paper_prose", "test_params",
     "test_period_kernel", "test_plant", "test_progress", "test_protocol", "test_readme",
     "test_references", "test_results_schema", "test_rows", "test_run_log", "test_security",

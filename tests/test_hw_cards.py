@@ -231,6 +231,25 @@ def test_a_count_changing_between_byte_reads_is_caught_with_or_without_a_latch(r
         enc.read_raw()
 
 
+@pytest.mark.parametrize("latch", ["none", "top"])
+@pytest.mark.parametrize("drift", [(0, 0, 0), (3, 0, 7)])
+def test_a_batch_of_reads_is_the_same_reads_one_by_one(robot, latch, drift):
+    """CardEmulator.read_many (what the driver uses when its port offers it) gives the bytes,
+    and leaves the counts, that as many read8 calls give and leave, drifting or not."""
+    ports = [PCL + 4 * c + off for c in range(3) for off in (2, 0, 1)] * 2 + [PCL + 3, 0x2A0]
+    one, batch = (CardEmulator(Plant(robot), latch=latch, drift_per_read=drift)
+                  for _ in range(2))
+    for emulator in (one, batch):
+        emulator.glitch_encoder(0, 0x00FFFF - int(emulator.counts()[0]))  # across a carry
+        emulator.glitch_encoder(2, 123_456)
+    singles = [one.read8(p) for p in ports]
+    assert batch.read_many(ports) == singles
+    assert batch.counts().tolist() == one.counts().tolist()
+    assert batch.registers().tolist() == one.registers().tolist()
+    if drift == (0, 0, 0):  # the registers the batch found once are those of every read
+        assert singles[:9] == singles[9:18]
+
+
 def test_an_absent_card_reads_0xff_everywhere_and_writes_vanish(robot, emu):
     absent = PCL833(emu, 0x2A0, robot)
     assert absent.probe() == [0xFF] * 16

@@ -232,6 +232,29 @@ def served(tmp_path: Path):  # noqa: ANN201
     return server, address, RemoteCards(address)
 
 
+def test_a_client_that_drives_the_plant_knows_its_clock_one_that_watches_asks(tmp_path):
+    """The card server's answers carry the emulator's clock: the client that advanced the
+    plant reads it without a request of its own, and a client that only watched (the
+    supervisor until it takes over) asks, so it never sees a time older than the plant's."""
+    server, address, loop = served(tmp_path)
+    watcher = RemoteCards(address)
+    try:
+        period = P.control_period
+        assert watcher.clock() == loop.clock() == 0.0
+        for k in range(1, 6):
+            loop.advance()
+            assert loop.clock() == pytest.approx(k * period, abs=1e-12)
+        assert watcher.clock() == loop.clock()     # asked: the loop's five periods are seen
+        watcher.advance(2 * period)                # the watcher drives now (a takeover)
+        assert watcher.clock() == pytest.approx(7 * period, abs=1e-12)
+        loop.read8(address.pcl_base)               # any answer brings the clock up to date
+        assert loop.clock() == watcher.clock()
+    finally:
+        watcher.close()
+        loop.shutdown()
+        server.join(30)
+
+
 class KillsItsSupervisor:
     """The supervisor's heartbeat; after the beat of ``cycle`` the supervisor gets SIGKILL (and
     is waited for: its end of the socket pair is closed when the next cycle looks)."""
