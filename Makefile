@@ -12,15 +12,26 @@ export MUJOCO_GL ?= egl
 
 .PHONY: venv system-packages run paper agents-compare simulate test test-fast lint bench robot clean
 
+# Runs a long step with a line every 5 s while it works (pip and the first compilation print
+# nothing for minutes otherwise): $(HEARTBEAT) "label" command args...; its exit status is the
+# command's.
+HEARTBEAT = sh -c 'label=$$1; shift; "$$@" & pid=$$!; t=0; \
+  while kill -0 $$pid 2>/dev/null; do sleep 1; t=$$((t + 1)); \
+    if [ $$((t % 5)) -eq 0 ] && kill -0 $$pid 2>/dev/null; then echo "  $$label: $$t s"; fi; \
+  done; wait $$pid' heartbeat
+
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory system-packages
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -c constraints.txt -e ".[rl,dev,cluster,video]"
+	@echo "upgrading pip in $(VENV)"
+	@$(HEARTBEAT) "pip: upgrading itself" $(BIN)/pip install --quiet --upgrade pip
+	@echo "installing the kit and its dependencies (torch, MuJoCo, stable-baselines3: 1-3 min)"
+	@$(HEARTBEAT) "pip: installing" $(BIN)/pip install --quiet -c constraints.txt \
+	  -e ".[rl,dev,cluster,video]"
 	@echo "compiling the kit's kernels once (cached beside their modules, 1-2 min)"
-	MUJOCO_GL=egl $(BIN)/python -c "import gymnasium as gym, prs3_env; \
+	@$(HEARTBEAT) "compiling" env MUJOCO_GL=egl $(BIN)/python -c "import gymnasium as gym, prs3_env; \
 	  [gym.make(i).reset(seed=0) for i in ('PRS3-Track-v0', 'PRS3-TrackNormalized-v0')]; \
 	  e = gym.make('PRS3-TrackNormalized-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
 	  e = gym.make('PRS3-Track-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
