@@ -31,11 +31,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(HEARTBEAT) "pip: installing" $(BIN)/pip install --quiet -c constraints.txt \
 	  -e ".[rl,dev,cluster,video]"
 	@echo "compiling the kit's kernels once (cached beside their modules, 1-2 min)"
-	@$(HEARTBEAT) "compiling" env MUJOCO_GL=egl $(BIN)/python -c "import gymnasium as gym, prs3_env; \
-	  [gym.make(i).reset(seed=0) for i in ('PRS3-Track-v0', 'PRS3-TrackNormalized-v0')]; \
-	  e = gym.make('PRS3-TrackNormalized-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
-	  e = gym.make('PRS3-Track-v0'); e.reset(seed=0); e.step(e.action_space.sample()); \
-	  v = gym.make_vec('PRS3-Track-v0', 2); v.reset(seed=0); v.step(v.action_space.sample())"
+	@$(HEARTBEAT) "compiling" env MUJOCO_GL=egl $(BIN)/python -m experiments.warm_kernels
 	@touch $(STAMP)
 
 # Installs the Mesa libraries with apt-get only when one is missing.

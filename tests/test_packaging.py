@@ -34,3 +34,19 @@ def test_the_citation_file_cites_this_version_and_the_papers_doi():
     readme = (ROOT / "README.md").read_text()
     assert f"doi:{paper['doi']}" in readme and "[CITATION.cff](CITATION.cff)" in readme
     assert f"{paper['volume']}({paper['issue']}):{paper['start']}-{paper['end']}" in readme
+
+
+def test_the_install_compiles_what_compare_would():
+    """make venv's warm-up (experiments.warm_kernels) calls every kernel prs3 compare's first
+    seconds compiled on a fresh cache (measured: the dynamic model's terms, the step that
+    measures apart), so none is left to compile silently later."""
+    import subprocess
+    import sys
+
+    code = ("import experiments.warm_kernels as w; w.warm(); "
+            "from prs3_env.envs import kernel; from prs3_env.robot.dynamics import kernel as d; "
+            "print(len(kernel.measure_rows.signatures), len(kernel.step_rows.signatures), "
+            "len(d.terms_kernel.signatures))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert all(int(n) >= 1 for n in out), out
