@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import IO, Any
 
 #: Seconds between two progress lines when the output is not a terminal.
@@ -111,3 +113,28 @@ class Progress:
 
 
 __all__ = ["LINE_EVERY_S", "Progress"]
+
+
+@contextmanager
+def heartbeat(label: str, stream: IO[str] | None = None,
+              every_s: float = LINE_EVERY_S) -> Iterator[None]:
+    """Feedback on a step whose size is not known in advance (a report's statistics and
+    figures): a line ``label: N s`` every ``every_s`` seconds while the block runs (from a
+    thread of its own), and ``label: done in N s`` after it."""
+    out = stream if stream is not None else sys.stderr
+    stop = threading.Event()
+    start = time.monotonic()
+
+    def beat() -> None:
+        while not stop.wait(every_s):
+            print(f"{label}: {_duration(time.monotonic() - start)}", file=out, flush=True)
+
+    print(f"{label} ...", file=out, flush=True)
+    thread = threading.Thread(target=beat, name="prs3-heartbeat", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+    print(f"{label}: done in {_duration(time.monotonic() - start)}", file=out, flush=True)

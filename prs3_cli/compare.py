@@ -98,8 +98,11 @@ def run(args: argparse.Namespace) -> int:
         models = model_margin([n for n in names if n != "pid"], args.gains,
                               workers=args.workers, progress="3/3 model-error margins")
     agent_names = [a.name for a in agents]
-    written = write_report(results, conditions, refs, delays, models, args.out,
-                           agents=agent_names, gains=args.gains)
+    from experiments.progress import heartbeat
+
+    with heartbeat("writing the tables (bootstrap intervals) and figures"):
+        written = write_report(results, conditions, refs, delays, models, args.out,
+                               agents=agent_names, gains=args.gains)
     print(written.tables)
     print(f"wrote {', '.join(str(p) for p in written.paths.values())} in "
           f"{time.perf_counter() - start:.1f} s")

@@ -77,3 +77,31 @@ def test_a_compile_of_the_kits_kernels_is_announced_once():
     assert notice.compiled == 2
     assert out.getvalue() == ("prs3: compiling the kit's kernels (about 1-2 min on 2 cores, "
                               "once; cached beside the modules)\n")
+
+
+def test_a_step_of_unknown_size_says_it_works_until_it_ends():
+    """progress.heartbeat: a line when the block starts, one every ``every_s`` while it runs
+    (the block waits for two of them: no wall-clock verdict), one when it ends."""
+    import io
+    import threading
+
+    from experiments.progress import heartbeat
+
+    class Lines(io.StringIO):
+        def __init__(self) -> None:
+            super().__init__()
+            self.two = threading.Event()
+
+        def write(self, text: str) -> int:
+            n = super().write(text)
+            if self.getvalue().count("writing: ") >= 2:
+                self.two.set()
+            return n
+
+    out = Lines()
+    with heartbeat("writing", stream=out, every_s=0.01):
+        assert out.two.wait(60.0)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "writing ..." and lines[-1].startswith("writing: done in ")
+    assert all(line.startswith("writing: ") and line.endswith(" s") for line in lines[1:-1])
+    assert len(lines) >= 4
