@@ -24,7 +24,8 @@ venv: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(MAKE) --no-print-directory system-packages
-	$(PYTHON) -m venv $(VENV)
+	@echo "creating the virtual environment $(VENV)"
+	@$(HEARTBEAT) "venv" $(PYTHON) -m venv $(VENV)
 	@echo "upgrading pip in $(VENV)"
 	@$(HEARTBEAT) "pip: upgrading itself" $(BIN)/pip install --quiet --upgrade pip
 	@echo "installing the kit and its dependencies (torch, MuJoCo, stable-baselines3: 1-3 min)"

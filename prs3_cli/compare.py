@@ -51,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     executor = "ray" if args.ray_address else "vector"
     ray_address = None if args.ray_address == "local" else args.ray_address
     start = time.perf_counter()
+    print("prs3 compare: reading the gain set and the agent files", flush=True)
     try:
         # every agent file read before the first episode: a bad one is one line, not a
         # traceback after the controllers' runs (with --nominal only the ones named)
