@@ -58,13 +58,21 @@ def document(errors: dict[str, ForceError]) -> dict[str, Any]:
     """The JSON document of :func:`measure`'s errors (keyed by label): per model, by its
     identifier in :data:`MODELS`, its label and figures (:meth:`ForceError.summary`: errors
     and the true force's RMS in newtons, relative ones as fractions)."""
+    return summaries_document({label: e.summary() for label, e in errors.items()})
+
+
+def summaries_document(summaries: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The JSON document of the models' figures keyed by label (what :func:`document` and the
+    upgrade of the unversioned form write); ``ValueError`` naming a label without an
+    identifier in :data:`MODELS`."""
     ids = {label: key for key, label in MODELS.items()}
-    unknown = sorted(set(errors) - set(ids))
+    unknown = sorted(set(summaries) - set(ids))
     if unknown:
-        raise ValueError(f"models {unknown} have no identifier: add them to MODELS")
+        raise ValueError(f"models {unknown} have no identifier in MODELS; this kit knows "
+                         f"{sorted(ids)}")
     return {"schema": MODEL_ERROR, "command": COMMAND,
-            "models": {ids[label]: {"label": label, **e.summary()}
-                       for label, e in errors.items()}}
+            "models": {ids[label]: {"label": label, **figures}
+                       for label, figures in summaries.items()}}
 
 
 def table_rows(doc: dict[str, Any]) -> list[str]:

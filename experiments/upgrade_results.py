@@ -22,14 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from experiments.comparison_report import document_summaries
-from experiments.model_error import COMMAND as MODEL_ERROR_COMMAND
-from experiments.model_error import MODELS
+from experiments.model_error import summaries_document
 from experiments.results_schema import (
     ACTION_SPAN,
     CURRENT,
     GAIN_SWEEP,
     LEARNING_CURVES,
-    MODEL_ERROR,
     OLDER,
     PACED_TIMING,
     PAPER_LAB,
@@ -91,13 +89,10 @@ def _learning_curves_0(doc: dict[str, Any]) -> dict[str, Any]:
 def _model_error_0(doc: dict[str, Any]) -> dict[str, Any]:
     """prs3-model-error/0 (keyed by the models' labels) -> /1: keyed by the models'
     identifiers (:data:`experiments.model_error.MODELS`), each label a field."""
-    ids = {label: key for key, label in MODELS.items()}
-    unknown = sorted(set(doc) - set(ids))
-    if unknown:
-        raise SchemaError(f"model error: no identifier for the models {unknown}; this kit "
-                          f"knows {sorted(ids)}")
-    return {"schema": MODEL_ERROR, "command": MODEL_ERROR_COMMAND,
-            "models": {ids[label]: {"label": label, **figures} for label, figures in doc.items()}}
+    try:
+        return summaries_document(doc)
+    except ValueError as exc:
+        raise SchemaError(f"model error: {exc}") from exc
 
 
 def _seconds(stats_ms: dict[str, float]) -> dict[str, float]:

@@ -216,7 +216,8 @@ def test_a_model_error_keyed_by_labels_upgrades_to_the_same_table():
     assert validate(written) == MODEL_ERROR
     assert upgrade({label: e.summary() for label, e in errors.items()}) == written
     assert model_error.report(errors).endswith("\n".join(model_error.table_rows(written)) + "\n")
-    with pytest.raises(SchemaError, match="no identifier for the models \\['a third model'\\]"):
+    with pytest.raises(SchemaError, match="model error: models \\['a third model'\\] have "
+                       "no identifier in MODELS"):
         upgrade({**old, "a third model": old["the drawing's model (robot file)"]})
 
 
